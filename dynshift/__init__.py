@@ -1,0 +1,33 @@
+"""dynshift: cross-domain offline RL data.
+
+Importing the package registers the ``dynshift/*`` Gymnasium ids (``dynshift/Hopper-v0`` with a
+``shift=`` kwarg, and one id per preset such as ``dynshift/Hopper-morph-v0``).
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from dynshift.envs import BASE_ENVS, build_env, make_env, register_envs
+from dynshift.errors import DynshiftError
+from dynshift.presets import PRESETS, Preset, get_preset
+from dynshift.shifts import ShiftOp, ShiftSpec
+
+try:
+    __version__ = version("dynshift")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0"
+
+register_envs()
+
+__all__ = [
+    "BASE_ENVS",
+    "PRESETS",
+    "DynshiftError",
+    "Preset",
+    "ShiftOp",
+    "ShiftSpec",
+    "__version__",
+    "build_env",
+    "get_preset",
+    "make_env",
+    "register_envs",
+]
