@@ -54,16 +54,28 @@ class BaseEnv:
 
 BASE_ENVS: dict[str, BaseEnv] = {
     "halfcheetah": BaseEnv(
-        "halfcheetah", "HalfCheetah-v5", "gymnasium.envs.mujoco.half_cheetah_v5:HalfCheetahEnv",
-        "half_cheetah.xml", -280.178953, 12135.0,
+        "halfcheetah",
+        "HalfCheetah-v5",
+        "gymnasium.envs.mujoco.half_cheetah_v5:HalfCheetahEnv",
+        "half_cheetah.xml",
+        -280.178953,
+        12135.0,
     ),
     "hopper": BaseEnv(
-        "hopper", "Hopper-v5", "gymnasium.envs.mujoco.hopper_v5:HopperEnv",
-        "hopper.xml", -20.272305, 3234.3,
+        "hopper",
+        "Hopper-v5",
+        "gymnasium.envs.mujoco.hopper_v5:HopperEnv",
+        "hopper.xml",
+        -20.272305,
+        3234.3,
     ),
     "walker2d": BaseEnv(
-        "walker2d", "Walker2d-v5", "gymnasium.envs.mujoco.walker2d_v5:Walker2dEnv",
-        "walker2d_v5.xml", 1.629008, 4592.3,
+        "walker2d",
+        "Walker2d-v5",
+        "gymnasium.envs.mujoco.walker2d_v5:Walker2dEnv",
+        "walker2d_v5.xml",
+        1.629008,
+        4592.3,
     ),
 }
 _ALIASES = {"half_cheetah": "halfcheetah", "half-cheetah": "halfcheetah", "walker": "walker2d"}

@@ -57,34 +57,86 @@ def _paper_presets() -> list[Preset]:
     noise = "action-noise:-1=0.05"
     noise_doc = "uniform noise in [-0.05, 0.05] on the last action dimension"
     return [
-        Preset("halfcheetah-mass", "halfcheetah", "mass", _spec("mass:bfoot=0.5x"),
-               "back foot (body 4) mass x0.5", True),
-        Preset("halfcheetah-joint-noise", "halfcheetah", "joint-noise", _spec(noise),
-               noise_doc, True),
-        Preset("halfcheetah-broken", "halfcheetah", "broken",
-               _spec("joint-range:bthigh=-0.0052,0.0105"),
-               "broken back thigh: range [-0.52, 1.05] -> [-0.0052, 0.0105] rad", True),
-        Preset("halfcheetah-morph", "halfcheetah", "morph", _spec(
-            "geom-fromto:bthigh=0,0,0,-0.0001,0,-0.0001;body-pos:bshin=-0.0001,0,-0.0001;"
-            "geom-fromto:fthigh=0,0,0,0.0001,0,0.0001;body-pos:fshin=0.0001,0,0.0001"),
-            "no thighs: both thigh capsules shrunk to 1e-4, shins moved up to the hips", True),
-        Preset("hopper-mass", "hopper", "mass", _spec("mass:foot=0.5x"),
-               "foot (last body) mass x0.5", True),
+        Preset(
+            "halfcheetah-mass",
+            "halfcheetah",
+            "mass",
+            _spec("mass:bfoot=0.5x"),
+            "back foot (body 4) mass x0.5",
+            True,
+        ),
+        Preset(
+            "halfcheetah-joint-noise", "halfcheetah", "joint-noise", _spec(noise), noise_doc, True
+        ),
+        Preset(
+            "halfcheetah-broken",
+            "halfcheetah",
+            "broken",
+            _spec("joint-range:bthigh=-0.0052,0.0105"),
+            "broken back thigh: range [-0.52, 1.05] -> [-0.0052, 0.0105] rad",
+            True,
+        ),
+        Preset(
+            "halfcheetah-morph",
+            "halfcheetah",
+            "morph",
+            _spec(
+                "geom-fromto:bthigh=0,0,0,-0.0001,0,-0.0001;body-pos:bshin=-0.0001,0,-0.0001;"
+                "geom-fromto:fthigh=0,0,0,0.0001,0,0.0001;body-pos:fshin=0.0001,0,0.0001"
+            ),
+            "no thighs: both thigh capsules shrunk to 1e-4, shins moved up to the hips",
+            True,
+        ),
+        Preset(
+            "hopper-mass",
+            "hopper",
+            "mass",
+            _spec("mass:foot=0.5x"),
+            "foot (last body) mass x0.5",
+            True,
+        ),
         Preset("hopper-joint-noise", "hopper", "joint-noise", _spec(noise), noise_doc, True),
-        Preset("hopper-broken", "hopper", "broken",
-               _spec("joint-range:thigh_joint=-0.15,0;joint-range:foot_joint=-18,18"),
-               "broken joints: thigh [-150, 0] -> [-0.15, 0] deg, foot [-45, 45] -> [-18, 18] deg",
-               True),
-        Preset("hopper-morph", "hopper", "morph", _spec("geom-size:torso_geom=0.125"),
-               "big head: torso capsule radius 0.05 -> 0.125", True),
-        Preset("walker2d-mass", "walker2d", "mass", _spec("mass:foot_left=0.5x"),
-               "left foot (last body) mass x0.5", True),
+        Preset(
+            "hopper-broken",
+            "hopper",
+            "broken",
+            _spec("joint-range:thigh_joint=-0.15,0;joint-range:foot_joint=-18,18"),
+            "broken joints: thigh [-150, 0] -> [-0.15, 0] deg, foot [-45, 45] -> [-18, 18] deg",
+            True,
+        ),
+        Preset(
+            "hopper-morph",
+            "hopper",
+            "morph",
+            _spec("geom-size:torso_geom=0.125"),
+            "big head: torso capsule radius 0.05 -> 0.125",
+            True,
+        ),
+        Preset(
+            "walker2d-mass",
+            "walker2d",
+            "mass",
+            _spec("mass:foot_left=0.5x"),
+            "left foot (last body) mass x0.5",
+            True,
+        ),
         Preset("walker2d-joint-noise", "walker2d", "joint-noise", _spec(noise), noise_doc, True),
-        Preset("walker2d-broken", "walker2d", "broken", _spec("joint-range:foot_joint=-0.45,0.45"),
-               "broken right foot: range [-45, 45] -> [-0.45, 0.45] deg", True),
-        Preset("walker2d-morph", "walker2d", "morph", _walker_thigh(0.005),
-               "no right thigh: thigh 0.45 -> 0.005 m, lower leg lengthened, foot 0.2 m higher",
-               True),
+        Preset(
+            "walker2d-broken",
+            "walker2d",
+            "broken",
+            _spec("joint-range:foot_joint=-0.45,0.45"),
+            "broken right foot: range [-45, 45] -> [-0.45, 0.45] deg",
+            True,
+        ),
+        Preset(
+            "walker2d-morph",
+            "walker2d",
+            "morph",
+            _walker_thigh(0.005),
+            "no right thigh: thigh 0.45 -> 0.005 m, lower leg lengthened, foot 0.2 m higher",
+            True,
+        ),
     ]
 
 
@@ -127,16 +179,31 @@ _FACTORS = (0.1, 0.5, 2.0, 5.0)
 def _family_presets(env: str) -> list[Preset]:
     presets = []
     for f in _FACTORS:
-        presets.append(Preset(f"{env}-gravity-{f:g}", env, "gravity", _spec(f"gravity={f:g}x"),
-                              f"gravity x{f:g}"))
-        presets.append(Preset(f"{env}-friction-{f:g}", env, "friction", _spec(f"friction={f:g}x"),
-                              f"friction of every geom and the floor x{f:g}"))
+        presets.append(
+            Preset(
+                f"{env}-gravity-{f:g}", env, "gravity", _spec(f"gravity={f:g}x"), f"gravity x{f:g}"
+            )
+        )
+        presets.append(
+            Preset(
+                f"{env}-friction-{f:g}",
+                env,
+                "friction",
+                _spec(f"friction={f:g}x"),
+                f"friction of every geom and the floor x{f:g}",
+            )
+        )
     a, b = _KINEMATIC_PAIRS[env]
     for level, f in _SEVERITY.items():
-        presets.append(Preset(
-            f"{env}-kinematic-{level}", env, "kinematic",
-            _spec(f"joint-range:{a}={f:g}x;joint-range:{b}={f:g}x"),
-            f"{a} and {b} ranges x{f:g}"))
+        presets.append(
+            Preset(
+                f"{env}-kinematic-{level}",
+                env,
+                "kinematic",
+                _spec(f"joint-range:{a}={f:g}x;joint-range:{b}={f:g}x"),
+                f"{a} and {b} ranges x{f:g}",
+            )
+        )
     morph = _morphology(env)
     for level, (spec, doc) in morph.items():
         presets.append(Preset(f"{env}-morphology-{level}", env, "morphology", spec, doc))
@@ -166,8 +233,13 @@ def _morphology(env: str) -> dict[str, tuple[ShiftSpec, str]]:
 def _head_sweep() -> list[Preset]:
     radii = (0.0625, 0.075, 0.0875, 0.1, 0.1125, 0.125)
     return [
-        Preset(f"hopper-head-{r:g}", "hopper", "head-sweep", _spec(f"geom-size:torso_geom={r:g}"),
-               f"head radius 0.05 -> {r:g} (the paper's Figure 1b sweep)")
+        Preset(
+            f"hopper-head-{r:g}",
+            "hopper",
+            "head-sweep",
+            _spec(f"geom-size:torso_geom={r:g}"),
+            f"head radius 0.05 -> {r:g} (the paper's Figure 1b sweep)",
+        )
         for r in radii
     ]
 

@@ -45,7 +45,9 @@ class OpKind:
 OP_KINDS: dict[str, OpKind] = {
     k.name: k
     for k in (
-        OpKind("mass", "body", True, (1,), True, "body mass in kg (geometry kept, inertia follows)"),
+        OpKind(
+            "mass", "body", True, (1,), True, "body mass in kg (geometry kept, inertia follows)"
+        ),
         OpKind("joint-range", "joint", True, (2,), False, "joint limits lo,hi in XML units"),
         OpKind("joint-pos", "joint", False, (3,), False, "joint anchor x,y,z in the body frame"),
         OpKind("geom-size", "geom", True, (1, 2, 3), True, "leading geom size values"),

@@ -61,16 +61,20 @@ class Verification:
 
 
 def target_states(
-    env: gymnasium.Env, n: int, seed: int
+    env: gymnasium.Env, n: int, seed: int, hold: int = 8
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(qpos, qvel, action) of `n` states a uniform random policy reaches in `env`."""
+    """(qpos, qvel, action) of `n` states a random policy reaches in `env`.
+
+    Each uniform random action is held for `hold` steps: white-noise actions barely move the
+    joints, so they never reach the joint limits that kinematic shifts change.
+    """
     raw = env.unwrapped
     rng = np.random.default_rng(seed)
-    env.action_space.seed(seed)
     env.reset(seed=seed)
     qpos, qvel, actions = [], [], []
-    for _ in range(n):
-        action = rng.uniform(env.action_space.low, env.action_space.high)
+    for i in range(n):
+        if i % hold == 0:
+            action = rng.uniform(env.action_space.low, env.action_space.high)
         qpos.append(raw.data.qpos.copy())
         qvel.append(raw.data.qvel.copy())
         actions.append(action)
@@ -152,7 +156,11 @@ def compiled_changes(base: mujoco.MjModel, shifted: mujoco.MjModel) -> list[str]
     torso 7.6x heavier, and a joint range given in degrees is shown in radians too.
     """
     lines = []
-    body, joint, geom = mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_GEOM
+    body, joint, geom = (
+        mujoco.mjtObj.mjOBJ_BODY,
+        mujoco.mjtObj.mjOBJ_JOINT,
+        mujoco.mjtObj.mjOBJ_GEOM,
+    )
     for i in range(min(base.nbody, shifted.nbody)):
         a, b = base.body_mass[i], shifted.body_mass[i]
         if not np.isclose(a, b, rtol=1e-9, atol=1e-12):
@@ -162,8 +170,10 @@ def compiled_changes(base: mujoco.MjModel, shifted: mujoco.MjModel) -> list[str]
         if not np.allclose(a, b, rtol=1e-9, atol=1e-12):
             hinge = base.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE
             text = f"joint {_name(base, joint, i)} range {_fmt(a)} -> {_fmt(b)}"
-            lines.append(text + (f" rad = {_fmt(np.degrees(a))} -> {_fmt(np.degrees(b))} deg"
-                                 if hinge else " m"))
+            lines.append(
+                text
+                + (f" rad = {_fmt(np.degrees(a))} -> {_fmt(np.degrees(b))} deg" if hinge else " m")
+            )
         a, b = base.dof_damping[base.jnt_dofadr[i]], shifted.dof_damping[shifted.jnt_dofadr[i]]
         if not np.isclose(a, b):
             lines.append(f"joint {_name(base, joint, i)} damping {a:.6g} -> {b:.6g}")
@@ -173,7 +183,9 @@ def compiled_changes(base: mujoco.MjModel, shifted: mujoco.MjModel) -> list[str]
             lines.append(f"geom {_name(base, geom, i)} size {_fmt(a)} -> {_fmt(b)}")
     ratio = shifted.geom_friction[:, 0] / base.geom_friction[:, 0]
     if not np.allclose(ratio, 1.0):
-        lines.append(f"geom friction x{ratio.min():.4g}..x{ratio.max():.4g} (all {base.ngeom} geoms)")
+        lines.append(
+            f"geom friction x{ratio.min():.4g}..x{ratio.max():.4g} (all {base.ngeom} geoms)"
+        )
     if not np.allclose(base.opt.gravity, shifted.opt.gravity):
         lines.append(f"gravity {_fmt(base.opt.gravity)} -> {_fmt(shifted.opt.gravity)}")
     return lines

@@ -15,6 +15,7 @@ what the model is. Two MuJoCo semantics need care:
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,7 +106,12 @@ def read_mjcf(path: str | Path) -> etree._Element:
 
 
 def to_text(root: etree._Element) -> str:
-    return etree.tostring(root, encoding="unicode") + "\n"
+    """The whole document of `root`, each leading comment on its own line."""
+    prolog = []
+    for node in root.itersiblings(preceding=True):
+        prolog.insert(0, etree.tostring(node, encoding="unicode", with_tail=False))
+    body = etree.tostring(root, encoding="unicode", with_tail=False)
+    return "\n".join([*prolog, body]) + "\n"
 
 
 def angle_unit(root: etree._Element) -> str:
@@ -125,7 +131,8 @@ def find_named(root: etree._Element, tag: str, name: str) -> etree._Element:
         if el.get("name") == name:
             return el
     valid = choices(names(root, tag)) or "(none)"
-    raise DynshiftError(f"unknown {tag} {name!r} in this model; valid {tag}s: {valid}")
+    plural = {"body": "bodies"}.get(tag, tag + "s")
+    raise DynshiftError(f"unknown {tag} {name!r} in this model; valid {plural}: {valid}")
 
 
 # --- default-class resolution -------------------------------------------------------------
@@ -278,7 +285,9 @@ def _friction(root: etree._Element, factor: float) -> list[Change]:
     targets += [p for p in root.iter("pair") if p.get("friction") is not None]
     for el in targets:
         old = el.get("friction")
-        label = _label(el) if el.getparent().tag != "default" else f"default {_label(el.getparent())}"
+        label = (
+            _label(el) if el.getparent().tag != "default" else f"default {_label(el.getparent())}"
+        )
         changes.append(_set(el, "friction", _join([v * factor for v in _floats(old)]), old, label))
     return changes
 
@@ -326,7 +335,7 @@ def patch_mjcf(root: etree._Element, spec: ShiftSpec, source: str = "model") -> 
     MuJoCo is imported here only to read compiled masses: for an absolute mass target and for
     baking `settotalmass`, the mass a body really gets can only be known by compiling.
     """
-    root = etree.fromstring(etree.tostring(root))
+    root = copy.deepcopy(root.getroottree()).getroot()  # keeps the file's leading comments
     changes: list[Change] = []
     for op in spec.xml_ops:
         current_mass = None
@@ -340,7 +349,9 @@ def patch_mjcf(root: etree._Element, spec: ShiftSpec, source: str = "model") -> 
         # MuJoCo 4 deprecates settotalmass; bake it (same masses and inertias) once all geometry
         # edits are in, so they are renormalised exactly as the stock attribute would do.
         changes += _bake_settotalmass_if_set(root)
-    root.insert(0, etree.Comment(f" dynshift: {source} patched with shift {str(spec)!r} "))
+    note = etree.Comment(f" dynshift: {source} patched with shift {str(spec)!r} ")
+    note.tail, root.text = root.text, root.text
+    root.insert(0, note)
     return PatchedXml(to_text(root), tuple(changes))
 
 

@@ -1,0 +1,191 @@
+"""The `dynshift` command line: a thin layer over the library.
+
+Every command calls one library function; this module only parses options, prints and maps
+`DynshiftError` to a one-line message with exit code 2.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from dynshift.errors import DynshiftError
+
+
+class _Group(click.Group):
+    """Turns bad input into ``error: <one line>`` and exit code 2, never a traceback."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except DynshiftError as exc:
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+
+
+def _quiet_settotalmass_warning() -> None:
+    """Drops MuJoCo 4's deprecation warning for settotalmass, passing every other warning on.
+
+    Gymnasium's stock HalfCheetah XML uses the attribute, so every load of the target env
+    prints it; the models dynshift writes have it baked into densities and never trigger it.
+    """
+    import mujoco
+
+    def warn(message: str) -> None:
+        if "settotalmass" not in message:
+            click.echo(f"MuJoCo warning: {message}", err=True)
+
+    mujoco.set_mju_user_warning(warn)
+
+
+@click.group(cls=_Group)
+@click.version_option(package_name="dynshift")
+def main() -> None:
+    """Cross-domain offline RL data: shifted MuJoCo envs, datasets, IGDF filtering."""
+    _quiet_settotalmass_warning()
+
+
+@main.command()
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable catalogue.")
+@click.option("--markdown", is_flag=True, help="The catalogue page of the docs.")
+@click.option("--env", "env_filter", default=None, help="Only presets of this env.")
+def envs(as_json: bool, markdown: bool, env_filter: str | None) -> None:
+    """The shift presets: id, env, family and what changes (element, attribute, old -> new)."""
+    from dynshift.catalogue import catalogue
+    from dynshift.catalogue import markdown as render_markdown
+    from dynshift.envs import get_base_env
+
+    entries = catalogue()
+    if env_filter:
+        base = get_base_env(env_filter)
+        entries = [e for e in entries if e.preset.env == base.name]
+    if as_json:
+        click.echo(json.dumps([e.to_dict() for e in entries], indent=2))
+    elif markdown:
+        click.echo(render_markdown(entries))
+    else:
+        _print_table(entries)
+
+
+def _print_table(entries: list) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="dynshift presets (target = stock v5 env)")
+    for column in ("preset", "Gymnasium id", "env", "family", "what changes"):
+        table.add_column(column, overflow="fold")
+    for e in entries:
+        p = e.preset
+        edits = [str(c) for c in e.changes] or [p.description]
+        if len(edits) > 4:
+            edits = [*edits[:3], f"... and {len(edits) - 3} more ({p.description})"]
+        table.add_row(
+            p.name, p.gym_id, p.env, p.family + (" *" if p.paper else ""), "\n".join(edits)
+        )
+    console = Console(width=max(Console().width, 140))
+    console.print(table)
+    console.print("* the IGDF paper's exact shift")
+
+
+@main.command("make-env")
+@click.argument("env", required=False)
+@click.option("--preset", help="A preset name, full (hopper-morph) or relative to ENV (morph).")
+@click.option("--shift", "shift_text", help="A shift spec, e.g. 'mass:foot=0.5x;gravity=0.5x'.")
+@click.option(
+    "--base-xml",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Your own MuJoCo model to patch instead of the stock one.",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Output folder (default: ./<preset> or ./<env>-custom).",
+)
+@click.option("--all", "all_presets", is_flag=True, help="Write every preset into --out.")
+@click.option("--allow-noop", is_flag=True, help="Write a shift even if it changes nothing.")
+@click.option("--n-states", default=500, show_default=True, help="States for the verification.")
+@click.option("--seed", default=0, show_default=True, help="Seed of the verification states.")
+@click.option("--force", is_flag=True, help="Replace an existing output folder.")
+def make_env(
+    env: str | None,
+    preset: str | None,
+    shift_text: str | None,
+    base_xml: Path | None,
+    out: Path | None,
+    all_presets: bool,
+    allow_noop: bool,
+    n_states: int,
+    seed: int,
+    force: bool,
+) -> None:
+    """Write a shifted model (model.xml + shift.json), show the diff and prove the effect."""
+    from dynshift import variants
+    from dynshift.envs import get_base_env
+    from dynshift.presets import resolve_preset
+    from dynshift.shifts import ShiftSpec
+
+    if n_states < 2:
+        raise DynshiftError(f"--n-states must be >= 2, got {n_states}")
+    if all_presets:
+        if env or preset or shift_text or base_xml:
+            raise DynshiftError("--all takes only --out (and --n-states/--seed)")
+        target = out or Path("xml_variants")
+        variants.check_writable(target, force, all_presets=True)
+        built = variants.build_all(n_states=n_states, seed=seed)
+        variants.write_all(built, target)
+        for v in built:
+            click.echo(f"{v.name:32s} {v.verification.mean_diff:9.4g} std  {v.spec}")
+        click.echo(f"wrote {len(built)} variants to {target}")
+        return
+    if not env:
+        raise DynshiftError("give ENV (halfcheetah, hopper, walker2d), or --all")
+    if bool(preset) == bool(shift_text):
+        raise DynshiftError("give exactly one of --preset NAME or --shift SPEC")
+    base = get_base_env(env)
+    chosen = resolve_preset(base.name, preset) if preset else None
+    spec = chosen.shift if chosen else ShiftSpec.parse(shift_text or "")
+    if not spec:
+        raise DynshiftError("the shift is empty; give at least one operation")
+    target = out or Path(chosen.name if chosen else f"{base.name}-custom")
+    variants.check_writable(target, force)
+    variant = variants.build_variant(
+        base,
+        spec,
+        preset=chosen,
+        base_xml=base_xml,
+        n_states=n_states,
+        seed=seed,
+        allow_noop=allow_noop,
+    )
+    variants.write_variant(variant, target, force=True)
+    _report(variant, base_xml or base.xml_path, target)
+
+
+def _report(variant: Any, base_path: Path, out: Path) -> None:
+    old = Path(base_path).read_text().splitlines(keepends=True)
+    new = variant.xml.text.splitlines(keepends=True)
+    click.echo(f"shift: {variant.spec}")
+    click.echo("".join(difflib.unified_diff(old, new, str(base_path.name), "model.xml", n=0)))
+    if variant.compiled:
+        click.echo("compiled model:")
+        for line in variant.compiled:
+            click.echo(f"  {line}")
+    if variant.spec.action_noise:
+        click.echo(
+            "executed action: "
+            + ", ".join(
+                f"dim {op.target} + U(-{op.values[0]:g}, {op.values[0]:g})"
+                for op in variant.spec.action_noise
+            )
+        )
+    click.echo("verification: " + variant.verification.summary())
+    click.echo(f"wrote {out / 'model.xml'} and {out / 'shift.json'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,171 @@
+"""`dynshift make-env`: a patched model written to disk with its spec, edits and verification.
+
+A variant directory holds ``model.xml`` (the patched MJCF) and ``shift.json`` (spec, the
+edits, their compiled consequences, the one-step verification and provenance). Directories are
+written to a temp folder beside the destination and renamed into place, so a failure never
+leaves half a variant behind.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any
+
+from dynshift.envs import BASE_ENVS, BaseEnv, patch_base
+from dynshift.errors import DynshiftError
+from dynshift.presets import ENV_TITLES, PRESETS, Preset
+from dynshift.shifts import ShiftSpec
+from dynshift.verify import NOOP_TOLERANCE, Verification, compiled_model_changes, verify_shift
+from dynshift.xml import PatchedXml
+
+INDEX = "INDEX.json"
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A shifted model with everything needed to trust it."""
+
+    base: BaseEnv
+    spec: ShiftSpec
+    preset: Preset | None
+    xml: PatchedXml
+    compiled: tuple[str, ...]
+    verification: Verification
+    base_xml_name: str
+    base_xml_sha256: str
+
+    @property
+    def name(self) -> str:
+        return self.preset.name if self.preset else f"{self.base.name}-custom"
+
+    def record(self) -> dict[str, Any]:
+        """The content of shift.json."""
+        gym_id = self.preset.gym_id if self.preset else f"dynshift/{ENV_TITLES[self.base.name]}-v0"
+        return {
+            "env": self.base.name,
+            "target_env": self.base.gym_id,
+            "preset": self.preset.name if self.preset else None,
+            "gym_id": gym_id,
+            "gym_kwargs": {"base_env": self.base.name, "shift": str(self.spec)},
+            "shift": self.spec.to_dict(),
+            "base_xml": {"name": self.base_xml_name, "sha256": self.base_xml_sha256},
+            "xml_changes": [vars(c) for c in self.xml.changes],
+            "compiled_changes": list(self.compiled),
+            "verification": self.verification.to_dict(),
+            "versions": {p: version(p) for p in ("dynshift", "mujoco", "gymnasium")},
+        }
+
+
+def build_variant(
+    base: BaseEnv,
+    spec: ShiftSpec,
+    preset: Preset | None = None,
+    base_xml: str | Path | None = None,
+    n_states: int = 500,
+    seed: int = 0,
+    allow_noop: bool = False,
+) -> Variant:
+    """Patches, compiles and verifies a shift.
+
+    Raises:
+        DynshiftError: when the shift has no measurable effect and `allow_noop` is False, so
+            that a silent no-op (the classic friction or settotalmass trap) cannot pass.
+    """
+    xml = patch_base(base, spec, base_xml)
+    base_path = Path(base_xml) if base_xml is not None else base.xml_path
+    with tempfile.TemporaryDirectory(prefix="dynshift-verify-") as tmp:
+        source_xml = Path(tmp) / "model.xml"
+        source_xml.write_text(xml.text)
+        verification = verify_shift(
+            base,
+            spec,
+            n_states=n_states,
+            seed=seed,
+            target_xml=str(base_path) if base_xml is not None else None,
+            source_xml=str(source_xml),
+        )
+    if verification.is_noop and not allow_noop:
+        raise DynshiftError(
+            f"shift {str(spec)!r} has no measurable effect on the dynamics (mean one-step "
+            f"difference {verification.mean_diff:.3g} std < {NOOP_TOLERANCE:g}); "
+            "pass --allow-noop to write it anyway"
+        )
+    return Variant(
+        base=base,
+        spec=spec,
+        preset=preset,
+        xml=xml,
+        compiled=tuple(compiled_model_changes(base, xml.text, str(base_path))),
+        verification=verification,
+        base_xml_name=base_path.name,
+        base_xml_sha256=hashlib.sha256(base_path.read_bytes()).hexdigest(),
+    )
+
+
+def _write_files(variant: Variant, folder: Path) -> None:
+    folder.mkdir(parents=True)
+    (folder / "model.xml").write_text(variant.xml.text)
+    (folder / "shift.json").write_text(json.dumps(variant.record(), indent=2) + "\n")
+
+
+def atomic_dir(out: Path, fill: Callable[[Path], None], replace: bool) -> None:
+    """Builds a directory with `fill(tmp)` beside `out`, then renames it into place.
+
+    Raises:
+        DynshiftError: if `out` exists and `replace` is False (checked before any work).
+    """
+    out = Path(out)
+    if out.exists() and not replace:
+        raise DynshiftError(f"{out} exists; pass --force to replace it")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    try:
+        fill(tmp / "new")
+        if out.exists():
+            out.rename(tmp / "old")
+        (tmp / "new").rename(out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def write_variant(variant: Variant, out: Path, force: bool = False) -> Path:
+    atomic_dir(out, lambda folder: _write_files(variant, folder), replace=force)
+    return out
+
+
+def check_writable(out: Path, force: bool, all_presets: bool = False) -> None:
+    """Fails early, before patching or verifying, when `out` may not be written."""
+    if not out.exists() or force:
+        return
+    if all_presets and (out / INDEX).exists():
+        return  # a folder of generated variants: regenerating it is what --all is for
+    raise DynshiftError(f"{out} exists; pass --force to replace it")
+
+
+def build_all(n_states: int = 500, seed: int = 0) -> list[Variant]:
+    """Every preset, built and verified (none may be a no-op)."""
+    return [
+        build_variant(BASE_ENVS[p.env], p.shift, preset=p, n_states=n_states, seed=seed)
+        for p in PRESETS.values()
+    ]
+
+
+def write_all(variants: list[Variant], out: Path) -> Path:
+    """Writes one folder per preset plus an index, replacing `out` as a whole."""
+
+    def fill(folder: Path) -> None:
+        folder.mkdir(parents=True)
+        for v in variants:
+            _write_files(v, folder / v.name)
+        index = {v.name: {"env": v.base.name, "shift": str(v.spec)} for v in variants}
+        (folder / INDEX).write_text(json.dumps(index, indent=2) + "\n")
+
+    atomic_dir(out, fill, replace=True)
+    return out

@@ -1,0 +1,35 @@
+"""Generated files in the repository must match the code that generates them."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from click.testing import CliRunner
+
+from dynshift import BASE_ENVS, PRESETS
+from dynshift.cli import main
+from dynshift.envs import patch_base
+
+ROOT = Path(__file__).resolve().parents[1]
+REGENERATE = "regenerate with `dynshift make-env --all --out xml_variants`"
+
+
+def test_xml_variants_are_in_sync_with_the_presets() -> None:
+    folder = ROOT / "xml_variants"
+    index = json.loads((folder / "INDEX.json").read_text())
+    assert set(index) == set(PRESETS), REGENERATE
+    for name, preset in PRESETS.items():
+        expected = patch_base(BASE_ENVS[preset.env], preset.shift)
+        assert (folder / name / "model.xml").read_text() == expected.text, f"{name}: {REGENERATE}"
+        record = json.loads((folder / name / "shift.json").read_text())
+        assert record["shift"]["spec"] == str(preset.shift), f"{name}: {REGENERATE}"
+        assert record["xml_changes"] == [vars(c) for c in expected.changes], REGENERATE
+
+
+def test_shift_catalogue_doc_is_in_sync() -> None:
+    result = CliRunner().invoke(main, ["envs", "--markdown"])
+    assert result.exit_code == 0
+    assert (ROOT / "docs" / "shifts.md").read_text() == result.stdout, (
+        "regenerate with `dynshift envs --markdown > docs/shifts.md`"
+    )
