@@ -61,8 +61,8 @@ OP_KINDS: dict[str, OpKind] = {
 }
 
 
-def _format_number(x: float) -> str:
-    """Shortest exact decimal form, so that ``float(_format_number(x)) == x``."""
+def format_number(x: float) -> str:
+    """Shortest exact decimal form, so that ``float(format_number(x)) == x``."""
     text = repr(float(x))
     return text[:-2] if text.endswith(".0") else text
 
@@ -100,7 +100,7 @@ class ShiftOp:
 
     def __str__(self) -> str:
         head = self.kind if self.target is None else f"{self.kind}:{self.target}"
-        body = ",".join(_format_number(v) for v in self.values)
+        body = ",".join(format_number(v) for v in self.values)
         return f"{head}={body}{'x' if self.scale else ''}"
 
     @property

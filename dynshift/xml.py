@@ -22,7 +22,7 @@ from pathlib import Path
 from lxml import etree
 
 from dynshift.errors import DynshiftError, choices
-from dynshift.shifts import ShiftOp, ShiftSpec, _format_number
+from dynshift.shifts import ShiftOp, ShiftSpec, format_number
 
 # MuJoCo's built-in values for the attributes the operations read (MJCF reference).
 _BUILTIN = {
@@ -114,12 +114,6 @@ def to_text(root: etree._Element) -> str:
     return "\n".join([*prolog, body]) + "\n"
 
 
-def angle_unit(root: etree._Element) -> str:
-    """'degree' or 'radian': the unit of hinge ranges in this XML (MuJoCo's default: degree)."""
-    compiler = root.find("compiler")
-    return "degree" if compiler is None else compiler.get("angle", "degree")
-
-
 def names(root: etree._Element, tag: str) -> list[str]:
     """Names of the bodies, joints or geoms of the model, in document order."""
     return [el.get("name") for el in root.find("worldbody").iter(tag) if el.get("name")]
@@ -177,7 +171,7 @@ def _floats(text: str) -> list[float]:
 
 
 def _join(values: list[float] | tuple[float, ...]) -> str:
-    return " ".join(_format_number(v) for v in values)
+    return " ".join(format_number(v) for v in values)
 
 
 def _set(el: etree._Element, attr: str, new: str, old: str | None, label: str) -> Change:
@@ -199,11 +193,11 @@ def scale_body_mass(root: etree._Element, body: etree._Element, factor: float) -
     for geom in geoms:
         mass = effective(root, geom, "mass")
         if mass is not None:
-            new = _format_number(float(mass) * factor)
+            new = format_number(float(mass) * factor)
             changes.append(_set(geom, "mass", new, mass, _label(geom)))
         else:
             density = effective(root, geom, "density")
-            new = _format_number(float(density) * factor)
+            new = format_number(float(density) * factor)
             changes.append(_set(geom, "density", new, density, _label(geom)))
     inertial = body.find("inertial")
     if inertial is not None:
@@ -314,7 +308,7 @@ def apply_op(root: etree._Element, op: ShiftOp, current_mass: float | None = Non
         joint = find_named(root, "joint", op.target)
         old = effective(root, joint, "damping")
         new = float(old) * values[0] if op.scale else values[0]
-        return [_set(joint, "damping", _format_number(new), old, op.target)]
+        return [_set(joint, "damping", format_number(new), old, op.target)]
     if kind == "geom-size":
         return _geom_size(root, find_named(root, "geom", op.target), op)
     if kind == "geom-fromto":
