@@ -187,5 +187,141 @@ def _report(variant: Any, base_path: Path, out: Path) -> None:
     click.echo(f"wrote {out / 'model.xml'} and {out / 'shift.json'}")
 
 
+# --- datasets -----------------------------------------------------------------------------
+
+
+def _env_option(env: str, shift_text: str | None) -> tuple[Any, Any, Any]:
+    """(env spec, target env spec, base env) of ENV: a preset, a stock env, or env + --shift."""
+    import gymnasium
+
+    from dynshift.envs import make_env, resolve
+
+    base, _ = resolve(env, shift_text)
+    return make_env(env, shift=shift_text).spec, gymnasium.make(base.gym_id).spec, base
+
+
+@main.command("import")
+@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--env", "env", required=True, help="Preset, stock env, or env with --shift.")
+@click.option("--shift", "shift_text", default=None, help="Shift spec of the env that made it.")
+@click.option("--dataset-id", required=True, help="Minari id, namespace/name-vN.")
+@click.option("--force", is_flag=True, help="Replace an existing dataset.")
+def import_(file: Path, env: str, shift_text: str | None, dataset_id: str, force: bool) -> None:
+    """Import D4RL-layout HDF5 (observations, actions, rewards, terminals, timeouts)."""
+    from dynshift import datasets
+
+    datasets.check_new_dataset(dataset_id, force)
+    env_spec, target_spec, base = _env_option(env, shift_text)
+    data, dropped = datasets.import_d4rl(file)
+    info = datasets.DatasetInfo(
+        env_spec=env_spec,
+        eval_env_spec=target_spec,
+        ref_min_score=base.d4rl_random,
+        ref_max_score=base.d4rl_expert,
+        description=f"Imported from {file.name} (D4RL layout).",
+        provenance={
+            "imported_from": file.name,
+            "dropped_steps_without_next_obs": dropped,
+            "reference_scores": "D4RL (gym v2)",
+        },
+        algorithm_name="imported",
+    )
+    datasets.write_dataset(dataset_id, data, info, force=force)
+    click.echo(
+        f"wrote {dataset_id}: {len(data)} transitions, "
+        f"{len(data.episode_bounds())} episodes ({dropped} steps without s' dropped)"
+    )
+
+
+@main.command("export")
+@click.argument("dataset_id")
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+def export(dataset_id: str, file: Path) -> None:
+    """Export a dataset to D4RL-layout HDF5 (with next_observations)."""
+    from dynshift import datasets
+
+    data = datasets.read_transitions(datasets.load(dataset_id))
+    datasets.export_d4rl(data, file)
+    click.echo(f"wrote {file}: {len(data)} transitions")
+
+
+@main.command()
+@click.argument("dataset_id")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+def info(dataset_id: str, as_json: bool) -> None:
+    """Size, episodes, return statistics (raw and normalised), shift and provenance."""
+    from dynshift import datasets
+
+    result = datasets.summary(dataset_id)
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+        return
+    r = result["return"]
+    click.echo(f"{dataset_id}: {result['total_steps']} steps, {result['total_episodes']} episodes")
+    click.echo(
+        f"  env {result['env']} shift {result['shift'] or '(none)'}; eval env {result['eval_env']}"
+    )
+    click.echo(
+        f"  return mean {r['mean']:.2f} std {r['std']:.2f} min {r['min']:.2f} max {r['max']:.2f}"
+    )
+    if "normalised_return" in result:
+        n = result["normalised_return"]
+        click.echo(
+            f"  normalised {n['mean']:.2f} +- {n['std']:.2f} (refs "
+            f"{result['ref_min_score']:.6g} / {result['ref_max_score']:.6g})"
+        )
+    click.echo("  provenance: " + json.dumps(result["provenance"], sort_keys=True))
+
+
+@main.command()
+@click.argument("dataset_id")
+@click.option(
+    "--fraction", type=float, help="Keep this fraction of the transitions, from the start."
+)
+@click.option("--transitions", type=int, help="Keep this many transitions from the start.")
+@click.option("--head-tail", is_flag=True, help="Keep the first and the last N (medium-expert).")
+@click.option("--dataset-id", "new_id", required=True, help="Id of the subset.")
+@click.option("--force", is_flag=True, help="Replace an existing dataset.")
+def subset(
+    dataset_id: str,
+    fraction: float | None,
+    transitions: int | None,
+    head_tail: bool,
+    new_id: str,
+    force: bool,
+) -> None:
+    """The paper's reduced target data: the first N transitions (or first and last N)."""
+    from dynshift import datasets
+
+    if (fraction is None) == (transitions is None):
+        raise DynshiftError("give exactly one of --fraction F or --transitions N")
+    if fraction is not None and not 0 < fraction < 1:
+        raise DynshiftError(f"--fraction must be in (0, 1), got {fraction}")
+    datasets.check_new_dataset(new_id, force)
+    source = datasets.load(dataset_id)
+    data = datasets.read_transitions(source)
+    n = transitions if transitions is not None else round(fraction * len(data))
+    part = datasets.subset(data, n, head_tail=head_tail)
+    meta = source.storage.metadata
+    info = datasets.DatasetInfo(
+        env_spec=source.spec.env_spec,
+        eval_env_spec=datasets.eval_env_spec(source),
+        ref_min_score=meta["ref_min_score"],
+        ref_max_score=meta["ref_max_score"],
+        description=f"{'First and last' if head_tail else 'First'} {n} transitions of "
+        f"{dataset_id}.",
+        provenance={
+            **datasets.provenance(source),
+            "subset_of": dataset_id,
+            "source_content_sha256": data.content_hash(),
+            "transitions": n,
+            "head_tail": head_tail,
+        },
+        algorithm_name=meta.get("algorithm_name", "unknown"),
+    )
+    datasets.write_dataset(new_id, part, info, force=force)
+    click.echo(f"wrote {new_id}: {len(part)} transitions of {dataset_id}")
+
+
 if __name__ == "__main__":
     main()

@@ -232,6 +232,8 @@ def make_env(name: str, shift: ShiftSpec | str | None = None, **kwargs: Any) -> 
         >>> env.spec.kwargs["shift"]
         'mass:foot=0.5x'
     """
+    if name in PRESETS and not shift:
+        return gymnasium.make(PRESETS[name].gym_id, **kwargs)
     base, spec = resolve(name, shift)
     return gymnasium.make(f"dynshift/{ENV_TITLES[base.name]}-v0", shift=str(spec), **kwargs)
 

@@ -1,0 +1,391 @@
+"""Minari datasets from flat transition arrays, and back; subsets; D4RL-layout HDF5 exchange.
+
+Datasets are written by filling Minari `EpisodeBuffer`s and calling
+`minari.create_dataset_from_buffers` (no jax, no per-step collector overhead). Creation happens
+under a temporary datasets root beside the real one and the finished folder is renamed into
+place, so an interrupted write never leaves a dataset or a corrupt file behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any
+
+import h5py
+import minari
+import numpy as np
+from gymnasium.envs.registration import EnvSpec
+from minari.data_collector import EpisodeBuffer
+from minari.storage import get_dataset_path
+
+from dynshift.errors import DynshiftError
+
+_ID_RE = re.compile(r"^(?:[A-Za-z0-9_-]+/)*[A-Za-z0-9_-]+-v\d+$")
+D4RL_KEYS = ("observations", "actions", "rewards", "terminals", "timeouts")
+PROVENANCE_KEY = "dynshift"
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """Flat transition arrays in episode order, the layout offline RL code trains on.
+
+    Attributes:
+        observations: (N, obs_dim) states s.
+        actions: (N, act_dim) actions as the agent chose them (clean, before any action noise).
+        rewards: (N,) rewards.
+        next_observations: (N, obs_dim) states s'.
+        terminals: (N,) True where the MDP ended (never set by a time limit).
+        timeouts: (N,) True where the episode was cut without ending: a time limit or the end
+            of the recorded data.
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_observations: np.ndarray
+    terminals: np.ndarray
+    timeouts: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.observations)
+        for name in ("actions", "rewards", "next_observations", "terminals", "timeouts"):
+            if len(getattr(self, name)) != n:
+                raise DynshiftError(
+                    f"{name} has {len(getattr(self, name))} rows, observations has {n}"
+                )
+
+    def __len__(self) -> int:
+        return len(self.observations)
+
+    def episode_bounds(self) -> list[tuple[int, int]]:
+        """[start, end) of each episode; the data's last step always ends one."""
+        ends = np.flatnonzero(self.terminals | self.timeouts) + 1
+        if len(self) and (len(ends) == 0 or ends[-1] != len(self)):
+            ends = np.append(ends, len(self))
+        starts = np.concatenate([[0], ends[:-1]])
+        return list(zip(starts.tolist(), ends.tolist(), strict=True))
+
+    def take(self, index: np.ndarray | slice) -> Transitions:
+        return Transitions(*(np.asarray(getattr(self, f))[index].copy() for f in _FIELDS))
+
+    def content_hash(self) -> str:
+        """sha256 of the arrays, so a dataset's use elsewhere can name exactly what it read."""
+        digest = hashlib.sha256()
+        for name in _FIELDS:
+            digest.update(np.ascontiguousarray(getattr(self, name)).tobytes())
+        return digest.hexdigest()
+
+
+_FIELDS = ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts")
+
+
+def concatenate(parts: list[Transitions]) -> Transitions:
+    return Transitions(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))
+
+
+# --- ids and paths ------------------------------------------------------------------------
+
+
+def validate_dataset_id(dataset_id: str) -> None:
+    """Minari's id rules, checked up front so no work is wasted on an id it would reject."""
+    if "." in dataset_id:
+        raise DynshiftError(f"dataset id {dataset_id!r}: Minari ids cannot contain dots")
+    if not _ID_RE.fullmatch(dataset_id):
+        raise DynshiftError(
+            f"dataset id {dataset_id!r} is malformed: use namespace/name-vN, "
+            "e.g. dynshift/hopper-morph/replay-v0 (letters, digits, '_' and '-', and -vN)"
+        )
+
+
+def dataset_exists(dataset_id: str) -> bool:
+    return (get_dataset_path() / dataset_id).exists()
+
+
+def check_new_dataset(dataset_id: str, force: bool) -> None:
+    """Fails before any work when `dataset_id` is invalid or taken (without `force`)."""
+    validate_dataset_id(dataset_id)
+    if dataset_exists(dataset_id) and not force:
+        raise DynshiftError(f"dataset {dataset_id!r} exists; pass --force to replace it")
+
+
+def load(dataset_id: str) -> minari.MinariDataset:
+    """A local dataset, or an error naming the local ones."""
+    validate_dataset_id(dataset_id)
+    if not dataset_exists(dataset_id):
+        local = sorted(minari.list_local_datasets()) or ["(none)"]
+        raise DynshiftError(
+            f"no local dataset {dataset_id!r} under {get_dataset_path()}; local: {', '.join(local)}"
+        )
+    return minari.load_dataset(dataset_id)
+
+
+@contextlib.contextmanager
+def _datasets_root(path: Path) -> Iterator[None]:
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(path)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+# --- writing ------------------------------------------------------------------------------
+
+
+def to_buffers(data: Transitions) -> list[EpisodeBuffer]:
+    """One `EpisodeBuffer` per episode, observations of length T+1 as Minari stores them."""
+    buffers = []
+    for i, (start, end) in enumerate(data.episode_bounds()):
+        obs = np.concatenate([data.observations[start:end], data.next_observations[end - 1 : end]])
+        truncations = ~data.terminals[start:end]
+        truncations[:-1] = False
+        buffers.append(
+            EpisodeBuffer(
+                id=i,
+                observations=obs,
+                actions=data.actions[start:end],
+                rewards=data.rewards[start:end].tolist(),
+                terminations=data.terminals[start:end].tolist(),
+                truncations=truncations.tolist(),
+            )
+        )
+    return buffers
+
+
+@dataclass(frozen=True)
+class DatasetInfo:
+    """What Minari's metadata holds besides the data, written into every dataset.
+
+    Attributes:
+        env_spec: The env that generated the data (portable: dynshift ids hold no paths).
+        eval_env_spec: The target env (stock dynamics) that policies are scored in.
+        ref_min_score: Return of a random policy in the target env.
+        ref_max_score: The expert reference return in the target env.
+        description: What the dataset is, for a stranger.
+        provenance: Everything needed to rebuild it (spec, config, seeds, versions, sources).
+        algorithm_name: What produced the actions.
+        author: Who made it.
+    """
+
+    env_spec: EnvSpec
+    eval_env_spec: EnvSpec
+    ref_min_score: float
+    ref_max_score: float
+    description: str
+    provenance: dict[str, Any]
+    algorithm_name: str = "sb3/SAC"
+    author: str = "dynshift"
+
+
+CODE_PERMALINK = "https://github.com/dynshift/dynshift"
+REQUIREMENTS = ["dynshift", "mujoco", "gymnasium[mujoco]>=1.0"]
+
+
+def versions() -> dict[str, str]:
+    names = ("dynshift", "mujoco", "gymnasium", "minari", "stable_baselines3", "torch", "numpy")
+    return {n: version(n.replace("_", "-")) for n in names}
+
+
+def write_dataset(
+    dataset_id: str, data: Transitions, info: DatasetInfo, force: bool = False
+) -> minari.MinariDataset:
+    """Writes `data` as a Minari dataset, atomically (see module doc)."""
+    check_new_dataset(dataset_id, force)
+    if len(data) == 0:
+        raise DynshiftError(f"refusing to write dataset {dataset_id!r} with no transitions")
+    root = get_dataset_path()
+    tmp = Path(tempfile.mkdtemp(dir=root, prefix=".dynshift-tmp-"))
+    try:
+        with _datasets_root(tmp):
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id=dataset_id,
+                buffer=to_buffers(data),
+                env=info.env_spec,
+                eval_env=info.eval_env_spec,
+                algorithm_name=info.algorithm_name,
+                author=info.author,
+                code_permalink=CODE_PERMALINK,
+                ref_min_score=info.ref_min_score,
+                ref_max_score=info.ref_max_score,
+                description=info.description,
+                requirements=REQUIREMENTS,
+                data_format="hdf5",
+            )
+            provenance = {**info.provenance, "content_sha256": data.content_hash()}
+            provenance.setdefault("versions", versions())
+            dataset.storage.update_metadata({PROVENANCE_KEY: json.dumps(provenance)})
+        final = root / dataset_id
+        final.parent.mkdir(parents=True, exist_ok=True)
+        if final.exists():
+            final.rename(tmp / "replaced")
+        (tmp / dataset_id).rename(final)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return minari.load_dataset(dataset_id)
+
+
+# --- reading ------------------------------------------------------------------------------
+
+
+def read_transitions(dataset: minari.MinariDataset) -> Transitions:
+    """The flat arrays of a dataset; episode ends become terminals or timeouts."""
+    parts = []
+    for ep in dataset.iterate_episodes():
+        n = len(ep.actions)
+        timeouts = np.asarray(ep.truncations, dtype=bool)
+        terminals = np.asarray(ep.terminations, dtype=bool)
+        timeouts[-1] = not terminals[-1]  # every stored episode ends somehow
+        parts.append(
+            Transitions(
+                np.asarray(ep.observations[:n]),
+                np.asarray(ep.actions),
+                np.asarray(ep.rewards, dtype=np.float64),
+                np.asarray(ep.observations[1 : n + 1]),
+                terminals,
+                timeouts,
+            )
+        )
+    if not parts:
+        raise DynshiftError(f"dataset {dataset.spec.dataset_id!r} has no episodes")
+    return concatenate(parts)
+
+
+def eval_env_spec(dataset: minari.MinariDataset) -> EnvSpec | None:
+    """The target env a dataset's policies are scored in (Minari stores it as JSON)."""
+    text = dataset.storage.metadata.get("eval_env_spec")
+    return EnvSpec.from_json(text) if text else None
+
+
+def provenance(dataset: minari.MinariDataset) -> dict[str, Any]:
+    raw = dataset.storage.metadata.get(PROVENANCE_KEY)
+    return json.loads(raw) if raw else {}
+
+
+def normalised_score(returns: np.ndarray, ref_min: float, ref_max: float) -> np.ndarray:
+    """D4RL's score: 100 * (R - R_random) / (R_expert - R_random)."""
+    return 100.0 * (np.asarray(returns) - ref_min) / (ref_max - ref_min)
+
+
+def summary(dataset_id: str) -> dict[str, Any]:
+    """Size, episodes, return statistics (raw and normalised), shift and provenance."""
+    dataset = load(dataset_id)
+    meta = dataset.storage.metadata
+    env_spec, eval_spec = dataset.spec.env_spec, eval_env_spec(dataset)
+    returns = np.array([float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()])
+    stats = {
+        "mean": returns.mean(),
+        "std": returns.std(),
+        "min": returns.min(),
+        "max": returns.max(),
+    }
+    result: dict[str, Any] = {
+        "dataset_id": dataset_id,
+        "total_steps": int(meta["total_steps"]),
+        "total_episodes": int(meta["total_episodes"]),
+        "return": {k: float(v) for k, v in stats.items()},
+        "env": env_spec.id if env_spec else None,
+        "shift": (env_spec.kwargs or {}).get("shift") if env_spec else None,
+        "eval_env": eval_spec.id if eval_spec else None,
+        "ref_min_score": meta.get("ref_min_score"),
+        "ref_max_score": meta.get("ref_max_score"),
+        "provenance": provenance(dataset),
+    }
+    if meta.get("ref_min_score") is not None and meta.get("ref_max_score") is not None:
+        scores = normalised_score(returns, meta["ref_min_score"], meta["ref_max_score"])
+        result["normalised_return"] = {"mean": float(scores.mean()), "std": float(scores.std())}
+    return result
+
+
+# --- subsets ------------------------------------------------------------------------------
+
+
+def head(data: Transitions, n: int) -> Transitions:
+    """The first `n` transitions; a cut episode ends as a timeout, never a terminal."""
+    part = data.take(slice(0, n))
+    if n < len(data) and not part.terminals[-1]:
+        part.timeouts[-1] = True
+    return part
+
+
+def subset(data: Transitions, n: int, head_tail: bool = False) -> Transitions:
+    """The paper's reduced target data: the first `n` transitions, or first and last `n`.
+
+    For medium-expert (medium data first, expert last) `head_tail` keeps both halves' start.
+    """
+    if n <= 0:
+        raise DynshiftError(f"a subset needs at least 1 transition, got {n}")
+    if n >= len(data) or (head_tail and 2 * n >= len(data)):
+        raise DynshiftError(f"the dataset has only {len(data)} transitions, asked for more")
+    if not head_tail:
+        return head(data, n)
+    tail = data.take(slice(len(data) - n, len(data)))
+    return concatenate([head(data, n), tail])
+
+
+# --- D4RL-layout HDF5 ---------------------------------------------------------------------
+
+
+def import_d4rl(path: Path) -> tuple[Transitions, int]:
+    """Reads D4RL-layout HDF5; returns the transitions and how many steps were dropped.
+
+    Without `next_observations`, s' is the next row within an episode and each episode's last
+    step has none, so it is dropped (as D4RL's own `qlearning_dataset` does).
+    """
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise DynshiftError(f"cannot read {path} as HDF5: {exc}") from None
+    with f:
+        missing = [k for k in D4RL_KEYS if k not in f]
+        if missing:
+            raise DynshiftError(f"{path}: missing key(s) {', '.join(missing)}; need {D4RL_KEYS}")
+        arrays = {k: f[k][()] for k in (*D4RL_KEYS, "next_observations") if k in f}
+    n = len(arrays["observations"])
+    for key, value in arrays.items():
+        if len(value) != n:
+            raise DynshiftError(f"{path}: {key} has {len(value)} rows, observations has {n}")
+    terminals = arrays["terminals"].astype(bool).reshape(-1)
+    timeouts = arrays["timeouts"].astype(bool).reshape(-1) & ~terminals
+    obs = arrays["observations"]
+    if "next_observations" in arrays:
+        next_obs, keep = arrays["next_observations"], np.ones(n, dtype=bool)
+    else:
+        # s' is the next row only inside an episode; an episode's last step has no s'.
+        next_obs = np.concatenate([obs[1:], obs[-1:]])
+        keep = ~(terminals | timeouts)
+        keep[-1] = False
+    rewards = arrays["rewards"].reshape(-1)
+    data = Transitions(obs, arrays["actions"], rewards, next_obs, terminals, timeouts)
+    if keep.all():
+        return data, 0
+    kept = data.take(keep)
+    followed_by_drop = np.append(~keep[1:], True)[keep]
+    kept.timeouts[followed_by_drop & ~kept.terminals] = True
+    return kept, int((~keep).sum())
+
+
+def export_d4rl(data: Transitions, path: Path) -> None:
+    """Writes the layout other offline-RL codebases read (observations, ..., timeouts)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with h5py.File(tmp, "w") as f:
+        f["observations"] = data.observations.astype(np.float32)
+        f["actions"] = data.actions.astype(np.float32)
+        f["rewards"] = data.rewards.astype(np.float32)
+        f["next_observations"] = data.next_observations.astype(np.float32)
+        f["terminals"] = data.terminals
+        f["timeouts"] = data.timeouts
+    os.replace(tmp, path)

@@ -1,0 +1,49 @@
+"""Policy rollouts into flat transitions, with D4RL-correct episode flags."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import gymnasium
+import numpy as np
+
+from dynshift.datasets import Transitions
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def random_policy(env: gymnasium.Env, seed: int) -> Policy:
+    """Uniform random actions from a seeded generator (the D4RL 'random' quality)."""
+    rng = np.random.default_rng(seed)
+    low, high = env.action_space.low, env.action_space.high
+    return lambda _obs: rng.uniform(low, high).astype(env.action_space.dtype)
+
+
+def rollout(env: gymnasium.Env, policy: Policy, n_steps: int, seed: int) -> Transitions:
+    """Steps `policy` in `env` for exactly `n_steps` transitions.
+
+    A time limit ends an episode as a timeout, never a terminal; the episode still running at
+    the end of the budget also ends as a timeout. Actions are recorded as the policy chose them,
+    so an action-noise env's perturbation is not in the data.
+    """
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    observations = np.empty((n_steps, obs_dim))
+    next_observations = np.empty((n_steps, obs_dim))
+    actions = np.empty((n_steps, act_dim), dtype=np.float32)
+    rewards = np.empty(n_steps)
+    terminals = np.zeros(n_steps, dtype=bool)
+    timeouts = np.zeros(n_steps, dtype=bool)
+    obs, _ = env.reset(seed=seed)
+    for t in range(n_steps):
+        action = policy(obs)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        observations[t], actions[t], rewards[t], next_observations[t] = (
+            obs,
+            action,
+            reward,
+            next_obs,
+        )
+        terminals[t], timeouts[t] = terminated, truncated and not terminated
+        obs = env.reset()[0] if terminated or truncated else next_obs
+    timeouts[-1] |= not terminals[-1]
+    return Transitions(observations, actions, rewards, next_observations, terminals, timeouts)

@@ -1,0 +1,211 @@
+"""Minari datasets written from real rollouts, read back, subset, exchanged as D4RL HDF5."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium
+import h5py
+import minari
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import dynshift
+from dynshift import DynshiftError
+from dynshift import datasets as D
+from dynshift.cli import main
+from dynshift.rollouts import random_policy, rollout
+
+ID = "dynshift/hopper-morph/random-v0"
+
+
+@pytest.fixture(autouse=True)
+def datasets_root(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    root = tmp_path / "minari"
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    return root
+
+
+def make_data(n: int = 2000, preset: str = "hopper-morph", seed: int = 0) -> D.Transitions:
+    env = dynshift.make_env(preset)
+    return rollout(env, random_policy(env, seed), n, seed=seed)
+
+
+def write(dataset_id: str = ID, data: D.Transitions | None = None) -> minari.MinariDataset:
+    data = make_data() if data is None else data
+    info = D.DatasetInfo(
+        env_spec=dynshift.make_env("hopper-morph").spec,
+        eval_env_spec=gymnasium.make("Hopper-v5").spec,
+        ref_min_score=-20.272305,
+        ref_max_score=3234.3,
+        description="random actions in the big-head Hopper",
+        provenance={"quality": "random", "seed": 0},
+        algorithm_name="random",
+    )
+    return D.write_dataset(dataset_id, data, info)
+
+
+def assert_same(a: D.Transitions, b: D.Transitions) -> None:
+    for name in D._FIELDS:
+        np.testing.assert_allclose(
+            np.asarray(getattr(a, name), dtype=float),
+            np.asarray(getattr(b, name), dtype=float),
+            err_msg=name,
+        )
+
+
+def test_rollout_flags_time_limits_as_timeouts_never_terminals() -> None:
+    env = dynshift.make_env("hopper", max_episode_steps=50)
+    data = rollout(env, lambda obs: np.zeros(3, dtype=np.float32), 400, seed=0)
+    assert not data.terminals.any()  # standing still never falls
+    assert data.timeouts.sum() == 8 and data.timeouts[49] and data.timeouts[-1]
+    np.testing.assert_array_equal(data.next_observations[:49], data.observations[1:50])
+
+
+def test_write_read_round_trip_with_metadata(datasets_root: Path) -> None:
+    data = make_data()
+    dataset = write(data=data)
+    assert_same(D.read_transitions(minari.load_dataset(ID)), data)
+    meta = dataset.storage.metadata
+    assert meta["total_steps"] == len(data)
+    assert meta["algorithm_name"] == "random" and meta["ref_max_score"] == 3234.3
+    prov = D.provenance(dataset)
+    assert prov["content_sha256"] == data.content_hash() and "mujoco" in prov["versions"]
+    assert D.summary(ID)["shift"] == "geom-size:torso_geom=0.125"
+    assert D.summary(ID)["eval_env"] == "Hopper-v5"
+    assert [p.name for p in datasets_root.iterdir()] == ["dynshift"]  # no temp folders left
+
+
+def test_recover_environment_in_a_fresh_process(datasets_root: Path, tmp_path: Path) -> None:
+    write()
+    code = (
+        "import minari, sys\n"
+        "env = minari.load_dataset(sys.argv[1]).recover_environment()\n"
+        "print(env.unwrapped.model.geom('torso_geom').size[0])\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, ID],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={"MINARI_DATASETS_PATH": str(datasets_root), "DYNSHIFT_CACHE": str(tmp_path / "fresh")},
+    )
+    assert float(out.stdout) == pytest.approx(0.125)
+
+
+def test_same_seed_same_data() -> None:
+    assert make_data(seed=3).content_hash() == make_data(seed=3).content_hash()
+    assert make_data(seed=3).content_hash() != make_data(seed=4).content_hash()
+
+
+@pytest.mark.parametrize("bad", ["hopper.random-v0", "hopper-random", "a b-v0", "x/-v"])
+def test_ids_minari_rejects_fail_before_work(bad: str) -> None:
+    with pytest.raises(DynshiftError, match="dataset id"):
+        D.check_new_dataset(bad, force=False)
+
+
+def test_existing_id_needs_force() -> None:
+    write()
+    with pytest.raises(DynshiftError, match="exists; pass --force"):
+        write()
+
+
+def test_subset_cuts_as_timeout_and_head_tail() -> None:
+    data = make_data(1000)
+    before = data.timeouts.copy()
+    part = D.subset(data, 100)
+    assert len(part) == 100 and part.timeouts[-1] and not part.terminals[-1]
+    np.testing.assert_array_equal(data.timeouts, before)  # the source is not modified
+    both = D.subset(data, 100, head_tail=True)
+    assert len(both) == 200
+    np.testing.assert_array_equal(both.observations[100:], data.observations[-100:])
+    with pytest.raises(DynshiftError, match="only 1000 transitions"):
+        D.subset(data, 600, head_tail=True)
+
+
+def test_cli_subset_info_export_import_round_trip(tmp_path: Path) -> None:
+    write()
+    runner = CliRunner()
+    result = runner.invoke(
+        main,
+        [
+            "subset",
+            ID,
+            "--fraction",
+            "0.1",
+            "--dataset-id",
+            "dynshift/hopper-morph/random-10pct-v0",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    info = json.loads(
+        runner.invoke(main, ["info", "dynshift/hopper-morph/random-10pct-v0", "--json"]).stdout
+    )
+    assert info["total_steps"] == 200 and info["provenance"]["subset_of"] == ID
+    path = tmp_path / "out.hdf5"
+    assert runner.invoke(main, ["export", ID, str(path)]).exit_code == 0
+    result = runner.invoke(
+        main,
+        [
+            "import",
+            str(path),
+            "--env",
+            "hopper-morph",
+            "--dataset-id",
+            "dynshift/hopper-morph/again-v0",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert_same(
+        D.read_transitions(minari.load_dataset("dynshift/hopper-morph/again-v0")),
+        D.read_transitions(minari.load_dataset(ID)),
+    )
+    text = runner.invoke(main, ["info", ID]).stdout
+    assert "2000 steps" in text and "geom-size:torso_geom=0.125" in text
+
+
+def test_import_without_next_observations_drops_only_episode_ends(tmp_path: Path) -> None:
+    data = make_data(500)
+    path = tmp_path / "d4rl.hdf5"
+    with h5py.File(path, "w") as f:
+        for key in D.D4RL_KEYS:
+            f[key] = getattr(data, key)
+    imported, dropped = D.import_d4rl(path)
+    ends = data.terminals | data.timeouts
+    assert dropped == ends.sum() and len(imported) == len(data) - dropped
+    np.testing.assert_array_equal(imported.observations, data.observations[~ends])
+    np.testing.assert_array_equal(imported.next_observations, data.next_observations[~ends])
+    assert not imported.terminals.any()
+
+
+@pytest.mark.parametrize(
+    ("key", "message"),
+    [("rewards", "missing key(s) rewards"), ("actions", "missing key(s) actions")],
+)
+def test_import_errors_name_the_key(tmp_path: Path, key: str, message: str) -> None:
+    data = make_data(100)
+    path = tmp_path / "bad.hdf5"
+    with h5py.File(path, "w") as f:
+        for k in D.D4RL_KEYS:
+            if k != key:
+                f[k] = getattr(data, k)
+    result = CliRunner().invoke(
+        main, ["import", str(path), "--env", "hopper", "--dataset-id", "x/y-v0"]
+    )
+    assert result.exit_code == 2 and message in result.stderr
+    with h5py.File(path, "a") as f:
+        f[key] = getattr(data, key)[:50]
+    result = CliRunner().invoke(
+        main, ["import", str(path), "--env", "hopper", "--dataset-id", "x/y-v0"]
+    )
+    assert result.exit_code == 2 and f"{key} has 50 rows" in result.stderr
+    assert not D.dataset_exists("x/y-v0")
+
+
+def test_unknown_dataset_is_a_clear_error() -> None:
+    result = CliRunner().invoke(main, ["info", "dynshift/none-v0"])
+    assert result.exit_code == 2 and "no local dataset 'dynshift/none-v0'" in result.stderr
