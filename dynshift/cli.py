@@ -323,5 +323,151 @@ def subset(
     click.echo(f"wrote {new_id}: {len(part)} transitions of {dataset_id}")
 
 
+# --- collection ---------------------------------------------------------------------------
+
+
+def _sac_config(steps: int | None, overrides: tuple[str, ...], config_file: Path | None) -> Any:
+    from dynshift.collect import SACConfig
+
+    values: dict[str, str] = {}
+    if config_file is not None:
+        try:
+            values.update({k: str(v) for k, v in json.loads(config_file.read_text()).items()})
+        except (OSError, json.JSONDecodeError, AttributeError) as exc:
+            raise DynshiftError(f"cannot read SAC config {config_file}: {exc}") from None
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise DynshiftError(f"--sac expects key=value, got {item!r}")
+        values[key.strip()] = value.strip()
+    if steps is not None:
+        values["total_steps"] = str(steps)
+    return SACConfig().with_overrides(values)
+
+
+class _Progress:
+    """A rich progress bar: steps, steps/s, the last evaluation return and the ETA."""
+
+    def __init__(self) -> None:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeRemainingColumn,
+        )
+
+        self.bar = Progress(
+            TextColumn("SAC"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]} steps/s  eval {task.fields[eval]}"),
+            TimeRemainingColumn(),
+            transient=False,
+        )
+        self.task = None
+        self.start: tuple[float, int] | None = None
+
+    def __call__(self, steps: int, total: int, last_eval: float | None) -> None:
+        import time
+
+        now = time.perf_counter()
+        if self.task is None:
+            self.bar.start()
+            self.task = self.bar.add_task("sac", total=total, completed=steps, rate="-", eval="-")
+            self.start = (now, steps)
+        t0, s0 = self.start
+        rate = f"{(steps - s0) / (now - t0):.0f}" if now > t0 and steps > s0 else "-"
+        shown = "-" if last_eval is None else f"{last_eval:.1f}"
+        self.bar.update(self.task, completed=steps, rate=rate, eval=shown)
+
+    def stop(self) -> None:
+        if self.task is not None:
+            self.bar.stop()
+
+
+@main.command()
+@click.option("--env", "env", required=True, help="Preset (hopper-mass), stock env (hopper).")
+@click.option("--shift", "shift_text", default=None, help="Shift spec with a stock env.")
+@click.option(
+    "--quality",
+    required=True,
+    type=click.Choice(["random", "medium", "medium-replay", "expert", "medium-expert", "replay"]),
+)
+@click.option("--dataset-id", required=True, help="Minari id, namespace/name-vN.")
+@click.option("--sac-steps", type=int, default=None, help="SAC budget (default 1e6).")
+@click.option(
+    "--size",
+    type=int,
+    default=1_000_000,
+    show_default=True,
+    help="Transitions for random/medium/expert (medium-expert: half each).",
+)
+@click.option(
+    "--medium-fraction",
+    type=float,
+    default=1 / 3,
+    show_default=True,
+    help="Medium = first checkpoint reaching this fraction of the expert return.",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--workdir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default="workdir",
+    show_default=True,
+    help="Where SAC runs (checkpoints, buffers, logs) live.",
+)
+@click.option(
+    "--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True
+)
+@click.option("--sac", "sac_overrides", multiple=True, help="SAC setting key=value (repeatable).")
+@click.option(
+    "--sac-config",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="JSON file of SAC settings.",
+)
+@click.option("--force", is_flag=True, help="Replace an existing dataset.")
+def collect(
+    env: str,
+    shift_text: str | None,
+    quality: str,
+    dataset_id: str,
+    sac_steps: int | None,
+    size: int,
+    medium_fraction: float,
+    seed: int,
+    workdir: Path,
+    device: str,
+    sac_overrides: tuple[str, ...],
+    sac_config: Path | None,
+    force: bool,
+) -> None:
+    """Train SAC (once per env and seed) and record a dataset of the given quality."""
+    from dynshift import collect as collect_lib
+    from dynshift import datasets
+
+    config = collect_lib.CollectConfig(
+        env=env,
+        shift=shift_text or "",
+        quality=quality,
+        size=size,
+        medium_fraction=medium_fraction,
+        seed=seed,
+        device=device,
+        sac=_sac_config(sac_steps, sac_overrides, sac_config),
+    )
+    datasets.check_new_dataset(dataset_id, force)
+    progress = _Progress()
+    try:
+        dataset = collect_lib.collect(config, dataset_id, workdir, force=force, progress=progress)
+    finally:
+        progress.stop()
+    click.echo(
+        f"wrote {dataset_id}: {dataset.total_steps} transitions, "
+        f"{dataset.total_episodes} episodes (SAC run in {workdir})"
+    )
+
+
 if __name__ == "__main__":
     main()

@@ -16,7 +16,7 @@ import re
 import shutil
 import tempfile
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
@@ -177,7 +177,10 @@ class DatasetInfo:
         description: What the dataset is, for a stranger.
         provenance: Everything needed to rebuild it (spec, config, seeds, versions, sources).
         algorithm_name: What produced the actions.
-        author: Who made it.
+        author: Who made it ($DYNSHIFT_AUTHOR).
+        author_email: A contact ($DYNSHIFT_AUTHOR_EMAIL); Minari warns when there is none.
+        code_permalink: The code that made it ($DYNSHIFT_CODE_PERMALINK, else the package
+            version, until the project has a public repository to point at).
     """
 
     env_spec: EnvSpec
@@ -187,10 +190,17 @@ class DatasetInfo:
     description: str
     provenance: dict[str, Any]
     algorithm_name: str = "sb3/SAC"
-    author: str = "dynshift"
+    author: str = field(default_factory=lambda: os.environ.get("DYNSHIFT_AUTHOR", "dynshift"))
+    author_email: str | None = field(
+        default_factory=lambda: os.environ.get("DYNSHIFT_AUTHOR_EMAIL") or None
+    )
+    code_permalink: str = field(
+        default_factory=lambda: os.environ.get(
+            "DYNSHIFT_CODE_PERMALINK", f"dynshift=={version('dynshift')} (pip)"
+        )
+    )
 
 
-CODE_PERMALINK = "https://github.com/dynshift/dynshift"
 REQUIREMENTS = ["dynshift", "mujoco", "gymnasium[mujoco]>=1.0"]
 
 
@@ -217,7 +227,8 @@ def write_dataset(
                 eval_env=info.eval_env_spec,
                 algorithm_name=info.algorithm_name,
                 author=info.author,
-                code_permalink=CODE_PERMALINK,
+                author_email=info.author_email,
+                code_permalink=info.code_permalink,
                 ref_min_score=info.ref_min_score,
                 ref_max_score=info.ref_max_score,
                 description=info.description,

@@ -1,0 +1,179 @@
+"""SAC collection end to end with tiny budgets: real SB3, real MuJoCo, real Minari files."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import minari
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from dynshift import DynshiftError
+from dynshift import datasets as D
+from dynshift.cli import main
+from dynshift.collect import QUALITIES, CollectConfig, NumpyActor, SACConfig, SACRun, collect
+
+TINY = SACConfig(
+    total_steps=400,
+    learning_starts=100,
+    batch_size=64,
+    eval_every=200,
+    eval_episodes=1,
+    net_arch=(32, 32),
+)
+
+
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory: pytest.TempPathFactory) -> dict[str, minari.MinariDataset]:
+    root = tmp_path_factory.mktemp("collect")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("MINARI_DATASETS_PATH", str(root / "minari"))
+    mp.setenv("DYNSHIFT_CACHE", str(root / "cache"))
+    out = {}
+    for quality in QUALITIES:
+        config = CollectConfig(
+            env="hopper-mass", quality=quality, size=300, medium_fraction=0.05, sac=TINY
+        )
+        out[quality] = collect(config, f"test/hopper-mass/{quality}-v0", root / "work")
+    out["_root"] = root  # type: ignore[assignment]
+    yield out
+    mp.undo()
+
+
+def test_every_quality_loads_with_the_right_size(collected: dict) -> None:
+    for quality in QUALITIES:
+        dataset = minari.load_dataset(f"test/hopper-mass/{quality}-v0")
+        prov = D.provenance(dataset)
+        assert prov["quality"] == quality and prov["shift"] == "mass:foot=0.5x"
+        expected = {"replay": 400, "medium-replay": prov.get("medium_checkpoint", {}).get("step")}
+        assert dataset.total_steps == expected.get(quality, 300)
+        meta = dataset.storage.metadata
+        assert meta["algorithm_name"].startswith("sb3/SAC") or quality == "random"
+        assert meta["ref_min_score"] is not None and meta["ref_max_score"] is not None
+        assert prov["d4rl_ref_max_score"] == 3234.3 and "torch" in prov["versions"]
+
+
+def test_one_sac_run_serves_every_quality(collected: dict) -> None:
+    runs = list((collected["_root"] / "work").iterdir())
+    assert len(runs) == 1
+    log = (runs[0] / "log.txt").read_text()
+    assert log.count("step 200 eval") == 1 and log.count("step 400 eval") == 1
+
+
+def test_replay_flags_and_medium_expert_order(collected: dict) -> None:
+    replay = D.read_transitions(minari.load_dataset("test/hopper-mass/replay-v0"))
+    bounds = replay.episode_bounds()
+    inner = np.array([e - 1 for _, e in bounds[:-1]])
+    assert (replay.terminals[inner] | replay.timeouts[inner]).all()
+    assert not (replay.terminals & replay.timeouts).any()
+    me = D.read_transitions(minari.load_dataset("test/hopper-mass/medium-expert-v0"))
+    medium = D.read_transitions(minari.load_dataset("test/hopper-mass/medium-v0"))
+    assert len(me) == 300
+    assert me.timeouts[149] or me.terminals[149]  # the medium half ends before the expert half
+    np.testing.assert_array_equal(me.observations[:1], medium.observations[:1])
+
+
+def test_numpy_actor_matches_sb3(collected: dict) -> None:
+    from stable_baselines3 import SAC
+
+    run_dir = next((collected["_root"] / "work").iterdir())
+    model = SAC.load(run_dir / "checkpoints" / "step_400.zip", device="cpu")
+    actor = NumpyActor.from_sac(model)
+    obs = np.random.default_rng(0).normal(size=(20, 11))
+    expected, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(np.array([actor(o) for o in obs]), expected, atol=1e-5)
+
+
+def test_same_seed_same_data_and_a_killed_run_resumes_identically(tmp_path: Path) -> None:
+    uninterrupted = SACRun(tmp_path / "a", "hopper", "", 1, TINY)
+    uninterrupted.train()
+    killed = SACRun(tmp_path / "b", "hopper", "", 1, TINY)
+    code = (
+        "import sys; from pathlib import Path; from dynshift.collect import SACConfig, SACRun\n"
+        "cfg = SACConfig(total_steps=400, learning_starts=100, batch_size=64, eval_every=200,"
+        " eval_episodes=1, net_arch=(32, 32))\n"
+        "SACRun(Path(sys.argv[1]), 'hopper', '', 1, cfg).train()\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "b")])
+    deadline = time.time() + 120
+    while killed.load_state().steps < 200 and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert killed.load_state().steps >= 200
+    killed.train()
+    assert "resuming from step" in (killed.folder / "log.txt").read_text() or (
+        killed.load_state().steps == 400
+    )
+    assert killed.load_state().evals == uninterrupted.load_state().evals
+    assert killed.replay(400).content_hash() == uninterrupted.replay(400).content_hash()
+    other = SACRun(tmp_path / "c", "hopper", "", 2, TINY)
+    other.train()
+    assert other.replay(400).content_hash() != uninterrupted.replay(400).content_hash()
+
+
+def test_bad_input_fails_before_any_training(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    runner = CliRunner()
+    base = [
+        "collect",
+        "--env",
+        "hopper",
+        "--quality",
+        "medium",
+        "--workdir",
+        str(tmp_path / "work"),
+        "--sac-steps",
+        "400",
+    ]
+    cases = [
+        (["--dataset-id", "bad.id-v0"], "cannot contain dots"),
+        (["--dataset-id", "x/no-version"], "malformed"),
+        (["--dataset-id", "x/y-v0", "--sac", "nope=1"], "unknown SAC setting 'nope'"),
+        (["--dataset-id", "x/y-v0", "--medium-fraction", "0"], "medium-fraction"),
+    ]
+    for extra, message in cases:
+        result = runner.invoke(main, [*base, *extra])
+        assert result.exit_code == 2 and message in result.stderr, result.output
+    result = runner.invoke(
+        main, ["collect", "--env", "hoper", "--quality", "random", "--dataset-id", "x/y-v0"]
+    )
+    assert result.exit_code == 2 and "valid envs" in result.stderr
+    assert not (tmp_path / "work").exists()
+
+
+def test_cli_collect_random_and_existing_id(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    args = [
+        "collect",
+        "--env",
+        "walker2d-broken",
+        "--quality",
+        "random",
+        "--size",
+        "500",
+        "--dataset-id",
+        "test/walker2d-broken/random-v0",
+        "--workdir",
+        str(tmp_path / "w"),
+    ]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    assert minari.load_dataset("test/walker2d-broken/random-v0").total_steps == 500
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 2 and "exists; pass --force" in result.stderr
+    assert CliRunner().invoke(main, [*args, "--force"]).exit_code == 0
+
+
+def test_sac_overrides_are_typed() -> None:
+    config = SACConfig().with_overrides(
+        {"learning_rate": "1e-3", "net_arch": "64,64", "total_steps": "5000"}
+    )
+    assert config.learning_rate == 1e-3 and config.net_arch == (64, 64)
+    with pytest.raises(DynshiftError, match="not a valid value"):
+        SACConfig().with_overrides({"batch_size": "many"})
