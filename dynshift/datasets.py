@@ -217,7 +217,8 @@ def write_dataset(
     if len(data) == 0:
         raise DynshiftError(f"refusing to write dataset {dataset_id!r} with no transitions")
     root = get_dataset_path()
-    tmp = Path(tempfile.mkdtemp(dir=root, prefix=".dynshift-tmp-"))
+    _remove_stale_temp_dirs(root)
+    tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".dynshift-tmp-{os.getpid()}-"))
     try:
         with _datasets_root(tmp):
             dataset = minari.create_dataset_from_buffers(
@@ -246,6 +247,18 @@ def write_dataset(
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return minari.load_dataset(dataset_id)
+
+
+def _remove_stale_temp_dirs(root: Path) -> None:
+    """Deletes temp folders of writers that were killed (their process no longer exists)."""
+    for folder in root.glob(".dynshift-tmp-*"):
+        try:
+            pid = int(folder.name.split("-")[2])
+            os.kill(pid, 0)
+        except (ValueError, IndexError, ProcessLookupError):
+            shutil.rmtree(folder, ignore_errors=True)
+        except PermissionError:
+            pass  # another user's live process
 
 
 # --- reading ------------------------------------------------------------------------------

@@ -105,11 +105,9 @@ def test_same_seed_same_data_and_a_killed_run_resumes_identically(tmp_path: Path
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert killed.load_state().steps >= 200
+    assert killed.load_state().steps == 200  # killed in the middle of the second chunk
     killed.train()
-    assert "resuming from step" in (killed.folder / "log.txt").read_text() or (
-        killed.load_state().steps == 400
-    )
+    assert "resuming from step 200" in (killed.folder / "log.txt").read_text()
     assert killed.load_state().evals == uninterrupted.load_state().evals
     assert killed.replay(400).content_hash() == uninterrupted.replay(400).content_hash()
     other = SACRun(tmp_path / "c", "hopper", "", 2, TINY)

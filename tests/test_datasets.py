@@ -209,3 +209,17 @@ def test_import_errors_name_the_key(tmp_path: Path, key: str, message: str) -> N
 def test_unknown_dataset_is_a_clear_error() -> None:
     result = CliRunner().invoke(main, ["info", "dynshift/none-v0"])
     assert result.exit_code == 2 and "no local dataset 'dynshift/none-v0'" in result.stderr
+
+
+def test_a_killed_writers_temp_folder_is_cleaned_up(datasets_root: Path) -> None:
+    datasets_root.mkdir(parents=True, exist_ok=True)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    stale = datasets_root / f".dynshift-tmp-{dead}-abc" / "dynshift" / "x-v0" / "data"
+    stale.mkdir(parents=True)
+    write()
+    assert not stale.exists() and minari.list_local_datasets().keys() == {ID}
