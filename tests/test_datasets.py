@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -223,3 +224,19 @@ def test_a_killed_writers_temp_folder_is_cleaned_up(datasets_root: Path) -> None
     stale.mkdir(parents=True)
     write()
     assert not stale.exists() and minari.list_local_datasets().keys() == {ID}
+
+
+def test_info_agrees_with_minari_show(datasets_root: Path) -> None:
+    write()
+    minari_cli = Path(sys.executable).parent / "minari"
+    shown = subprocess.run(
+        [str(minari_cli), "show", ID],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={"MINARI_DATASETS_PATH": str(datasets_root), "COLUMNS": "200"},
+    ).stdout
+    ours = D.summary(ID)
+    assert re.search(rf"Total Steps\s*│\s*{ours['total_steps']}\b", shown)
+    assert re.search(rf"Total Episodes\s*│\s*{ours['total_episodes']}\b", shown)
+    assert "dynshift/Hopper-morph-v0" in shown and ours["env"] == "dynshift/Hopper-morph-v0"
