@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import platform
+import statistics
 import sys
 import tempfile
 import time
@@ -134,7 +134,8 @@ def render(recs: list[dict], train: dict[str, float], rec_steps: int, sac_steps:
             f"(steps/s) | {r['recorded']:,.0f} | {r['plain']:,.0f} | {r['ratio']:.2f}x | >= 0.8x |"
         )
     lines += [
-        f"| SAC {sac_steps} steps, 3 chunks with evaluations, median of 2 (s) | {train['ours_s']:.1f} | "
+        f"| SAC {sac_steps} steps, 3 chunks with evaluations, median of 2 (s) | "
+        f"{train['ours_s']:.1f} | "
         f"{train['plain_s']:.1f} | {100 * train['overhead']:+.1f}% | <= +5% |",
         f"| full scale: save + reload of model and a 1e6 buffer per 10000-step chunk (s) | "
         f"{train['chunk_io_s']:.1f} | {train['chunk_s']:.0f} s per chunk | "

@@ -326,6 +326,16 @@ def subset(
 # --- collection ---------------------------------------------------------------------------
 
 
+def _key_values(items: tuple[str, ...], option: str) -> dict[str, str]:
+    values = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise DynshiftError(f"{option} expects key=value, got {item!r}")
+        values[key.strip()] = value.strip()
+    return values
+
+
 def _sac_config(steps: int | None, overrides: tuple[str, ...], config_file: Path | None) -> Any:
     from dynshift.collect import SACConfig
 
@@ -335,11 +345,7 @@ def _sac_config(steps: int | None, overrides: tuple[str, ...], config_file: Path
             values.update({k: str(v) for k, v in json.loads(config_file.read_text()).items()})
         except (OSError, json.JSONDecodeError, AttributeError) as exc:
             raise DynshiftError(f"cannot read SAC config {config_file}: {exc}") from None
-    for item in overrides:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise DynshiftError(f"--sac expects key=value, got {item!r}")
-        values[key.strip()] = value.strip()
+    values.update(_key_values(overrides, "--sac"))
     if steps is not None:
         values["total_steps"] = str(steps)
     return SACConfig().with_overrides(values)
@@ -467,6 +473,151 @@ def collect(
         f"wrote {dataset_id}: {dataset.total_steps} transitions, "
         f"{dataset.total_episodes} episodes (SAC run in {workdir})"
     )
+
+
+# --- filtering ----------------------------------------------------------------------------
+
+
+@main.command("filter")
+@click.option("--source", "source_id", required=True, help="Source dataset id.")
+@click.option("--target", "target_id", required=True, help="Target dataset id.")
+@click.option(
+    "--xi",
+    type=float,
+    default=0.25,
+    show_default=True,
+    help="Fraction of source transitions to keep, in (0, 1].",
+)
+@click.option("--output", "output_id", required=True, help="Id of the curated dataset.")
+@click.option(
+    "--scorer",
+    type=click.Choice(["igdf", "igdf-binary", "dara", "random"]),
+    default="igdf",
+    show_default=True,
+)
+@click.option(
+    "--mode", type=click.Choice(["segments", "annotate"]), default="segments", show_default=True
+)
+@click.option("--save-model", type=click.Path(path_type=Path), help="Save the trained scorer.")
+@click.option(
+    "--load-model",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    help="Use a saved scorer instead of training one.",
+)
+@click.option(
+    "--report",
+    "report_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Write plots and a markdown summary here.",
+)
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    help="Scorer setting key=value, e.g. updates=2000 (repeatable).",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--force", is_flag=True, help="Replace an existing output (dataset or model).")
+def filter_(
+    source_id: str,
+    target_id: str,
+    xi: float,
+    output_id: str,
+    scorer: str,
+    mode: str,
+    save_model: Path | None,
+    load_model: Path | None,
+    report_dir: Path | None,
+    settings: tuple[str, ...],
+    seed: int,
+    force: bool,
+) -> None:
+    """Score source transitions against the target dynamics and keep the top xi."""
+    from dynshift.filter import filter_datasets
+    from dynshift.report import write_report
+
+    if report_dir is not None and report_dir.exists() and not force:
+        raise DynshiftError(f"{report_dir} exists; pass --force to replace it")
+    outcome = filter_datasets(
+        source_id,
+        target_id,
+        xi,
+        output_id,
+        scorer=scorer,
+        mode=mode,
+        save_model=save_model,
+        load_model=load_model,
+        seed=seed,
+        force=force,
+        overrides=_key_values(settings, "--set"),
+    )
+    _print_filter(outcome)
+    if report_dir is not None:
+        write_report(outcome, report_dir)
+        click.echo(f"report: {report_dir / 'summary.md'}")
+
+
+def _print_filter(outcome: Any) -> None:
+    m = outcome.metadata
+    click.echo(
+        f"{m['scorer']['scorer']}: kept {m['kept']} of {m['source_transitions']} source "
+        f"transitions (xi={m['xi']:g}, score >= {m['threshold']:.6g}), "
+        f"separation AUC {m['separation_auc']:.3f}"
+        + (f", I_NCE {m['fit']['I_NCE']:.4f}" if "I_NCE" in m["fit"] else "")
+    )
+    click.echo(
+        f"wrote {outcome.dataset.spec.dataset_id}: {outcome.dataset.total_steps} "
+        f"transitions in {outcome.dataset.total_episodes} episodes"
+    )
+
+
+@main.command()
+@click.option(
+    "--workdir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default="dynshift-demo",
+    show_default=True,
+)
+@click.option(
+    "--sac-steps",
+    type=int,
+    default=8000,
+    show_default=True,
+    help="SAC steps of each of the two runs.",
+)
+@click.option(
+    "--filter-updates",
+    type=int,
+    default=7000,
+    show_default=True,
+    help="Adam updates of the IGDF encoders.",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+def demo(workdir: Path, sac_steps: int, filter_updates: int, seed: int) -> None:
+    """The whole workflow on a small default: shifted env, datasets, IGDF filter, report."""
+    from minari.storage import get_dataset_path
+
+    from dynshift.demo import CURATED_ID, SOURCE_ID, TARGET_ID, DemoConfig, run_demo
+
+    if sac_steps < 400:
+        raise DynshiftError(f"--sac-steps must be >= 400, got {sac_steps}")
+    config = DemoConfig(
+        workdir=workdir, sac_steps=sac_steps, filter_updates=filter_updates, seed=seed
+    )
+    outcome = run_demo(config, click.echo)
+    _print_filter(outcome)
+    root = get_dataset_path()
+    click.echo("where everything is:")
+    click.echo(f"  shifted model   {workdir / 'hopper-morph'} (model.xml, shift.json)")
+    click.echo(f"  SAC runs        {workdir / 'sac'}")
+    for label, dataset_id in (
+        ("target", TARGET_ID),
+        ("source", SOURCE_ID),
+        ("curated", CURATED_ID),
+    ):
+        click.echo(f"  {label:15s} {dataset_id} ({root / dataset_id})")
+    click.echo(f"  scorer          {workdir / 'scorer'}")
+    click.echo(f"  report          {workdir / 'report' / 'summary.md'}")
 
 
 if __name__ == "__main__":

@@ -145,8 +145,21 @@ def _datasets_root(path: Path) -> Iterator[None]:
 # --- writing ------------------------------------------------------------------------------
 
 
-def to_buffers(data: Transitions) -> list[EpisodeBuffer]:
-    """One `EpisodeBuffer` per episode, observations of length T+1 as Minari stores them."""
+def _reset_value(values: np.ndarray) -> np.ndarray:
+    """What a per-step info holds at reset, before any transition: NaN, or False/0."""
+    fill = np.nan if np.issubdtype(values.dtype, np.floating) else 0
+    return np.full((1, *values.shape[1:]), fill, dtype=values.dtype)
+
+
+def to_buffers(
+    data: Transitions, infos: dict[str, np.ndarray] | None = None
+) -> list[EpisodeBuffer]:
+    """One `EpisodeBuffer` per episode, observations of length T+1 as Minari stores them.
+
+    `infos` are per-transition arrays; Minari keeps infos per observation (T+1 of them), so
+    index k >= 1 holds the value of the transition that produced observation k, and index 0
+    (the reset) holds NaN (or 0 for integers and booleans).
+    """
     buffers = []
     for i, (start, end) in enumerate(data.episode_bounds()):
         obs = np.concatenate([data.observations[start:end], data.next_observations[end - 1 : end]])
@@ -160,6 +173,11 @@ def to_buffers(data: Transitions) -> list[EpisodeBuffer]:
                 rewards=data.rewards[start:end].tolist(),
                 terminations=data.terminals[start:end].tolist(),
                 truncations=truncations.tolist(),
+                infos={
+                    k: np.concatenate([_reset_value(v), v[start:end]])
+                    for k, v in (infos or {}).items()
+                }
+                or None,
             )
         )
     return buffers
@@ -210,9 +228,21 @@ def versions() -> dict[str, str]:
 
 
 def write_dataset(
-    dataset_id: str, data: Transitions, info: DatasetInfo, force: bool = False
+    dataset_id: str,
+    data: Transitions,
+    info: DatasetInfo,
+    force: bool = False,
+    step_infos: dict[str, np.ndarray] | None = None,
 ) -> minari.MinariDataset:
-    """Writes `data` as a Minari dataset, atomically (see module doc)."""
+    """Writes `data` as a Minari dataset, atomically (see module doc).
+
+    Args:
+        dataset_id: The Minari id.
+        data: The transitions.
+        info: Metadata and provenance.
+        force: Replace an existing dataset of that id.
+        step_infos: Per-transition arrays stored in the episodes' infos (see `to_buffers`).
+    """
     check_new_dataset(dataset_id, force)
     if len(data) == 0:
         raise DynshiftError(f"refusing to write dataset {dataset_id!r} with no transitions")
@@ -223,7 +253,7 @@ def write_dataset(
         with _datasets_root(tmp):
             dataset = minari.create_dataset_from_buffers(
                 dataset_id=dataset_id,
-                buffer=to_buffers(data),
+                buffer=to_buffers(data, step_infos),
                 env=info.env_spec,
                 eval_env=info.eval_env_spec,
                 algorithm_name=info.algorithm_name,
@@ -291,6 +321,16 @@ def eval_env_spec(dataset: minari.MinariDataset) -> EnvSpec | None:
     """The target env a dataset's policies are scored in (Minari stores it as JSON)."""
     text = dataset.storage.metadata.get("eval_env_spec")
     return EnvSpec.from_json(text) if text else None
+
+
+def read_step_info(dataset: minari.MinariDataset, key: str) -> np.ndarray:
+    """A per-transition info array written by `write_dataset(step_infos=...)`, flattened."""
+    parts = []
+    for ep in dataset.iterate_episodes():
+        if key not in ep.infos:
+            raise DynshiftError(f"dataset {dataset.spec.dataset_id!r} has no per-step {key!r}")
+        parts.append(np.asarray(ep.infos[key])[1:])
+    return np.concatenate(parts)
 
 
 def provenance(dataset: minari.MinariDataset) -> dict[str, Any]:

@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import pytest
+import torch
+
+# The suite runs as two pytest-xdist workers on two cores: with torch's default of one thread
+# per core in each worker, small-batch updates oversubscribe the CPU and slow down tenfold.
+torch.set_num_threads(1)
 
 
 @pytest.fixture(autouse=True)

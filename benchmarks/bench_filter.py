@@ -1,0 +1,176 @@
+"""Speed and memory of `dynshift filter` at Hopper sizes: 1e6 source, 1e5 target transitions.
+
+Prepares (once, cached in --workdir) a 1e5-transition target dataset of Hopper-v5 and a
+1e6-transition source dataset of the mass-shifted Hopper, both from a small-noise policy
+whose episodes run the full 1000 steps (as medium and expert data mostly do). Then, in a fresh
+child process per measurement:
+
+* the whole filter (read both datasets, 7000 updates, score 1e6, select, write): wall time and
+  peak RSS (against the child's RSS after imports, and against the raw arrays' size);
+* scoring alone, in transitions/s, beside this machine's plain matmul throughput for the same
+  layer sizes (the ceiling for two 2 x 256 MLPs), measured in the same process.
+
+    python benchmarks/bench_filter.py [--workdir bench-work] [--write docs/benchmarks.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from datetime import date
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_envs import write_section
+
+SECTION = "## Filtering speed and memory (bench_filter.py)"
+TARGET, SOURCE = "bench/hopper/small-noise-v0", "bench/hopper-mass/small-noise-v0"
+
+CHILD = r"""
+import json, resource, sys, time
+import numpy as np, torch
+import dynshift
+from dynshift import datasets
+from dynshift.filter import filter_datasets
+from dynshift.scoring import make_scorer
+
+def rss_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+mode = sys.argv[1]
+base = rss_mb()
+if mode == "filter":
+    start = time.perf_counter()
+    out = filter_datasets(sys.argv[2], sys.argv[3], 0.25, "bench/curated-v0", force=True)
+    wall = time.perf_counter() - start
+    print(json.dumps({"wall": wall, "fit": out.metadata["fit"]["fit_seconds"],
+                      "peak_mb": rss_mb(), "base_mb": base, "kept": out.metadata["kept"],
+                      "episodes": out.dataset.total_episodes}))
+else:
+    source = datasets.read_transitions(datasets.load(sys.argv[2]))
+    target = datasets.read_transitions(datasets.load(sys.argv[3]))
+    raw = sum(getattr(d, f).nbytes for d in (source, target) for f in datasets._FIELDS)
+    scorer = make_scorer("igdf", overrides={"updates": "10"})
+    scorer.fit(target, source)
+    scorer.score(source.take(slice(0, 100000)))
+    start = time.perf_counter()
+    scorer.score(source)
+    score_s = time.perf_counter() - start
+    # The same matmuls without the rest: phi (14->256->256->16) and psi (11->256->256->16).
+    n, batch = len(source), 65536
+    shapes = [(14, 256), (256, 256), (256, 16), (11, 256), (256, 256), (256, 16)]
+    weights = [torch.randn(a, b) for a, b in shapes]
+    inputs = {a: torch.randn(batch, a) for a, _ in shapes}
+    with torch.inference_mode():
+        for w in weights:
+            inputs[w.shape[0]] @ w
+        start = time.perf_counter()
+        for _ in range(n // batch):
+            for w in weights:
+                inputs[w.shape[0]] @ w
+        matmul_s = (time.perf_counter() - start) * n / (batch * (n // batch))
+    flops = 2 * sum(a * b for a, b in shapes)
+    print(json.dumps({"score_per_s": n / score_s, "matmul_per_s": n / matmul_s,
+                      "gflops": flops * n / matmul_s / 1e9, "raw_mb": raw / 2**20,
+                      "threads": torch.get_num_threads()}))
+"""
+
+
+def small_noise(seed: int):
+    """Actions in [-0.1, 0.1]: Hopper stays up, so episodes run the full 1000 steps."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    return lambda _obs: rng.uniform(-0.1, 0.1, 3).astype(np.float32)
+
+
+def prepare(workdir: Path) -> None:
+    import gymnasium
+
+    import dynshift
+    from dynshift import datasets
+    from dynshift.rollouts import rollout
+
+    os.environ["MINARI_DATASETS_PATH"] = str(workdir / "minari")
+    for env_name, dataset_id, n, seed in (
+        ("hopper", TARGET, 100_000, 0),
+        ("hopper-mass", SOURCE, 1_000_000, 1),
+    ):
+        if datasets.dataset_exists(dataset_id):
+            continue
+        env = dynshift.make_env(env_name)
+        data = rollout(env, small_noise(seed), n, seed)
+        info = datasets.DatasetInfo(
+            env.spec,
+            gymnasium.make("Hopper-v5").spec,
+            0.0,
+            1.0,
+            "benchmark data",
+            {},
+            algorithm_name="small-noise",
+        )
+        datasets.write_dataset(dataset_id, data, info)
+
+
+def child(mode: str, workdir: Path) -> dict:
+    env = {**os.environ, "MINARI_DATASETS_PATH": str(workdir / "minari")}
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD, mode, SOURCE, TARGET],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def render(f: dict, s: dict) -> str:
+    return "\n".join(
+        [
+            SECTION,
+            "",
+            f"{date.today()}, {platform.machine()}, {os.cpu_count()} cores, Python "
+            f"{platform.python_version()}. Command: `python benchmarks/bench_filter.py`. Source: "
+            "1e6 transitions of hopper-mass, target: 1e5 of Hopper-v5, 1000-step episodes.",
+            "",
+            "| measurement | value | goal |",
+            "|---|---|---|",
+            f"| whole `dynshift filter` (read, 7000 updates, score, select, write) | "
+            f"{f['wall']:.1f} s (training {f['fit']:.1f} s) | <= 90 s |",
+            f"| scoring phi(s,a)^T psi(s') | {s['score_per_s'] / 1e6:.2f}M transitions/s "
+            f"({s['threads']} threads) | >= 0.3M/s |",
+            f"| same layer sizes as plain matmuls | {s['matmul_per_s'] / 1e6:.2f}M/s "
+            f"({s['gflops']:.0f} GFLOP/s): scoring runs at "
+            f"{s['score_per_s'] / s['matmul_per_s']:.0%} of it | |",
+            f"| peak RSS of the filter process | {f['peak_mb']:.0f} MB; "
+            f"{f['base_mb']:.0f} MB after imports, so "
+            f"{f['peak_mb'] - f['base_mb']:.0f} MB for the work = "
+            f"{(f['peak_mb'] - f['base_mb']) / s['raw_mb']:.2f}x the {s['raw_mb']:.0f} MB of raw "
+            "arrays | <= 3x |",
+            f"| curated output | {f['kept']} transitions in {f['episodes']} episodes | |",
+            "",
+        ]
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--workdir", type=Path, default=Path("bench-work"))
+    parser.add_argument("--write", type=Path, default=None)
+    args = parser.parse_args()
+    start = time.perf_counter()
+    prepare(args.workdir)
+    print(f"data ready in {time.perf_counter() - start:.0f} s", file=sys.stderr)
+    text = render(child("filter", args.workdir), child("score", args.workdir))
+    print(text)
+    if args.write:
+        write_section(args.write, text)
+
+
+if __name__ == "__main__":
+    main()

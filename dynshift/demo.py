@@ -1,0 +1,84 @@
+"""`dynshift demo`: the whole workflow on a small built-in default, in minutes on 2 cores.
+
+make-env (the paper's big-head Hopper, verified) -> a SAC run in the stock Hopper and one in the
+shifted Hopper -> target = medium data of the stock env, source = the shifted run's replay
+buffer -> IGDF filter at xi = 0.25 -> curated dataset and report. The budgets are far below the
+paper's (1e6 SAC steps): the point is a working pipeline with real components, not scores.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from dynshift.collect import CollectConfig, SACConfig, collect
+from dynshift.envs import BASE_ENVS
+from dynshift.filter import FilterOutcome, filter_datasets
+from dynshift.presets import PRESETS
+from dynshift.report import write_report
+from dynshift.variants import build_variant, write_variant
+
+TARGET_ID = "dynshift-demo/hopper/medium-v0"
+SOURCE_ID = "dynshift-demo/hopper-morph/replay-v0"
+CURATED_ID = "dynshift-demo/hopper-morph/replay-igdf-v0"
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """The demo's budgets.
+
+    Attributes:
+        workdir: Where the variant, SAC runs, scorer and report go.
+        sac_steps: SAC steps per run (two runs).
+        target_size: Transitions of the target (medium) dataset.
+        xi: Fraction of source transitions the filter keeps.
+        filter_updates: Adam updates of the IGDF encoders (the paper's 7000).
+        seed: Seeds everything.
+    """
+
+    workdir: Path = Path("dynshift-demo")
+    sac_steps: int = 8000
+    target_size: int = 4000
+    xi: float = 0.25
+    filter_updates: int = 7000
+    seed: int = 0
+
+    def sac(self) -> SACConfig:
+        return SACConfig(
+            total_steps=self.sac_steps,
+            learning_starts=self.sac_steps // 4,
+            eval_every=self.sac_steps // 4,
+            eval_episodes=3,
+        )
+
+
+def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> FilterOutcome:
+    """Runs every stage; demo datasets (ids under dynshift-demo/) are replaced each time."""
+    preset = PRESETS["hopper-morph"]
+    work = Path(config.workdir)
+    variant = build_variant(BASE_ENVS["hopper"], preset.shift, preset=preset)
+    write_variant(variant, work / "hopper-morph", force=True)
+    echo(f"[1/4] {preset.name}: {preset.description}; {variant.verification.summary()}")
+    sac = config.sac()
+    target = CollectConfig(
+        env="hopper", quality="medium", size=config.target_size, seed=config.seed, sac=sac
+    )
+    echo(f"[2/4] target: SAC {sac.total_steps} steps in Hopper-v5, then medium data")
+    collect(target, TARGET_ID, work / "sac", force=True)
+    source = CollectConfig(env="hopper-morph", quality="replay", seed=config.seed, sac=sac)
+    echo(f"[3/4] source: SAC {sac.total_steps} steps in {preset.gym_id}, its replay buffer")
+    collect(source, SOURCE_ID, work / "sac", force=True)
+    echo(f"[4/4] IGDF filter, xi = {config.xi:g}")
+    outcome = filter_datasets(
+        SOURCE_ID,
+        TARGET_ID,
+        config.xi,
+        CURATED_ID,
+        save_model=work / "scorer",
+        seed=config.seed,
+        force=True,
+        overrides={"updates": str(config.filter_updates)},
+    )
+    write_report(outcome, work / "report")
+    return outcome

@@ -1,0 +1,111 @@
+"""The filter report: what the scorer saw and what it kept, for a person to inspect.
+
+A folder with ``scores.png`` (source scores against held-out target scores, with the
+threshold), ``kept_per_episode.png`` and ``kept_per_episode.csv`` (the kept fraction of every
+source episode), and ``summary.md``. Written to a temp folder and renamed into place.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from dynshift.filter import FilterOutcome
+from dynshift.variants import atomic_dir
+
+
+def kept_per_episode(outcome: FilterOutcome) -> np.ndarray:
+    return np.array([outcome.keep[a:b].mean() for a, b in outcome.source.episode_bounds()])
+
+
+def _plots(outcome: FilterOutcome, folder: Path, fractions: np.ndarray) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    bins = np.linspace(
+        min(outcome.scores.min(), outcome.target_scores.min()),
+        max(outcome.scores.max(), outcome.target_scores.max()),
+        60,
+    )
+    ax.hist(outcome.scores, bins=bins, density=True, alpha=0.6, label="source")
+    ax.hist(
+        outcome.target_scores,
+        bins=bins,
+        density=True,
+        alpha=0.6,
+        label=outcome.metadata["target_scores_on"],
+    )
+    ax.axvline(
+        outcome.threshold,
+        color="k",
+        linestyle="--",
+        label=f"threshold (xi={outcome.metadata['xi']:g})",
+    )
+    ax.set_xlabel(f"score ({outcome.metadata['scorer']['scorer']})")
+    ax.set_ylabel("density")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(folder / "scores.png", dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 3))
+    ax.bar(np.arange(len(fractions)), fractions, width=1.0)
+    ax.set_xlabel("source episode")
+    ax.set_ylabel("kept fraction")
+    ax.set_ylim(0, 1)
+    fig.tight_layout()
+    fig.savefig(folder / "kept_per_episode.png", dpi=110)
+    plt.close(fig)
+
+
+def _summary(outcome: FilterOutcome, fractions: np.ndarray) -> str:
+    m = outcome.metadata
+    fit = m["fit"]
+    lines = [
+        f"# Filter report: {m['source']['id']} against {m['target']['id']}",
+        "",
+        f"- scorer: `{m['scorer']['scorer']}`; xi = {m['xi']:g}; mode: {m['mode']}",
+        f"- kept {m['kept']} of {m['source_transitions']} source transitions "
+        f"(score >= {m['threshold']:.6g})",
+        f"- source scores: mean {m['scores']['mean']:.4g}, median {m['scores']['median']:.4g}; "
+        f"{m['target_scores_on']} scores: mean {m['target_scores']['mean']:.4g}, "
+        f"median {m['target_scores']['median']:.4g}",
+        f"- separation (ROC AUC of target over source scores): {m['separation_auc']:.3f}. "
+        "0.5 means the scorer cannot tell the domains apart from single transitions: either "
+        "the shift is small there or the scorer did not learn it; 1.0 means fully separated.",
+    ]
+    if "I_NCE" in fit:
+        lines.append(
+            f"- I_NCE = log(K-1) - L_NCE on held-out target data: {fit['I_NCE']:.4f} "
+            f"(L_NCE {fit['L_NCE']:.4f}), a lower bound on the MI gap"
+        )
+    if "fit_seconds" in fit:
+        lines.append(f"- training: {fit['fit_seconds']:.1f} s")
+    lines += [
+        f"- source episodes: {len(fractions)}; kept fraction per episode: mean "
+        f"{fractions.mean():.3f}, {np.mean(fractions == 0):.1%} dropped entirely, "
+        f"{np.mean(fractions == 1):.1%} kept entirely",
+        "",
+        "![scores](scores.png)",
+        "",
+        "![kept per episode](kept_per_episode.png)",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_report(outcome: FilterOutcome, out: Path) -> Path:
+    fractions = kept_per_episode(outcome)
+
+    def fill(folder: Path) -> None:
+        folder.mkdir(parents=True)
+        _plots(outcome, folder, fractions)
+        rows = "\n".join(f"{i},{f:.6f}" for i, f in enumerate(fractions))
+        (folder / "kept_per_episode.csv").write_text("episode,kept_fraction\n" + rows + "\n")
+        (folder / "summary.md").write_text(_summary(outcome, fractions))
+
+    atomic_dir(Path(out), fill, replace=True)
+    return Path(out)

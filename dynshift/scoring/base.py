@@ -1,0 +1,142 @@
+"""The scorer protocol and what every scorer shares: normalisation, MLPs, saving as tensors."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from dynshift.datasets import Transitions
+from dynshift.errors import DynshiftError
+
+
+@dataclass(frozen=True)
+class FitReport:
+    """What training a scorer measured.
+
+    Attributes:
+        losses: Training loss every 100 updates.
+        seconds: Wall time of the fit.
+        metrics: Scorer-specific held-out figures (I_NCE for IGDF, accuracies for DARA).
+    """
+
+    losses: tuple[float, ...] = ()
+    seconds: float = 0.0
+    metrics: dict[str, float] = field(default_factory=dict)
+
+
+class Scorer(Protocol):
+    """Scores transitions by how well they follow the target dynamics (higher is closer)."""
+
+    name: str
+
+    def fit(self, target: Transitions, source: Transitions) -> FitReport:
+        """Trains on target transitions (positives) against source transitions."""
+        ...
+
+    def score(self, data: Transitions) -> np.ndarray:
+        """One float per transition."""
+        ...
+
+    def save(self, path: Path) -> None:
+        """Writes config.json and the weights as tensors (never pickled code)."""
+        ...
+
+    def config_dict(self) -> dict[str, Any]:
+        """Every setting, for provenance."""
+        ...
+
+
+@dataclass(frozen=True)
+class Normaliser:
+    """Per-dimension state mean and std over target and source states."""
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    @classmethod
+    def fit(cls, *states: np.ndarray) -> Normaliser:
+        n = sum(len(s) for s in states)
+        mean = sum(s.sum(axis=0, dtype=np.float64) for s in states) / n
+        var = sum(((s - mean) ** 2).sum(axis=0, dtype=np.float64) for s in states) / n
+        return cls(mean.astype(np.float32), np.sqrt(var).astype(np.float32) + 1e-6)
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        return {"state_mean": torch.from_numpy(self.mean), "state_std": torch.from_numpy(self.std)}
+
+    @classmethod
+    def from_tensors(cls, tensors: dict[str, torch.Tensor]) -> Normaliser:
+        return cls(tensors["state_mean"].numpy(), tensors["state_std"].numpy())
+
+
+def mlp(inputs: int, hidden: tuple[int, ...], outputs: int) -> torch.nn.Sequential:
+    layers: list[torch.nn.Module] = []
+    for width in hidden:
+        layers += [torch.nn.Linear(inputs, width), torch.nn.ReLU()]
+        inputs = width
+    layers.append(torch.nn.Linear(inputs, outputs))
+    return torch.nn.Sequential(*layers)
+
+
+def check_data(target: Transitions, source: Transitions) -> None:
+    """Clear errors for the inputs a scorer cannot learn from."""
+    for name, data in (("target", target), ("source", source)):
+        if len(data) == 0:
+            raise DynshiftError(f"the {name} dataset is empty")
+        for field_name in ("observations", "actions", "next_observations", "rewards"):
+            if not np.isfinite(getattr(data, field_name)).all():
+                raise DynshiftError(f"the {name} dataset has NaN or inf in {field_name}")
+    if target.observations.shape[1] != source.observations.shape[1]:
+        raise DynshiftError(
+            f"observation sizes differ: target {target.observations.shape[1]}, "
+            f"source {source.observations.shape[1]}"
+        )
+    if target.actions.shape[1] != source.actions.shape[1]:
+        raise DynshiftError(
+            f"action sizes differ: target {target.actions.shape[1]}, "
+            f"source {source.actions.shape[1]}"
+        )
+
+
+def write_model(path: Path, config: dict[str, Any], tensors: dict[str, torch.Tensor]) -> None:
+    path.mkdir(parents=True, exist_ok=True)
+    (path / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+    torch.save({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, path / "weights.pt")
+
+
+def read_config(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads((path / "config.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise DynshiftError(f"cannot read a scorer from {path}: {exc}") from None
+
+
+def read_tensors(path: Path) -> dict[str, torch.Tensor]:
+    """Loads tensors only: `weights_only` refuses anything that is not plain data."""
+    return torch.load(path / "weights.pt", map_location="cpu", weights_only=True)
+
+
+@contextlib.contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Runs a block with `n` torch threads: small-batch updates are fastest on one thread,
+    since thread hand-offs cost more than a 128-row matmul saves."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def seeded_generator(seed: int) -> torch.Generator:
+    return torch.Generator().manual_seed(seed)
+
+
+def as_tensor(x: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))

@@ -1,0 +1,265 @@
+"""IGDF filtering: selection rules, a synthetic task with known truth, the CLI on real files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium
+import minari
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import dynshift
+from dynshift import DynshiftError
+from dynshift import datasets as D
+from dynshift.cli import main
+from dynshift.filter import roc_auc, segments, select_top
+from dynshift.rollouts import random_policy, rollout
+from dynshift.scoring import ContrastiveConfig, ContrastiveScorer, load_scorer, make_scorer
+
+
+def synthetic(n: int, shifted: bool, seed: int) -> D.Transitions:
+    """s' = A s + B a + noise; the shifted domain uses another A."""
+    rng = np.random.default_rng(100)
+    a_matrix = 0.9 * np.eye(6) + 0.05 * rng.normal(size=(6, 6))
+    b_matrix = 0.5 * rng.normal(size=(6, 2))
+    if shifted:
+        a_matrix = a_matrix + 0.3 * rng.normal(size=(6, 6))
+    r = np.random.default_rng(seed)
+    s, a = r.normal(size=(n, 6)), r.uniform(-1, 1, (n, 2)).astype(np.float32)
+    s_next = s @ a_matrix.T + a @ b_matrix.T + 0.05 * r.normal(size=(n, 6))
+    timeouts = np.zeros(n, dtype=bool)
+    timeouts[99::100] = True
+    return D.Transitions(s, a, np.zeros(n), s_next, np.zeros(n, dtype=bool), timeouts)
+
+
+@pytest.fixture(scope="module")
+def task() -> tuple[D.Transitions, D.Transitions, np.ndarray]:
+    target = synthetic(3000, False, 1)
+    source = D.concatenate([synthetic(3000, False, 2), synthetic(3000, True, 3)])
+    truth = np.r_[np.ones(3000, dtype=bool), np.zeros(3000, dtype=bool)]
+    return target, source, truth
+
+
+def precision(scores: np.ndarray, truth: np.ndarray, xi: float = 0.5) -> float:
+    keep, _ = select_top(scores, xi)
+    return float((keep & truth).sum() / keep.sum())
+
+
+def test_trained_filters_keep_the_matching_dynamics(task) -> None:
+    target, source, truth = task
+    results = {}
+    for name in ("igdf", "igdf-binary", "dara"):
+        scorer = make_scorer(name, overrides={"updates": "1500"})
+        scorer.fit(target, source)
+        results[name] = precision(scorer.score(source), truth)
+    assert min(results.values()) > 0.85, results
+    untrained = ContrastiveScorer(ContrastiveConfig(updates=0))
+    untrained.fit(target, source)
+    assert precision(untrained.score(source), truth) < results["igdf"] - 0.2
+    rand = make_scorer("random")
+    rand.fit(target, source)
+    assert abs(precision(rand.score(source), truth) - 0.5) < 0.05
+
+
+def test_igdf_scores_lie_in_its_range_and_report_i_nce(task) -> None:
+    target, source, _ = task
+    scorer = make_scorer("igdf", overrides={"updates": "300"})
+    report = scorer.fit(target, source)
+    scores = scorer.score(source)
+    assert scores.min() >= np.exp(-1) - 1e-6 and scores.max() <= np.e + 1e-6
+    assert report.metrics["I_NCE"] == pytest.approx(np.log(127) - report.metrics["L_NCE"])
+    assert report.metrics["held_out_transitions"] == 300
+    assert report.losses[-1] < report.losses[0]
+
+
+@pytest.mark.parametrize("name", ["igdf", "igdf-binary", "dara", "random"])
+def test_saved_scorers_reload_to_the_same_scores(task, name: str, tmp_path: Path) -> None:
+    target, source, _ = task
+    overrides = {} if name == "random" else {"updates": "20"}
+    scorer = make_scorer(name, overrides=overrides)
+    scorer.fit(target, source)
+    scorer.save(tmp_path / "model")
+    assert sorted(p.name for p in (tmp_path / "model").iterdir()) == ["config.json", "weights.pt"]
+    np.testing.assert_array_equal(
+        load_scorer(tmp_path / "model").score(source), scorer.score(source)
+    )
+
+
+def test_select_top_keeps_exactly_round_xi_n_with_deterministic_ties() -> None:
+    scores = np.array([3.0, 1.0, 3.0, 2.0, 3.0, 0.0])
+    keep, threshold = select_top(scores, 0.5)
+    assert keep.tolist() == [True, False, True, False, True, False] and threshold == 3.0
+    keep, _ = select_top(scores, 1 / 3)
+    assert keep.tolist() == [True, False, True, False, False, False]  # earlier ties first
+    assert select_top(scores, 1.0)[0].all()
+    for bad in (0.0, -0.1, 1.5, float("nan")):
+        with pytest.raises(DynshiftError, match=r"xi must be in \(0, 1\]"):
+            select_top(scores, bad)
+
+
+def test_segments_end_in_truncations_unless_terminal() -> None:
+    n = 8
+    terminals = np.zeros(n, dtype=bool)
+    terminals[3] = True
+    timeouts = np.zeros(n, dtype=bool)
+    timeouts[-1] = True
+    obs = np.arange(n, dtype=float)[:, None]
+    data = D.Transitions(obs, np.zeros((n, 1)), np.zeros(n), obs + 1, terminals, timeouts)
+    keep = np.array([True, True, False, True, True, True, False, True])
+    part, index = segments(data, keep)
+    assert index.tolist() == [0, 1, 3, 4, 5, 7]
+    assert part.terminals.tolist() == [False, False, True, False, False, False]
+    assert part.timeouts.tolist() == [False, True, False, False, True, True]
+    assert [b - a for a, b in part.episode_bounds()] == [2, 1, 2, 1]
+
+
+def test_roc_auc_handles_ties() -> None:
+    assert roc_auc(np.array([2.0, 3.0]), np.array([0.0, 1.0])) == 1.0
+    assert roc_auc(np.array([1.0]), np.array([1.0])) == 0.5
+
+
+# --- the command on real Minari files -----------------------------------------------------
+
+
+@pytest.fixture
+def real(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    for preset, dataset_id, n in (
+        ("hopper", "test/hopper/random-v0", 600),
+        ("hopper-morph", "test/hopper-morph/random-v0", 1500),
+    ):
+        env = dynshift.make_env(preset)
+        data = rollout(env, random_policy(env, 0), n, seed=0)
+        info = D.DatasetInfo(
+            env.spec,
+            gymnasium.make("Hopper-v5").spec,
+            0.0,
+            1.0,
+            "test",
+            {"quality": "random"},
+            algorithm_name="random",
+        )
+        D.write_dataset(dataset_id, data, info)
+    return tmp_path
+
+
+ARGS = [
+    "filter",
+    "--source",
+    "test/hopper-morph/random-v0",
+    "--target",
+    "test/hopper/random-v0",
+    "--set",
+    "updates=50",
+]
+
+
+def test_filter_segments_with_report_and_saved_model(real: Path) -> None:
+    result = CliRunner().invoke(
+        main,
+        [
+            *ARGS,
+            "--xi",
+            "0.25",
+            "--output",
+            "test/curated-v0",
+            "--report",
+            str(real / "report"),
+            "--save-model",
+            str(real / "model"),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    curated = minari.load_dataset("test/curated-v0")
+    assert curated.total_steps == 375
+    scores = D.read_step_info(curated, "igdf_score")
+    prov = D.provenance(curated)["filter"]
+    assert len(scores) == 375 and scores.min() >= prov["threshold"]
+    assert prov["kept"] == 375 and prov["source"]["id"] == "test/hopper-morph/random-v0"
+    assert prov["scorer"]["scorer"] == "igdf" and prov["scorer"]["updates"] == 50
+    assert "I_NCE" in prov["fit"] and len(prov["target"]["content_sha256"]) == 64
+    assert {p.name for p in (real / "report").iterdir()} == {
+        "scores.png",
+        "kept_per_episode.png",
+        "kept_per_episode.csv",
+        "summary.md",
+    }
+    assert "I_NCE" in (real / "report" / "summary.md").read_text()
+    assert curated.recover_environment().unwrapped.model.geom("torso_geom").size[0] == 0.125
+    again = CliRunner().invoke(
+        main,
+        [*ARGS, "--xi", "0.25", "--output", "test/again-v0", "--load-model", str(real / "model")],
+    )
+    assert again.exit_code == 0, again.output
+    np.testing.assert_array_equal(
+        D.read_step_info(minari.load_dataset("test/again-v0"), "igdf_score"), scores
+    )
+
+
+def test_filter_annotate_keeps_every_episode(real: Path) -> None:
+    result = CliRunner().invoke(
+        main,
+        [
+            *ARGS,
+            "--xi",
+            "0.5",
+            "--mode",
+            "annotate",
+            "--output",
+            "test/annotated-v0",
+            "--scorer",
+            "dara",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    annotated = minari.load_dataset("test/annotated-v0")
+    source = minari.load_dataset("test/hopper-morph/random-v0")
+    assert annotated.total_steps == 1500 and annotated.total_episodes == source.total_episodes
+    assert D.read_step_info(annotated, "keep").sum() == 750
+
+
+def test_bad_input_is_refused_before_training(real: Path, monkeypatch) -> None:
+    env = dynshift.make_env("walker2d")
+    walker = rollout(env, random_policy(env, 0), 100, seed=0)
+    info = D.DatasetInfo(env.spec, env.spec, 0.0, 1.0, "test", {}, algorithm_name="random")
+    D.write_dataset("test/walker-v0", walker, info)
+    bad_obs = walker.take(slice(None))
+    bad_obs.observations[5, 2] = np.nan
+    D.write_dataset("test/walker-nan-v0", bad_obs, info)
+    base = ["filter", "--target", "test/hopper/random-v0", "--output", "test/out-v0"]
+    cases = [
+        (["--source", "test/hopper-morph/random-v0", "--xi", "0"], "xi must be in (0, 1]"),
+        (["--source", "test/hopper-morph/random-v0", "--xi", "1.5"], "xi must be in (0, 1]"),
+        (["--source", "test/walker-v0"], "observation sizes differ: target 11, source 17"),
+        (["--source", "test/nope-v0"], "no local dataset 'test/nope-v0'"),
+        (
+            ["--source", "test/hopper-morph/random-v0", "--set", "width=3"],
+            "unknown scorer setting 'width'",
+        ),
+    ]
+    for extra, message in cases:
+        result = CliRunner().invoke(main, [*base, *extra])
+        assert result.exit_code == 2 and message in result.stderr, result.output
+    result = CliRunner().invoke(
+        main,
+        [
+            "filter",
+            "--source",
+            "test/walker-nan-v0",
+            "--target",
+            "test/walker-v0",
+            "--output",
+            "test/out-v0",
+        ],
+    )
+    assert result.exit_code == 2 and "NaN or inf in observations" in result.stderr
+    assert not D.dataset_exists("test/out-v0")
+    ok = CliRunner().invoke(main, [*ARGS, "--output", "test/out-v0"])
+    assert ok.exit_code == 0
+    exists = CliRunner().invoke(main, [*ARGS, "--output", "test/out-v0"])
+    assert exists.exit_code == 2 and "exists; pass --force" in exists.stderr
+    meta = json.loads(minari.load_dataset("test/out-v0").storage.metadata["dynshift"])
+    assert meta["filter"]["xi"] == 0.25
