@@ -48,7 +48,7 @@ if mode == "filter":
     start = time.perf_counter()
     out = filter_datasets(sys.argv[2], sys.argv[3], 0.25, "bench/curated-v0", force=True)
     wall = time.perf_counter() - start
-    print(json.dumps({"wall": wall, "fit": out.metadata["fit"]["fit_seconds"],
+    print(json.dumps({"wall": wall, "phases": out.metadata["seconds"],
                       "peak_mb": rss_mb(), "base_mb": base, "kept": out.metadata["kept"],
                       "episodes": out.dataset.total_episodes}))
 else:
@@ -141,7 +141,9 @@ def render(f: dict, s: dict) -> str:
             "| measurement | value | goal |",
             "|---|---|---|",
             f"| whole `dynshift filter` (read, 7000 updates, score, select, write) | "
-            f"{f['wall']:.1f} s (training {f['fit']:.1f} s) | <= 90 s |",
+            f"{f['wall']:.1f} s: "
+            + ", ".join(f"{k} {v:.1f} s" for k, v in f["phases"].items())
+            + " | <= 90 s |",
             f"| scoring phi(s,a)^T psi(s') | {s['score_per_s'] / 1e6:.2f}M transitions/s "
             f"({s['threads']} threads) | >= 0.3M/s |",
             f"| same layer sizes as plain matmuls | {s['matmul_per_s'] / 1e6:.2f}M/s "

@@ -372,12 +372,16 @@ class _Progress:
             transient=False,
         )
         self.task = None
+        self.last = 0
         self.start: tuple[float, int] | None = None
 
     def __call__(self, steps: int, total: int, last_eval: float | None) -> None:
         import time
 
         now = time.perf_counter()
+        if self.task is not None and steps < self.last:  # a new run: a new bar below
+            self.task = None
+        self.last = steps
         if self.task is None:
             self.bar.start()
             self.task = self.bar.add_task("sac", total=total, completed=steps, rate="-", eval="-")
@@ -604,7 +608,11 @@ def demo(workdir: Path, sac_steps: int, filter_updates: int, seed: int) -> None:
     config = DemoConfig(
         workdir=workdir, sac_steps=sac_steps, filter_updates=filter_updates, seed=seed
     )
-    outcome = run_demo(config, click.echo)
+    progress = _Progress()
+    try:
+        outcome = run_demo(config, click.echo, progress=progress)
+    finally:
+        progress.stop()
     _print_filter(outcome)
     root = get_dataset_path()
     click.echo("where everything is:")

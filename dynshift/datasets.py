@@ -26,6 +26,7 @@ import minari
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
 from minari.data_collector import EpisodeBuffer
+from minari.dataset.minari_dataset import parse_dataset_id
 from minari.storage import get_dataset_path
 
 from dynshift.errors import DynshiftError
@@ -100,7 +101,12 @@ def validate_dataset_id(dataset_id: str) -> None:
     """Minari's id rules, checked up front so no work is wasted on an id it would reject."""
     if "." in dataset_id:
         raise DynshiftError(f"dataset id {dataset_id!r}: Minari ids cannot contain dots")
-    if not _ID_RE.fullmatch(dataset_id):
+    try:
+        parse_dataset_id(dataset_id)
+        valid = _ID_RE.fullmatch(dataset_id) is not None
+    except (ValueError, TypeError):  # Minari raises TypeError when -vN is missing
+        valid = False
+    if not valid:
         raise DynshiftError(
             f"dataset id {dataset_id!r} is malformed: use namespace/name-vN, "
             "e.g. dynshift/hopper-morph/replay-v0 (letters, digits, '_' and '-', and -vN)"
@@ -151,36 +157,89 @@ def _reset_value(values: np.ndarray) -> np.ndarray:
     return np.full((1, *values.shape[1:]), fill, dtype=values.dtype)
 
 
-def to_buffers(
-    data: Transitions, infos: dict[str, np.ndarray] | None = None
-) -> list[EpisodeBuffer]:
-    """One `EpisodeBuffer` per episode, observations of length T+1 as Minari stores them.
+def episode_arrays(
+    data: Transitions, start: int, end: int, infos: dict[str, np.ndarray] | None = None
+) -> dict[str, Any]:
+    """One episode in Minari's layout: T+1 observations, T of everything else.
 
     `infos` are per-transition arrays; Minari keeps infos per observation (T+1 of them), so
     index k >= 1 holds the value of the transition that produced observation k, and index 0
     (the reset) holds NaN (or 0 for integers and booleans).
     """
+    truncations = ~data.terminals[start:end]
+    truncations[:-1] = False
+    return {
+        "observations": np.concatenate(
+            [data.observations[start:end], data.next_observations[end - 1 : end]]
+        ),
+        "actions": data.actions[start:end],
+        "rewards": np.asarray(data.rewards[start:end], dtype=np.float64),
+        "terminations": data.terminals[start:end].copy(),
+        "truncations": truncations,
+        "infos": {
+            k: np.concatenate([_reset_value(v), v[start:end]]) for k, v in (infos or {}).items()
+        },
+    }
+
+
+def to_buffers(
+    data: Transitions, infos: dict[str, np.ndarray] | None = None, limit: int | None = None
+) -> list[EpisodeBuffer]:
+    """`EpisodeBuffer`s of the first `limit` episodes (all by default), see `episode_arrays`."""
     buffers = []
-    for i, (start, end) in enumerate(data.episode_bounds()):
-        obs = np.concatenate([data.observations[start:end], data.next_observations[end - 1 : end]])
-        truncations = ~data.terminals[start:end]
-        truncations[:-1] = False
+    for i, (start, end) in enumerate(data.episode_bounds()[:limit]):
+        ep = episode_arrays(data, start, end, infos)
         buffers.append(
             EpisodeBuffer(
                 id=i,
-                observations=obs,
-                actions=data.actions[start:end],
-                rewards=data.rewards[start:end].tolist(),
-                terminations=data.terminals[start:end].tolist(),
-                truncations=truncations.tolist(),
-                infos={
-                    k: np.concatenate([_reset_value(v), v[start:end]])
-                    for k, v in (infos or {}).items()
-                }
-                or None,
+                observations=ep["observations"],
+                actions=ep["actions"],
+                rewards=ep["rewards"].tolist(),
+                terminations=ep["terminations"].tolist(),
+                truncations=ep["truncations"].tolist(),
+                infos=ep["infos"] or None,
             )
         )
     return buffers
+
+
+def _put(group: h5py.Group, name: str, array: np.ndarray) -> None:
+    """h5py's low-level dataset creation: a third less per-call cost than `create_dataset`."""
+    array = np.ascontiguousarray(array)
+    space = h5py.h5s.create_simple(array.shape)
+    dataset = h5py.h5d.create(group.id, name.encode(), h5py.h5t.py_create(array.dtype), space)
+    dataset.write(h5py.h5s.ALL, h5py.h5s.ALL, array)
+
+
+def append_episodes(
+    path: Path,
+    data: Transitions,
+    bounds: list[tuple[int, int]],
+    first_id: int,
+    infos: dict[str, np.ndarray] | None = None,
+) -> None:
+    """Appends episodes to a Minari HDF5 file in the layout Minari wrote for episode 0.
+
+    Minari's own writer costs about 1.5 ms per episode in Python overhead; this writes the same
+    groups, attributes, datasets and dtypes at about a third of that, which matters for curated
+    datasets made of tens of thousands of short segments. A test reads the result back with
+    Minari's own reader.
+    """
+    with h5py.File(path, "a", track_order=True) as f:
+        template = f["episode_0"]
+        dtypes = {k: v.dtype for k, v in template.items() if isinstance(v, h5py.Dataset)}
+        with_infos = "infos" in template
+        for i, (start, end) in enumerate(bounds, start=first_id):
+            ep = episode_arrays(data, start, end, infos)
+            group = f.create_group(f"episode_{i}")
+            group.attrs["id"] = i
+            group.attrs["total_steps"] = end - start
+            for key, dtype in dtypes.items():
+                _put(group, key, ep[key].astype(dtype, copy=False))
+            if with_infos:
+                info_group = group.create_group("infos")
+                for key, values in ep["infos"].items():
+                    _put(info_group, key, values)
 
 
 @dataclass(frozen=True)
@@ -246,14 +305,14 @@ def write_dataset(
     check_new_dataset(dataset_id, force)
     if len(data) == 0:
         raise DynshiftError(f"refusing to write dataset {dataset_id!r} with no transitions")
-    root = get_dataset_path()
+    root = get_dataset_path().resolve()  # Minari mishandles a relative datasets path
     _remove_stale_temp_dirs(root)
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".dynshift-tmp-{os.getpid()}-"))
     try:
         with _datasets_root(tmp):
             dataset = minari.create_dataset_from_buffers(
                 dataset_id=dataset_id,
-                buffer=to_buffers(data, step_infos),
+                buffer=to_buffers(data, step_infos, limit=1),  # Minari writes the layout
                 env=info.env_spec,
                 eval_env=info.eval_env_spec,
                 algorithm_name=info.algorithm_name,
@@ -266,6 +325,13 @@ def write_dataset(
                 requirements=REQUIREMENTS,
                 data_format="hdf5",
             )
+            bounds = data.episode_bounds()
+            h5_path = Path(dataset.storage.data_path) / "main_data.hdf5"
+            append_episodes(h5_path, data, bounds[1:], first_id=1, infos=step_infos)
+            dataset.storage.update_metadata(
+                {"total_steps": len(data), "total_episodes": len(bounds)}
+            )
+            dataset.storage.update_metadata({"dataset_size": dataset.storage.get_size()})
             provenance = {**info.provenance, "content_sha256": data.content_hash()}
             provenance.setdefault("versions", versions())
             dataset.storage.update_metadata({PROVENANCE_KEY: json.dumps(provenance)})
@@ -294,20 +360,45 @@ def _remove_stale_temp_dirs(root: Path) -> None:
 # --- reading ------------------------------------------------------------------------------
 
 
+def _episodes(dataset: minari.MinariDataset) -> Iterator[dict[str, Any]]:
+    """Episodes as dicts of arrays; straight from the HDF5 file when there is one (Minari's
+    `iterate_episodes` costs about 10 ms per episode in decoding)."""
+    path = Path(dataset.storage.data_path) / "main_data.hdf5"
+    if not path.exists():
+        for ep in dataset.iterate_episodes():
+            yield {
+                "observations": ep.observations,
+                "actions": ep.actions,
+                "rewards": ep.rewards,
+                "terminations": ep.terminations,
+                "truncations": ep.truncations,
+                "infos": ep.infos,
+            }
+        return
+    with h5py.File(path, "r") as f:
+        for i in dataset.episode_indices:
+            group = f[f"episode_{i}"]
+            ep = {k: v[()] for k, v in group.items() if isinstance(v, h5py.Dataset)}
+            infos = group.get("infos")
+            ep["infos"] = {k: v[()] for k, v in infos.items()} if infos is not None else {}
+            yield ep
+
+
 def read_transitions(dataset: minari.MinariDataset) -> Transitions:
     """The flat arrays of a dataset; episode ends become terminals or timeouts."""
     parts = []
-    for ep in dataset.iterate_episodes():
-        n = len(ep.actions)
-        timeouts = np.asarray(ep.truncations, dtype=bool)
-        terminals = np.asarray(ep.terminations, dtype=bool)
+    for ep in _episodes(dataset):
+        n = len(ep["actions"])
+        timeouts = np.asarray(ep["truncations"], dtype=bool)
+        terminals = np.asarray(ep["terminations"], dtype=bool)
         timeouts[-1] = not terminals[-1]  # every stored episode ends somehow
+        obs = np.asarray(ep["observations"])
         parts.append(
             Transitions(
-                np.asarray(ep.observations[:n]),
-                np.asarray(ep.actions),
-                np.asarray(ep.rewards, dtype=np.float64),
-                np.asarray(ep.observations[1 : n + 1]),
+                obs[:n],
+                np.asarray(ep["actions"]),
+                np.asarray(ep["rewards"], dtype=np.float64),
+                obs[1 : n + 1],
                 terminals,
                 timeouts,
             )
@@ -326,10 +417,10 @@ def eval_env_spec(dataset: minari.MinariDataset) -> EnvSpec | None:
 def read_step_info(dataset: minari.MinariDataset, key: str) -> np.ndarray:
     """A per-transition info array written by `write_dataset(step_infos=...)`, flattened."""
     parts = []
-    for ep in dataset.iterate_episodes():
-        if key not in ep.infos:
+    for ep in _episodes(dataset):
+        if key not in ep["infos"]:
             raise DynshiftError(f"dataset {dataset.spec.dataset_id!r} has no per-step {key!r}")
-        parts.append(np.asarray(ep.infos[key])[1:])
+        parts.append(np.asarray(ep["infos"][key])[1:])
     return np.concatenate(parts)
 
 

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from dynshift.collect import CollectConfig, SACConfig, collect
+from dynshift.collect import CollectConfig, ProgressHook, SACConfig, collect
 from dynshift.envs import BASE_ENVS
 from dynshift.filter import FilterOutcome, filter_datasets
 from dynshift.presets import PRESETS
@@ -53,7 +53,11 @@ class DemoConfig:
         )
 
 
-def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> FilterOutcome:
+def run_demo(
+    config: DemoConfig,
+    echo: Callable[[str], None] = print,
+    progress: ProgressHook | None = None,
+) -> FilterOutcome:
     """Runs every stage; demo datasets (ids under dynshift-demo/) are replaced each time."""
     preset = PRESETS["hopper-morph"]
     work = Path(config.workdir)
@@ -65,10 +69,10 @@ def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> FilterO
         env="hopper", quality="medium", size=config.target_size, seed=config.seed, sac=sac
     )
     echo(f"[2/4] target: SAC {sac.total_steps} steps in Hopper-v5, then medium data")
-    collect(target, TARGET_ID, work / "sac", force=True)
+    collect(target, TARGET_ID, work / "sac", force=True, progress=progress)
     source = CollectConfig(env="hopper-morph", quality="replay", seed=config.seed, sac=sac)
     echo(f"[3/4] source: SAC {sac.total_steps} steps in {preset.gym_id}, its replay buffer")
-    collect(source, SOURCE_ID, work / "sac", force=True)
+    collect(source, SOURCE_ID, work / "sac", force=True, progress=progress)
     echo(f"[4/4] IGDF filter, xi = {config.xi:g}")
     outcome = filter_datasets(
         SOURCE_ID,

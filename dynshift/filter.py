@@ -146,12 +146,17 @@ def filter_datasets(
     datasets.check_new_dataset(output_id, force)
     if save_model is not None and Path(save_model).exists() and not force:
         raise DynshiftError(f"{save_model} exists; pass --force to replace it")
+    clock = time.perf_counter()
     source_ds, target_ds = datasets.load(source_id), datasets.load(target_id)
     source, target = datasets.read_transitions(source_ds), datasets.read_transitions(target_ds)
+    seconds = {"read": time.perf_counter() - clock}
     check_data(target, source)
-    start = time.perf_counter()
+    clock = time.perf_counter()
     model, fit_info = _fit_or_load(scorer, load_model, seed, target, source, overrides or {})
+    seconds["fit"] = time.perf_counter() - clock
+    clock = time.perf_counter()
     scores = model.score(source)
+    seconds["score"] = time.perf_counter() - clock
     held_out = getattr(model, "held_out", None)
     target_scores = model.score(held_out if held_out is not None else target)
     keep, threshold = select_top(scores, xi)
@@ -173,9 +178,11 @@ def filter_datasets(
         "target": {"id": target_id, "content_sha256": target.content_hash()},
         "model": str(save_model or load_model) if (save_model or load_model) else None,
         "seed": seed,
-        "seconds": time.perf_counter() - start,
+        "seconds": seconds,
     }
+    clock = time.perf_counter()
     dataset = _write_curated(output_id, source_ds, source, scores, keep, mode, metadata, force)
+    seconds["write"] = time.perf_counter() - clock  # after the write: not in its metadata
     return FilterOutcome(dataset, model, scores, keep, threshold, target_scores, source, metadata)
 
 

@@ -131,15 +131,15 @@ def test_bad_input_fails_before_any_training(tmp_path: Path, monkeypatch) -> Non
     ]
     cases = [
         (["--dataset-id", "bad.id-v0"], "cannot contain dots"),
-        (["--dataset-id", "x/no-version"], "malformed"),
-        (["--dataset-id", "x/y-v0", "--sac", "nope=1"], "unknown SAC setting 'nope'"),
-        (["--dataset-id", "x/y-v0", "--medium-fraction", "0"], "medium-fraction"),
+        (["--dataset-id", "xx/no-version"], "malformed"),
+        (["--dataset-id", "xx/yy-v0", "--sac", "nope=1"], "unknown SAC setting 'nope'"),
+        (["--dataset-id", "xx/yy-v0", "--medium-fraction", "0"], "medium-fraction"),
     ]
     for extra, message in cases:
         result = runner.invoke(main, [*base, *extra])
         assert result.exit_code == 2 and message in result.stderr, result.output
     result = runner.invoke(
-        main, ["collect", "--env", "hoper", "--quality", "random", "--dataset-id", "x/y-v0"]
+        main, ["collect", "--env", "hoper", "--quality", "random", "--dataset-id", "xx/yy-v0"]
     )
     assert result.exit_code == 2 and "valid envs" in result.stderr
     assert not (tmp_path / "work").exists()

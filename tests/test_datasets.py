@@ -103,7 +103,9 @@ def test_same_seed_same_data() -> None:
     assert make_data(seed=3).content_hash() != make_data(seed=4).content_hash()
 
 
-@pytest.mark.parametrize("bad", ["hopper.random-v0", "hopper-random", "a b-v0", "x/-v"])
+@pytest.mark.parametrize(
+    "bad", ["hopper.random-v0", "hopper-random", "a b-v0", "x/-v", "t/short-namespace-v0"]
+)
 def test_ids_minari_rejects_fail_before_work(bad: str) -> None:
     with pytest.raises(DynshiftError, match="dataset id"):
         D.check_new_dataset(bad, force=False)
@@ -195,16 +197,16 @@ def test_import_errors_name_the_key(tmp_path: Path, key: str, message: str) -> N
             if k != key:
                 f[k] = getattr(data, k)
     result = CliRunner().invoke(
-        main, ["import", str(path), "--env", "hopper", "--dataset-id", "x/y-v0"]
+        main, ["import", str(path), "--env", "hopper", "--dataset-id", "xx/yy-v0"]
     )
     assert result.exit_code == 2 and message in result.stderr
     with h5py.File(path, "a") as f:
         f[key] = getattr(data, key)[:50]
     result = CliRunner().invoke(
-        main, ["import", str(path), "--env", "hopper", "--dataset-id", "x/y-v0"]
+        main, ["import", str(path), "--env", "hopper", "--dataset-id", "xx/yy-v0"]
     )
     assert result.exit_code == 2 and f"{key} has 50 rows" in result.stderr
-    assert not D.dataset_exists("x/y-v0")
+    assert not D.dataset_exists("xx/yy-v0")
 
 
 def test_unknown_dataset_is_a_clear_error() -> None:
@@ -240,3 +242,41 @@ def test_info_agrees_with_minari_show(datasets_root: Path) -> None:
     assert re.search(rf"Total Steps\s*│\s*{ours['total_steps']}\b", shown)
     assert re.search(rf"Total Episodes\s*│\s*{ours['total_episodes']}\b", shown)
     assert "dynshift/Hopper-morph-v0" in shown and ours["env"] == "dynshift/Hopper-morph-v0"
+
+
+def test_a_relative_datasets_path_works(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", "relative/minari")
+    write()
+    assert minari.load_dataset(ID).total_steps == 2000
+
+
+def test_files_read_back_identically_with_minaris_own_reader() -> None:
+    data = make_data(1500)
+    scores = np.random.default_rng(0).random(len(data))
+    info = D.DatasetInfo(
+        dynshift.make_env("hopper-morph").spec,
+        gymnasium.make("Hopper-v5").spec,
+        0.0,
+        1.0,
+        "t",
+        {},
+        "random",
+    )
+    D.write_dataset(ID, data, info, step_infos={"igdf_score": scores})
+    dataset = minari.load_dataset(ID)
+    bounds = data.episode_bounds()
+    assert dataset.total_episodes == len(bounds) and dataset.total_steps == len(data)
+    for ep, (start, end) in zip(dataset.iterate_episodes(), bounds, strict=True):
+        np.testing.assert_array_equal(ep.observations[:-1], data.observations[start:end])
+        np.testing.assert_array_equal(ep.observations[-1], data.next_observations[end - 1])
+        np.testing.assert_array_equal(ep.actions, data.actions[start:end])
+        np.testing.assert_array_equal(ep.rewards, data.rewards[start:end])
+        np.testing.assert_array_equal(ep.terminations, data.terminals[start:end])
+        assert ep.truncations[-1] == (not data.terminals[end - 1])
+        np.testing.assert_array_equal(ep.infos["igdf_score"][1:], scores[start:end])
+        assert np.isnan(ep.infos["igdf_score"][0])
+    np.testing.assert_array_equal(D.read_step_info(dataset, "igdf_score"), scores)
+    assert D.read_transitions(dataset).content_hash() == data.content_hash()
+    sample = dataset.sample_episodes(3)
+    assert len(sample) == 3
