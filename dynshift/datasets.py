@@ -385,27 +385,38 @@ def _episodes(dataset: minari.MinariDataset) -> Iterator[dict[str, Any]]:
 
 
 def read_transitions(dataset: minari.MinariDataset) -> Transitions:
-    """The flat arrays of a dataset; episode ends become terminals or timeouts."""
-    parts = []
-    for ep in _episodes(dataset):
-        n = len(ep["actions"])
-        timeouts = np.asarray(ep["truncations"], dtype=bool)
-        terminals = np.asarray(ep["terminations"], dtype=bool)
-        timeouts[-1] = not terminals[-1]  # every stored episode ends somehow
-        obs = np.asarray(ep["observations"])
-        parts.append(
-            Transitions(
-                obs[:n],
-                np.asarray(ep["actions"]),
-                np.asarray(ep["rewards"], dtype=np.float64),
-                obs[1 : n + 1],
-                terminals,
-                timeouts,
-            )
-        )
-    if not parts:
+    """The flat arrays of a dataset; episode ends become terminals or timeouts.
+
+    The arrays are allocated once at their final size and filled episode by episode, so
+    reading never holds the data twice (peak memory matters for 1e6-transition sources).
+    """
+    n = int(dataset.total_steps)
+    if n == 0:
         raise DynshiftError(f"dataset {dataset.spec.dataset_id!r} has no episodes")
-    return concatenate(parts)
+    obs_shape = dataset.observation_space.shape
+    out: Transitions | None = None
+    at = 0
+    for ep in _episodes(dataset):
+        obs, actions = np.asarray(ep["observations"]), np.asarray(ep["actions"])
+        if out is None:
+            out = Transitions(
+                np.empty((n, *obs_shape), obs.dtype),
+                np.empty((n, *actions.shape[1:]), actions.dtype),
+                np.empty(n),
+                np.empty((n, *obs_shape), obs.dtype),
+                np.zeros(n, dtype=bool),
+                np.zeros(n, dtype=bool),
+            )
+        k = len(actions)
+        rows = slice(at, at + k)
+        out.observations[rows], out.next_observations[rows] = obs[:k], obs[1 : k + 1]
+        out.actions[rows], out.rewards[rows] = actions, ep["rewards"]
+        out.terminals[rows] = ep["terminations"]
+        out.timeouts[rows] = ep["truncations"]
+        out.timeouts[at + k - 1] = not out.terminals[at + k - 1]  # every episode ends somehow
+        at += k
+    assert out is not None and at == n, f"metadata says {n} steps, episodes hold {at}"
+    return out
 
 
 def eval_env_spec(dataset: minari.MinariDataset) -> EnvSpec | None:
