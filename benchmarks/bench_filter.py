@@ -62,7 +62,7 @@ else:
     scorer.score(source)
     score_s = time.perf_counter() - start
     # The same matmuls without the rest: phi (14->256->256->16) and psi (11->256->256->16).
-    n, batch = len(source), 65536
+    n, batch = len(source), scorer.config.score_batch
     shapes = [(14, 256), (256, 256), (256, 16), (11, 256), (256, 256), (256, 16)]
     weights = [torch.randn(a, b) for a, b in shapes]
     inputs = {a: torch.randn(batch, a) for a, _ in shapes}
@@ -146,7 +146,7 @@ def render(f: dict, s: dict) -> str:
             + " | <= 90 s |",
             f"| scoring phi(s,a)^T psi(s') | {s['score_per_s'] / 1e6:.2f}M transitions/s "
             f"({s['threads']} threads) | >= 0.3M/s |",
-            f"| same layer sizes as plain matmuls | {s['matmul_per_s'] / 1e6:.2f}M/s "
+            f"| same layer sizes as plain matmuls, same batch | {s['matmul_per_s'] / 1e6:.2f}M/s "
             f"({s['gflops']:.0f} GFLOP/s): scoring runs at "
             f"{s['score_per_s'] / s['matmul_per_s']:.0%} of it | |",
             f"| peak RSS of the filter process | {f['peak_mb']:.0f} MB; "

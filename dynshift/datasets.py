@@ -34,6 +34,9 @@ from dynshift.errors import DynshiftError
 _ID_RE = re.compile(r"^(?:[A-Za-z0-9_-]+/)*[A-Za-z0-9_-]+-v\d+$")
 D4RL_KEYS = ("observations", "actions", "rewards", "terminals", "timeouts")
 PROVENANCE_KEY = "dynshift"
+# HDF5 caches the metadata of every object a file handle touched until it is closed (about
+# 18 KB per episode group: 235 MB for 13k episodes); reopening bounds that.
+_EPISODES_PER_OPEN = 1000
 
 
 @dataclass(frozen=True)
@@ -225,21 +228,24 @@ def append_episodes(
     datasets made of tens of thousands of short segments. A test reads the result back with
     Minari's own reader.
     """
-    with h5py.File(path, "a", track_order=True) as f:
+    with h5py.File(path, "r") as f:
         template = f["episode_0"]
         dtypes = {k: v.dtype for k, v in template.items() if isinstance(v, h5py.Dataset)}
         with_infos = "infos" in template
-        for i, (start, end) in enumerate(bounds, start=first_id):
-            ep = episode_arrays(data, start, end, infos)
-            group = f.create_group(f"episode_{i}")
-            group.attrs["id"] = i
-            group.attrs["total_steps"] = end - start
-            for key, dtype in dtypes.items():
-                _put(group, key, ep[key].astype(dtype, copy=False))
-            if with_infos:
-                info_group = group.create_group("infos")
-                for key, values in ep["infos"].items():
-                    _put(info_group, key, values)
+    for lo in range(0, len(bounds), _EPISODES_PER_OPEN):
+        with h5py.File(path, "a", track_order=True) as f:
+            block = bounds[lo : lo + _EPISODES_PER_OPEN]
+            for i, (start, end) in enumerate(block, start=first_id + lo):
+                ep = episode_arrays(data, start, end, infos)
+                group = f.create_group(f"episode_{i}")
+                group.attrs["id"] = i
+                group.attrs["total_steps"] = end - start
+                for key, dtype in dtypes.items():
+                    _put(group, key, ep[key].astype(dtype, copy=False))
+                if with_infos:
+                    info_group = group.create_group("infos")
+                    for key, values in ep["infos"].items():
+                        _put(info_group, key, values)
 
 
 @dataclass(frozen=True)
@@ -375,13 +381,15 @@ def _episodes(dataset: minari.MinariDataset) -> Iterator[dict[str, Any]]:
                 "infos": ep.infos,
             }
         return
-    with h5py.File(path, "r") as f:
-        for i in dataset.episode_indices:
-            group = f[f"episode_{i}"]
-            ep = {k: v[()] for k, v in group.items() if isinstance(v, h5py.Dataset)}
-            infos = group.get("infos")
-            ep["infos"] = {k: v[()] for k, v in infos.items()} if infos is not None else {}
-            yield ep
+    indices = dataset.episode_indices
+    for lo in range(0, len(indices), _EPISODES_PER_OPEN):
+        with h5py.File(path, "r") as f:
+            for i in indices[lo : lo + _EPISODES_PER_OPEN]:
+                group = f[f"episode_{i}"]
+                ep = {k: v[()] for k, v in group.items() if isinstance(v, h5py.Dataset)}
+                infos = group.get("infos")
+                ep["infos"] = {k: v[()] for k, v in infos.items()} if infos is not None else {}
+                yield ep
 
 
 def read_transitions(dataset: minari.MinariDataset) -> Transitions:

@@ -251,7 +251,8 @@ def test_a_relative_datasets_path_works(tmp_path: Path, monkeypatch) -> None:
     assert minari.load_dataset(ID).total_steps == 2000
 
 
-def test_files_read_back_identically_with_minaris_own_reader() -> None:
+def test_files_read_back_identically_with_minaris_own_reader(monkeypatch) -> None:
+    monkeypatch.setattr(D, "_EPISODES_PER_OPEN", 7)  # cross the file-reopening boundaries
     data = make_data(1500)
     scores = np.random.default_rng(0).random(len(data))
     info = D.DatasetInfo(

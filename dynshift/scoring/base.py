@@ -61,11 +61,21 @@ class Normaliser:
     std: np.ndarray
 
     @classmethod
-    def fit(cls, *states: np.ndarray) -> Normaliser:
-        n = sum(len(s) for s in states)
-        mean = sum(s.sum(axis=0, dtype=np.float64) for s in states) / n
-        var = sum(((s - mean) ** 2).sum(axis=0, dtype=np.float64) for s in states) / n
-        return cls(mean.astype(np.float32), np.sqrt(var).astype(np.float32) + 1e-6)
+    def fit(cls, *states: np.ndarray, block: int = 65536) -> Normaliser:
+        """Mean and std over all rows, in blocks: no temporary the size of the data."""
+        n = sum(len(x) for x in states)
+        total = sum(
+            x[i : i + block].sum(axis=0, dtype=np.float64)
+            for x in states
+            for i in range(0, len(x), block)
+        )
+        mean = total / n
+        square = sum(
+            ((x[i : i + block] - mean) ** 2).sum(axis=0)
+            for x in states
+            for i in range(0, len(x), block)
+        )
+        return cls(mean.astype(np.float32), np.sqrt(square / n).astype(np.float32) + 1e-6)
 
     def tensors(self) -> dict[str, torch.Tensor]:
         return {"state_mean": torch.from_numpy(self.mean), "state_std": torch.from_numpy(self.std)}

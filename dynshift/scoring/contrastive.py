@@ -55,7 +55,8 @@ class ContrastiveConfig:
         negatives: Source next states per update, shared by all rows (K - 1).
         holdout: Fraction of target transitions kept out of training, for I_NCE and reports.
         seed: Seeds initialisation, batches and the hold-out split.
-        score_batch: Transitions per forward pass when scoring.
+        score_batch: Transitions per forward pass when scoring (4096 keeps activations in
+            cache: measured twice as fast as 65536).
         train_threads: Torch threads while training (scoring uses the process default).
     """
 
@@ -68,7 +69,7 @@ class ContrastiveConfig:
     negatives: int = 127
     holdout: float = 0.1
     seed: int = 0
-    score_batch: int = 65536
+    score_batch: int = 4096
     train_threads: int = 1
 
     def __post_init__(self) -> None:

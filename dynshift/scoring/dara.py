@@ -43,7 +43,8 @@ class DaraConfig:
         batch: Transitions per domain per update (balanced batches).
         clip: Bound of the reward correction delta.
         seed: Seeds initialisation and batches.
-        score_batch: Transitions per forward pass when scoring.
+        score_batch: Transitions per forward pass when scoring (4096 keeps activations in
+            cache: measured twice as fast as 65536).
         train_threads: Torch threads while training (scoring uses the process default).
     """
 
@@ -53,7 +54,7 @@ class DaraConfig:
     batch: int = 128
     clip: float = 10.0
     seed: int = 0
-    score_batch: int = 65536
+    score_batch: int = 4096
     train_threads: int = 1
 
     def __post_init__(self) -> None:
