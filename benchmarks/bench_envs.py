@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import platform
+import re
 import statistics
 import time
 from datetime import date
@@ -110,15 +111,17 @@ def render(rows: list[Row], steps: int, rounds: int) -> str:
 
 
 def write_section(path: Path, text: str) -> None:
-    """Replaces this benchmark's section of the results page, keeping the others."""
+    """Replaces the section of the results page whose header is `text`'s first line (or
+    appends it), keeping every other section as it is."""
+    header = text.splitlines()[0]
     old = path.read_text() if path.exists() else "# Benchmarks\n\n"
-    if SECTION in old:
-        head, _, rest = old.partition(SECTION)
-        tail = rest[rest.find("\n## ") + 1 :] if "\n## " in rest else ""
-        old = head + "{here}" + ("\n" + tail if tail else "")
+    sections = [sec.rstrip("\n") + "\n\n" for sec in re.split(r"(?m)^(?=## )", old) if sec]
+    block = text.rstrip("\n") + "\n\n"
+    if any(sec.splitlines()[0] == header for sec in sections):
+        sections = [block if sec.splitlines()[0] == header else sec for sec in sections]
     else:
-        old = old.rstrip("\n") + "\n\n{here}"
-    path.write_text(old.replace("{here}", text))
+        sections.append(block)
+    path.write_text("".join(sections).rstrip("\n") + "\n")
 
 
 def main() -> None:

@@ -2,8 +2,8 @@
 
 Prepares (once, cached in --workdir) a 1e5-transition target dataset of Hopper-v5 and a
 1e6-transition source dataset of the mass-shifted Hopper, both from a small-noise policy
-whose episodes run the full 1000 steps (as medium and expert data mostly do). Then, in a fresh
-child process per measurement:
+(actions in [-0.1, 0.1]; episodes of about 75 steps). Then, in a fresh child process per
+measurement:
 
 * the whole filter (read both datasets, 7000 updates, score 1e6, select, write): wall time and
   peak RSS (against the child's RSS after imports, and against the raw arrays' size);
@@ -50,7 +50,8 @@ if mode == "filter":
     wall = time.perf_counter() - start
     print(json.dumps({"wall": wall, "phases": out.metadata["seconds"],
                       "peak_mb": rss_mb(), "base_mb": base, "kept": out.metadata["kept"],
-                      "episodes": out.dataset.total_episodes}))
+                      "episodes": out.dataset.total_episodes,
+                      "source_episodes": len(out.source.episode_bounds())}))
 else:
     source = datasets.read_transitions(datasets.load(sys.argv[2]))
     target = datasets.read_transitions(datasets.load(sys.argv[3]))
@@ -82,7 +83,7 @@ else:
 
 
 def small_noise(seed: int):
-    """Actions in [-0.1, 0.1]: Hopper stays up, so episodes run the full 1000 steps."""
+    """Actions in [-0.1, 0.1]: a fixed, cheap behaviour policy (episodes of about 75 steps)."""
     import numpy as np
 
     rng = np.random.default_rng(seed)
@@ -136,7 +137,8 @@ def render(f: dict, s: dict) -> str:
             "",
             f"{date.today()}, {platform.machine()}, {os.cpu_count()} cores, Python "
             f"{platform.python_version()}. Command: `python benchmarks/bench_filter.py`. Source: "
-            "1e6 transitions of hopper-mass, target: 1e5 of Hopper-v5, 1000-step episodes.",
+            f"1e6 transitions of hopper-mass in {f['source_episodes']} episodes, target: 1e5 of "
+            "Hopper-v5, both from a small-noise policy.",
             "",
             "| measurement | value | goal |",
             "|---|---|---|",
