@@ -1,9 +1,10 @@
 """Minari datasets from flat transition arrays, and back; subsets; D4RL-layout HDF5 exchange.
 
-Datasets are written by filling Minari `EpisodeBuffer`s and calling
-`minari.create_dataset_from_buffers` (no jax, no per-step collector overhead). Creation happens
-under a temporary datasets root beside the real one and the finished folder is renamed into
-place, so an interrupted write never leaves a dataset or a corrupt file behind.
+Writing needs no jax and no per-step collector: Minari's `create_dataset_from_buffers` writes
+the first episode (and with it the metadata and the file layout), and `append_episodes` adds
+the rest in the same layout with h5py's low-level calls, a third of Minari's per-episode cost.
+Creation happens under a temporary datasets root beside the real one and the finished folder
+is renamed into place, so an interrupted write never leaves a dataset or a corrupt file behind.
 """
 
 from __future__ import annotations
