@@ -12,7 +12,6 @@ an uncommitted chunk are simply overwritten.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import logging
@@ -29,9 +28,10 @@ import numpy as np
 from dynshift import datasets
 from dynshift.datasets import DatasetInfo, Transitions
 from dynshift.envs import BaseEnv, atomic_write_text, make_env, resolve
-from dynshift.errors import DynshiftError, choices
+from dynshift.errors import DynshiftError
 from dynshift.presets import PRESETS
 from dynshift.rollouts import Policy, random_policy, rollout
+from dynshift.settings import with_settings
 
 QUALITIES = ("random", "medium", "medium-replay", "expert", "medium-expert", "replay")
 ProgressHook = Callable[[int, int, float | None], None]  # (steps done, total, last eval)
@@ -88,20 +88,7 @@ class SACConfig:
 
     def with_overrides(self, overrides: dict[str, str]) -> SACConfig:
         """A copy with `key=value` strings (from the CLI or a config file) applied."""
-        fields = {f.name: f for f in dataclasses.fields(self)}
-        values: dict[str, Any] = {}
-        for key, text in overrides.items():
-            if key not in fields:
-                raise DynshiftError(f"unknown SAC setting {key!r}; valid: {choices(fields)}")
-            current = getattr(self, key)
-            try:
-                if isinstance(current, tuple):
-                    values[key] = tuple(int(v) for v in str(text).strip("()[] ").split(","))
-                else:
-                    values[key] = type(current)(text)
-            except ValueError:
-                raise DynshiftError(f"SAC setting {key}: {text!r} is not a valid value") from None
-        return dataclasses.replace(self, **values)
+        return with_settings(self, overrides, "SAC")
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,6 @@ treat them alike. One module per scorer.
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +14,7 @@ from dynshift.scoring.base import FitReport, Scorer
 from dynshift.scoring.contrastive import ContrastiveConfig, ContrastiveScorer
 from dynshift.scoring.dara import DaraConfig, DaraScorer
 from dynshift.scoring.random import RandomScorer
+from dynshift.settings import with_settings
 
 SCORERS = ("igdf", "igdf-binary", "dara", "random")
 DEFAULT_SCORER = "igdf"
@@ -37,21 +37,7 @@ def make_scorer(name: str, seed: int = 0, overrides: dict[str, str] | None = Non
 
 
 def _override(config: Any, overrides: dict[str, str]) -> Any:
-    fields = {f.name: f for f in dataclasses.fields(config)}
-    values: dict[str, Any] = {}
-    for key, text in overrides.items():
-        if key not in fields or key in ("objective", "seed"):
-            valid = sorted(set(fields) - {"objective", "seed"})
-            raise DynshiftError(f"unknown scorer setting {key!r}; valid: {', '.join(valid)}")
-        current = getattr(config, key)
-        try:
-            if isinstance(current, tuple):
-                values[key] = tuple(int(v) for v in text.strip("()[] ").split(","))
-            else:
-                values[key] = type(current)(text)
-        except ValueError:
-            raise DynshiftError(f"scorer setting {key}: {text!r} is not a valid value") from None
-    return dataclasses.replace(config, **values)
+    return with_settings(config, overrides, "scorer", fixed=("objective", "seed"))
 
 
 def load_scorer(path: str | Path) -> Scorer:
