@@ -190,16 +190,6 @@ def _report(variant: Any, base_path: Path, out: Path) -> None:
 # --- datasets -----------------------------------------------------------------------------
 
 
-def _env_option(env: str, shift_text: str | None) -> tuple[Any, Any, Any]:
-    """(env spec, target env spec, base env) of ENV: a preset, a stock env, or env + --shift."""
-    import gymnasium
-
-    from dynshift.envs import make_env, resolve
-
-    base, _ = resolve(env, shift_text)
-    return make_env(env, shift=shift_text).spec, gymnasium.make(base.gym_id).spec, base
-
-
 @main.command("import")
 @click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--env", "env", required=True, help="Preset, stock env, or env with --shift.")
@@ -207,29 +197,29 @@ def _env_option(env: str, shift_text: str | None) -> tuple[Any, Any, Any]:
 @click.option("--dataset-id", required=True, help="Minari id, namespace/name-vN.")
 @click.option("--force", is_flag=True, help="Replace an existing dataset.")
 def import_(file: Path, env: str, shift_text: str | None, dataset_id: str, force: bool) -> None:
-    """Import D4RL-layout HDF5 (observations, actions, rewards, terminals, timeouts)."""
+    """Import D4RL-layout HDF5 (observations, actions, rewards, terminals, timeouts).
+
+    Reference scores are D4RL's constants for the env (the provenance says so).
+    """
+    import gymnasium
+
     from dynshift import datasets
+    from dynshift.envs import make_env, resolve
 
     datasets.check_new_dataset(dataset_id, force)
-    env_spec, target_spec, base = _env_option(env, shift_text)
-    data, dropped = datasets.import_d4rl(file)
-    info = datasets.DatasetInfo(
-        env_spec=env_spec,
-        eval_env_spec=target_spec,
-        ref_min_score=base.d4rl_random,
-        ref_max_score=base.d4rl_expert,
-        description=f"Imported from {file.name} (D4RL layout).",
-        provenance={
-            "imported_from": file.name,
-            "dropped_steps_without_next_obs": dropped,
-            "reference_scores": "D4RL (gym v2)",
-        },
-        algorithm_name="imported",
+    base, _ = resolve(env, shift_text)
+    dataset, dropped = datasets.import_dataset(
+        file,
+        dataset_id,
+        make_env(env, shift=shift_text).spec,
+        gymnasium.make(base.gym_id).spec,
+        (base.d4rl_random, base.d4rl_expert),
+        "D4RL constants (gym v2)",
+        force=force,
     )
-    datasets.write_dataset(dataset_id, data, info, force=force)
     click.echo(
-        f"wrote {dataset_id}: {len(data)} transitions, "
-        f"{len(data.episode_bounds())} episodes ({dropped} steps without s' dropped)"
+        f"wrote {dataset_id}: {dataset.total_steps} transitions, "
+        f"{dataset.total_episodes} episodes ({dropped} steps without s' dropped)"
     )
 
 
@@ -293,34 +283,15 @@ def subset(
     """The paper's reduced target data: the first N transitions (or first and last N)."""
     from dynshift import datasets
 
-    if (fraction is None) == (transitions is None):
-        raise DynshiftError("give exactly one of --fraction F or --transitions N")
-    if fraction is not None and not 0 < fraction < 1:
-        raise DynshiftError(f"--fraction must be in (0, 1), got {fraction}")
-    datasets.check_new_dataset(new_id, force)
-    source = datasets.load(dataset_id)
-    data = datasets.read_transitions(source)
-    n = transitions if transitions is not None else round(fraction * len(data))
-    part = datasets.subset(data, n, head_tail=head_tail)
-    meta = source.storage.metadata
-    info = datasets.DatasetInfo(
-        env_spec=source.spec.env_spec,
-        eval_env_spec=datasets.eval_env_spec(source),
-        ref_min_score=meta["ref_min_score"],
-        ref_max_score=meta["ref_max_score"],
-        description=f"{'First and last' if head_tail else 'First'} {n} transitions of "
-        f"{dataset_id}.",
-        provenance={
-            **datasets.provenance(source),
-            "subset_of": dataset_id,
-            "source_content_sha256": data.content_hash(),
-            "transitions": n,
-            "head_tail": head_tail,
-        },
-        algorithm_name=meta.get("algorithm_name", "unknown"),
+    dataset = datasets.subset_dataset(
+        dataset_id,
+        new_id,
+        transitions=transitions,
+        fraction=fraction,
+        head_tail=head_tail,
+        force=force,
     )
-    datasets.write_dataset(new_id, part, info, force=force)
-    click.echo(f"wrote {new_id}: {len(part)} transitions of {dataset_id}")
+    click.echo(f"wrote {new_id}: {dataset.total_steps} transitions of {dataset_id}")
 
 
 # --- collection ---------------------------------------------------------------------------

@@ -510,6 +510,44 @@ def subset(data: Transitions, n: int, head_tail: bool = False) -> Transitions:
     return concatenate([head(data, n), tail])
 
 
+def subset_dataset(
+    dataset_id: str,
+    new_id: str,
+    transitions: int | None = None,
+    fraction: float | None = None,
+    head_tail: bool = False,
+    force: bool = False,
+) -> minari.MinariDataset:
+    """Writes `subset` of a dataset as `new_id`, with the source's metadata and provenance."""
+    if (fraction is None) == (transitions is None):
+        raise DynshiftError("give exactly one of --fraction F or --transitions N")
+    if fraction is not None and not 0 < fraction < 1:
+        raise DynshiftError(f"--fraction must be in (0, 1), got {fraction}")
+    check_new_dataset(new_id, force)
+    source = load(dataset_id)
+    data = read_transitions(source)
+    n = transitions if transitions is not None else round(fraction * len(data))
+    part = subset(data, n, head_tail=head_tail)
+    meta = source.storage.metadata
+    info = DatasetInfo(
+        env_spec=source.spec.env_spec,
+        eval_env_spec=eval_env_spec(source),
+        ref_min_score=meta["ref_min_score"],
+        ref_max_score=meta["ref_max_score"],
+        description=f"{'First and last' if head_tail else 'First'} {n} transitions of "
+        f"{dataset_id}.",
+        provenance={
+            **provenance(source),
+            "subset_of": dataset_id,
+            "source_content_sha256": data.content_hash(),
+            "transitions": n,
+            "head_tail": head_tail,
+        },
+        algorithm_name=meta.get("algorithm_name", "unknown"),
+    )
+    return write_dataset(new_id, part, info, force=force)
+
+
 # --- D4RL-layout HDF5 ---------------------------------------------------------------------
 
 
@@ -550,6 +588,44 @@ def import_d4rl(path: Path) -> tuple[Transitions, int]:
     followed_by_drop = np.append(~keep[1:], True)[keep]
     kept.timeouts[followed_by_drop & ~kept.terminals] = True
     return kept, int((~keep).sum())
+
+
+def import_dataset(
+    path: Path,
+    dataset_id: str,
+    env_spec: EnvSpec,
+    eval_env: EnvSpec,
+    ref_scores: tuple[float, float],
+    ref_source: str,
+    force: bool = False,
+) -> tuple[minari.MinariDataset, int]:
+    """D4RL-layout HDF5 as a Minari dataset; returns it and the number of dropped steps.
+
+    Args:
+        path: The HDF5 file.
+        dataset_id: The new Minari id.
+        env_spec: The env that generated the data.
+        eval_env: The target env.
+        ref_scores: (random, expert) reference returns of the target env.
+        ref_source: Where the reference returns come from, for the provenance.
+        force: Replace an existing dataset of that id.
+    """
+    check_new_dataset(dataset_id, force)
+    data, dropped = import_d4rl(path)
+    info = DatasetInfo(
+        env_spec=env_spec,
+        eval_env_spec=eval_env,
+        ref_min_score=ref_scores[0],
+        ref_max_score=ref_scores[1],
+        description=f"Imported from {Path(path).name} (D4RL layout).",
+        provenance={
+            "imported_from": Path(path).name,
+            "dropped_steps_without_next_obs": dropped,
+            "reference_scores": ref_source,
+        },
+        algorithm_name="imported",
+    )
+    return write_dataset(dataset_id, data, info, force=force), dropped
 
 
 def export_d4rl(data: Transitions, path: Path) -> None:
