@@ -323,9 +323,11 @@ def _sac_config(steps: int | None, overrides: tuple[str, ...], config_file: Path
 
 
 class _Progress:
-    """A rich progress bar: steps, steps/s, the last evaluation return and the ETA."""
+    """A rich progress bar: steps, steps/s, the last evaluation and the ETA."""
 
-    def __init__(self) -> None:
+    def __init__(
+        self, label: str = "SAC", rate_unit: str = "steps/s", score_name: str = "eval"
+    ) -> None:
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -335,10 +337,10 @@ class _Progress:
         )
 
         self.bar = Progress(
-            TextColumn("SAC"),
+            TextColumn(label),
             BarColumn(),
             MofNCompleteColumn(),
-            TextColumn("{task.fields[rate]} steps/s  eval {task.fields[eval]}"),
+            TextColumn(f"{{task.fields[rate]}} {rate_unit}  {score_name} {{task.fields[eval]}}"),
             TimeRemainingColumn(),
             transient=False,
         )
@@ -597,6 +599,103 @@ def demo(workdir: Path, sac_steps: int, filter_updates: int, seed: int) -> None:
         click.echo(f"  {label:15s} {dataset_id} ({root / dataset_id})")
     click.echo(f"  scorer          {workdir / 'scorer'}")
     click.echo(f"  report          {workdir / 'report' / 'summary.md'}")
+
+
+# --- offline RL ---------------------------------------------------------------------------
+
+
+@main.command()
+@click.option("--target", "target_id", required=True, help="Target dataset id.")
+@click.option("--source", "source_id", default=None, help="Source dataset id.")
+@click.option(
+    "--method",
+    required=True,
+    type=click.Choice(["target-only", "mix", "igdf", "igdf-static", "dara"]),
+)
+@click.option(
+    "--scorer-model",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    help="Scorer saved by `dynshift filter --save-model` (igdf, dara).",
+)
+@click.option("--xi", type=float, default=0.25, show_default=True)
+@click.option("--alpha", type=float, default=1.0, show_default=True)
+@click.option("--eta", type=float, default=0.1, show_default=True, help="DARA's coefficient.")
+@click.option("--steps", type=int, required=True, help="Gradient steps.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--eval-every", type=int, default=5000, show_default=True)
+@click.option("--eval-episodes", type=int, default=10, show_default=True)
+@click.option("--iql", "iql_settings", multiple=True, help="IQL setting key=value (repeatable).")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--force", is_flag=True, help="Replace an existing run folder.")
+def train(
+    target_id: str,
+    source_id: str | None,
+    method: str,
+    scorer_model: Path | None,
+    xi: float,
+    alpha: float,
+    eta: float,
+    steps: int,
+    seed: int,
+    eval_every: int,
+    eval_episodes: int,
+    iql_settings: tuple[str, ...],
+    out: Path,
+    force: bool,
+) -> None:
+    """IQL on target (+ source) data, scored in the target dataset's eval env."""
+    from dynshift.offline.iql import IQLConfig
+    from dynshift.offline.train import TrainConfig
+    from dynshift.offline.train import train as run_training
+    from dynshift.settings import with_settings
+
+    if steps < 1:
+        raise DynshiftError(f"--steps must be >= 1, got {steps}")
+    iql = with_settings(
+        IQLConfig(steps=steps, seed=seed),
+        _key_values(iql_settings, "--iql"),
+        "IQL",
+        fixed=("steps", "seed"),
+    )
+    config = TrainConfig(
+        target=target_id,
+        source=source_id,
+        method=method,
+        scorer_model=scorer_model,
+        xi=xi,
+        alpha=alpha,
+        eta=eta,
+        eval_every=eval_every,
+        eval_episodes=eval_episodes,
+        iql=iql,
+    )
+    if out.exists() and not force:
+        raise DynshiftError(f"{out} exists; pass --force to replace it")
+    progress = _Progress(label="IQL", score_name="score")
+    try:
+        record = run_training(config, out, force=force, progress=progress)
+    finally:
+        progress.stop()
+    click.echo(
+        f"{method}: normalised score {record['final_normalised_score']:.1f} in "
+        f"{record['eval_env']} after {steps} steps "
+        f"({record['steps_per_second']:.0f} steps/s); run in {out}"
+    )
+
+
+@main.command()
+@click.argument(
+    "run_dirs",
+    nargs=-1,
+    required=True,
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+)
+@click.option("--baseline", default=None, help="Method to report changes against, e.g. mix.")
+def compare(run_dirs: tuple[Path, ...], baseline: str | None) -> None:
+    """The paper-style table of runs: task x method, mean +- std over seeds (markdown)."""
+    from dynshift.offline.train import compare as table
+
+    click.echo(table(list(run_dirs), baseline), nl=False)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,176 @@
+"""IQL with the IGDF add-on: losses, the sampler's exact selection, DARA's relabel, the CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+import dynshift
+from dynshift import datasets as D
+from dynshift.cli import main
+from dynshift.offline.iql import IQL, IQLConfig
+from dynshift.offline.sampling import Arrays, Sampler, dara_rewards
+from dynshift.rollouts import random_policy, rollout
+from dynshift.scoring import make_scorer
+
+
+def hopper_data(n: int, preset: str = "hopper", seed: int = 0) -> D.Transitions:
+    env = dynshift.make_env(preset)
+    return rollout(env, random_policy(env, seed), n, seed=seed)
+
+
+def arrays(data: D.Transitions) -> Arrays:
+    return Arrays.of(data, data.observations.mean(0), data.observations.std(0) + 1e-6)
+
+
+def _losses(model: IQL, v: torch.nn.Module, actor: torch.nn.Module, batch: dict) -> tuple:
+    """V's expectile loss and the AWR loss of (v, actor) against `model`'s final Q."""
+    from dynshift.offline.iql import expectile_loss
+
+    with torch.no_grad():
+        q = model.q_target(batch["s"], batch["a"])
+        adv = q - v(batch["s"])[:, 0]
+        weights = torch.exp(3.0 * (q - model.v(batch["s"])[:, 0])).clamp(max=100)
+        log_prob = actor.distribution(batch["s"]).log_prob(batch["a"]).sum(1)
+        return float(expectile_loss(adv, 0.7)), float((weights * -log_prob).mean())
+
+
+def test_iql_losses_fall_on_a_tiny_task() -> None:
+    data = hopper_data(2000)
+    sampler = Sampler("target-only", arrays(data), None, batch=128, seed=0)
+    model = IQL(IQLConfig(steps=600, batch=128, hidden=(64, 64)), 11, 3)
+    fresh = IQL(IQLConfig(steps=600, batch=128, hidden=(64, 64), seed=1), 11, 3)
+    history = [model.update(sampler.sample()) for _ in range(600)]
+    first = np.mean([h["q_loss"] for h in history[:50]])
+    assert np.mean([h["q_loss"] for h in history[-50:]]) < 0.5 * first
+    # V and the actor chase a moving Q, so compare against untrained ones on the final Q.
+    batch = sampler.sample()
+    v_trained, actor_trained = _losses(model, model.v, model.actor, batch)
+    v_fresh, actor_fresh = _losses(model, fresh.v, fresh.actor, batch)
+    assert v_trained < 0.5 * v_fresh and actor_trained < actor_fresh
+
+
+def test_igdf_sampler_keeps_the_top_xi_with_weights_alpha_h() -> None:
+    target, source = arrays(hopper_data(500)), arrays(hopper_data(3000, "hopper-morph", 1))
+    scores = np.random.default_rng(0).random(len(source)) + 0.5
+    for xi in (0.25, 0.5, 0.75, 0.3):
+        sampler = Sampler(
+            "igdf", target, source, batch=256, seed=1, scores=scores, xi=xi, alpha=2.0
+        )
+        gen = torch.Generator().manual_seed(1)
+        batch = sampler.sample()
+        n_source = round(256 / (2 * xi))
+        assert len(batch["weight"]) == 128 + round(xi * n_source)
+        # replay the draws to know the candidates, and check the kept are the best of them
+        torch.randint(len(target), (128,), generator=gen)
+        candidates = torch.randint(len(source), (n_source,), generator=gen).numpy()
+        kept = batch["source_index"].numpy()
+        assert set(kept) <= set(candidates)
+        assert scores[kept].min() >= np.sort(scores[candidates])[::-1][len(kept) - 1]
+        np.testing.assert_allclose(batch["weight"][128:].numpy(), 2.0 * scores[kept], rtol=1e-6)
+        assert (batch["weight"][:128] == 1).all()
+        np.testing.assert_array_equal(batch["s"][128:].numpy(), source.s[kept].numpy())
+
+
+def test_dara_relabel_matches_the_formula() -> None:
+    rewards, delta = np.array([1.0, 2.0, 3.0]), np.array([-50.0, 0.5, 20.0])
+    np.testing.assert_allclose(dara_rewards(rewards, delta), [1 - 1.0, 2 + 0.05, 3 + 1.0])
+    np.testing.assert_allclose(dara_rewards(rewards, delta, eta=1.0, clip=1.0), [0, 2.5, 4])
+
+
+@pytest.fixture
+def data_root(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    target_spec = gymnasium.make("Hopper-v5").spec
+    for preset, dataset_id, n in (
+        ("hopper", "test/hopper/random-v0", 400),
+        ("hopper-morph", "test/hopper-morph/random-v0", 800),
+    ):
+        info = D.DatasetInfo(
+            dynshift.make_env(preset).spec,
+            target_spec,
+            -20.0,
+            3000.0,
+            "t",
+            {},
+            algorithm_name="random",
+        )
+        D.write_dataset(dataset_id, hopper_data(n, preset), info)
+    return tmp_path
+
+
+ARGS = [
+    "train",
+    "--target",
+    "test/hopper/random-v0",
+    "--steps",
+    "40",
+    "--eval-every",
+    "20",
+    "--eval-episodes",
+    "1",
+    "--iql",
+    "hidden=32,32",
+    "--iql",
+    "batch=32",
+]
+
+
+@pytest.mark.parametrize("method", ["target-only", "mix", "igdf", "dara"])
+def test_train_writes_a_run_scored_in_the_target_env(data_root: Path, method: str) -> None:
+    out = data_root / f"run-{method}"
+    source = [] if method == "target-only" else ["--source", "test/hopper-morph/random-v0"]
+    if method in ("igdf", "dara"):  # a tiny saved scorer, as `dynshift filter` would leave
+        scorer = make_scorer(method, overrides={"updates": "20"})
+        scorer.fit(hopper_data(400), hopper_data(800, "hopper-morph"))
+        scorer.save(data_root / f"scorer-{method}")
+        source += ["--scorer-model", str(data_root / f"scorer-{method}")]
+    result = CliRunner().invoke(main, [*ARGS, *source, "--method", method, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    run = json.loads((out / "run.json").read_text())
+    assert run["eval_env"] == "Hopper-v5" and run["method"] == method
+    assert {"metrics.csv", "policy.pt", "curve.png", "run.json"} <= {p.name for p in out.iterdir()}
+    rows = (out / "metrics.csv").read_text().splitlines()
+    assert rows[0].startswith("step,normalised_score") and len(rows) == 3
+    if method in ("igdf", "dara"):
+        assert run["config"]["scorer_model"].endswith(f"scorer-{method}")
+    table = CliRunner().invoke(main, ["compare", str(out)]).stdout
+    assert method in table and "(n=1)" in table
+
+
+def test_bad_train_input(data_root: Path) -> None:
+    runner = CliRunner()
+    result = runner.invoke(main, [*ARGS, "--method", "mix", "--out", str(data_root / "r")])
+    assert result.exit_code == 2 and "needs --source" in result.stderr
+    result = runner.invoke(
+        main, [*ARGS, "--method", "mix", "--source", "test/none-v0", "--out", str(data_root / "r")]
+    )
+    assert result.exit_code == 2 and "no local dataset" in result.stderr
+    assert not (data_root / "r").exists()
+
+
+def test_a_scorer_of_the_wrong_kind_is_refused(data_root: Path) -> None:
+    scorer = make_scorer("igdf", overrides={"updates": "5"})
+    scorer.fit(hopper_data(100), hopper_data(100, "hopper-morph"))
+    scorer.save(data_root / "igdf-scorer")
+    result = CliRunner().invoke(
+        main,
+        [
+            *ARGS,
+            "--method",
+            "dara",
+            "--source",
+            "test/hopper-morph/random-v0",
+            "--scorer-model",
+            str(data_root / "igdf-scorer"),
+            "--out",
+            str(data_root / "r"),
+        ],
+    )
+    assert result.exit_code == 2 and "holds a igdf scorer" in result.stderr
