@@ -440,8 +440,11 @@ def reference_scores(base: BaseEnv, run: SACRun, workdir: Path, seed: int) -> di
     ref_min = float(np.mean(episode_returns(target, random_policy(target, seed), 10, seed)))
     target_run = SACRun(workdir, base.name, "", seed, run.sac, run.device)
     state = target_run.load_state()
-    if state.steps >= run.sac.total_steps:
+    finished = state.steps >= run.sac.total_steps
+    if finished and state.evals[-1]["return"] > ref_min:
         ref_max, source = state.evals[-1]["return"], f"measured: {target_run.folder.name}"
+    elif finished:  # an expert no better than random cannot normalise anything
+        ref_max, source = base.d4rl_expert, "D4RL constant (the target run's expert <= random)"
     else:
         ref_max, source = base.d4rl_expert, "D4RL constant (no finished target run in workdir)"
     return {

@@ -361,7 +361,7 @@ def _remove_stale_temp_dirs(root: Path) -> None:
         except (ValueError, IndexError, ProcessLookupError):
             shutil.rmtree(folder, ignore_errors=True)
         except PermissionError:
-            pass  # another user's live process
+            continue  # another user's live process
 
 
 # --- reading ------------------------------------------------------------------------------

@@ -124,3 +124,17 @@ def test_external_entity_in_base_xml_does_not_leak(tmp_path: Path) -> None:
     )
     assert code == 2 and "DOCTYPE" in err
     assert "TOP-SECRET" not in text + err and not out.exists()
+
+
+def test_cli_choices_match_the_library() -> None:
+    from dynshift.collect import QUALITIES
+    from dynshift.offline.sampling import METHODS
+    from dynshift.scoring import SCORERS
+
+    def choices(command: str, option: str) -> tuple[str, ...]:
+        params = {p.name: p for p in main.commands[command].params}
+        return tuple(params[option].type.choices)
+
+    assert choices("collect", "quality") == QUALITIES
+    assert choices("train", "method") == METHODS
+    assert choices("filter", "scorer") == SCORERS

@@ -144,6 +144,29 @@ def test_train_writes_a_run_scored_in_the_target_env(data_root: Path, method: st
     assert method in table and "(n=1)" in table
 
 
+def test_compare_puts_every_method_of_a_task_on_one_row(data_root: Path) -> None:
+    runs = []
+    for method, seed in (("target-only", 0), ("mix", 0), ("mix", 1)):
+        out = data_root / f"{method}-{seed}"
+        args = [
+            *ARGS,
+            "--source",
+            "test/hopper-morph/random-v0",
+            "--method",
+            method,
+            "--seed",
+            str(seed),
+            "--out",
+            str(out),
+        ]
+        assert CliRunner().invoke(main, args).exit_code == 0
+        runs.append(str(out))
+    table = CliRunner().invoke(main, ["compare", *runs, "--baseline", "mix"]).stdout
+    lines = table.strip().splitlines()
+    assert lines[0] == "| task | target-only | mix |" and len(lines) == 3
+    assert "(n=2)" in lines[2] and "vs mix" in lines[2]
+
+
 def test_bad_train_input(data_root: Path) -> None:
     runner = CliRunner()
     result = runner.invoke(main, [*ARGS, "--method", "mix", "--out", str(data_root / "r")])

@@ -38,7 +38,8 @@ class TrainConfig:
 
     Attributes:
         target: Target dataset id (its eval env scores the policy).
-        source: Source dataset id (a curated one for igdf-static); None for target-only.
+        source: Source dataset id (a curated one for igdf-static). Optional for target-only,
+            which ignores its data but records it, so that its runs share the task row.
         method: One of `METHODS`.
         scorer_model: A scorer saved by `dynshift filter --save-model` (igdf, dara).
         xi: Kept fraction of each step's source sample (igdf).
@@ -111,7 +112,8 @@ def _scores(
 
 def _run(config: TrainConfig, folder: Path, progress: ProgressHook | None) -> dict[str, Any]:
     target_ds = datasets.load(config.target)
-    source_ds = datasets.load(config.source) if config.source else None
+    uses_source = config.source is not None and config.method != "target-only"
+    source_ds = datasets.load(config.source) if uses_source else None
     target = datasets.read_transitions(target_ds)
     source = datasets.read_transitions(source_ds) if source_ds else None
     check_data(target, source if source is not None else target)

@@ -127,6 +127,12 @@ def read_config(path: Path) -> dict[str, Any]:
         raise DynshiftError(f"cannot read a scorer from {path}: {exc}") from None
 
 
+def prefixed(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    """The entries of one network in a flat state dict saved as ``<prefix>.<name>``."""
+    start = len(prefix) + 1
+    return {k[start:]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
+
+
 def read_tensors(path: Path) -> dict[str, torch.Tensor]:
     """Loads tensors only: `weights_only` refuses anything that is not plain data."""
     return torch.load(path / "weights.pt", map_location="cpu", weights_only=True)

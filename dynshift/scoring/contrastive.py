@@ -31,6 +31,7 @@ from dynshift.scoring.base import (
     as_tensor,
     check_data,
     mlp,
+    prefixed,
     read_config,
     read_tensors,
     seeded_generator,
@@ -232,8 +233,8 @@ class ContrastiveScorer:
         fields = {k: raw[k] for k in ContrastiveConfig.__dataclass_fields__ if k in raw}
         scorer = cls(ContrastiveConfig(**fields), raw["obs_dim"], raw["act_dim"])
         tensors = read_tensors(path)
-        scorer.phi.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("phi.")})
-        scorer.psi.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("psi.")})
+        scorer.phi.load_state_dict(prefixed(tensors, "phi"))
+        scorer.psi.load_state_dict(prefixed(tensors, "psi"))
         scorer._set_norm(Normaliser.from_tensors(tensors))
         scorer.metrics = raw.get("metrics", {})
         return scorer

@@ -24,6 +24,7 @@ from dynshift.scoring.base import (
     as_tensor,
     check_data,
     mlp,
+    prefixed,
     read_config,
     read_tensors,
     seeded_generator,
@@ -167,7 +168,7 @@ class DaraScorer:
         fields = {k: raw[k] for k in DaraConfig.__dataclass_fields__ if k in raw}
         scorer = cls(DaraConfig(**fields), raw["obs_dim"], raw["act_dim"])
         tensors = read_tensors(path)
-        scorer.sas.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("sas.")})
-        scorer.sa.load_state_dict({k[3:]: v for k, v in tensors.items() if k.startswith("sa.")})
+        scorer.sas.load_state_dict(prefixed(tensors, "sas"))
+        scorer.sa.load_state_dict(prefixed(tensors, "sa"))
         scorer._set_norm(Normaliser.from_tensors(tensors))
         return scorer
