@@ -112,10 +112,10 @@ def _scores(
 
 def _run(config: TrainConfig, folder: Path, progress: ProgressHook | None) -> dict[str, Any]:
     target_ds = datasets.load(config.target)
-    uses_source = config.source is not None and config.method != "target-only"
-    source_ds = datasets.load(config.source) if uses_source else None
+    source_ds = datasets.load(config.source) if config.source else None  # checks the id
+    uses_source = source_ds is not None and config.method != "target-only"
     target = datasets.read_transitions(target_ds)
-    source = datasets.read_transitions(source_ds) if source_ds else None
+    source = datasets.read_transitions(source_ds) if uses_source else None
     check_data(target, source if source is not None else target)
     eval_spec = datasets.eval_env_spec(target_ds) or target_ds.spec.env_spec
     meta = target_ds.storage.metadata
@@ -172,9 +172,11 @@ def _run(config: TrainConfig, folder: Path, progress: ProgressHook | None) -> di
         "eval_env": eval_spec.id,
         "final_normalised_score": rows[-1]["normalised_score"],
         "target": {"id": config.target, "content_sha256": target.content_hash()},
-        "source": {"id": config.source, "content_sha256": source.content_hash()}
-        if source is not None
-        else None,
+        "source": {
+            "id": config.source,
+            "used": source is not None,
+            "content_sha256": source.content_hash() if source is not None else None,
+        },
         "steps_per_second": config.iql.steps / (time.perf_counter() - start),
         "versions": datasets.versions(),
     }
