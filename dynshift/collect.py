@@ -30,7 +30,7 @@ from dynshift.datasets import DatasetInfo, Transitions
 from dynshift.envs import BaseEnv, atomic_write_text, make_env, resolve
 from dynshift.errors import DynshiftError
 from dynshift.presets import PRESETS
-from dynshift.rollouts import Policy, random_policy, rollout
+from dynshift.rollouts import Policy, episode_returns, random_policy, rollout
 from dynshift.settings import with_settings
 
 QUALITIES = ("random", "medium", "medium-replay", "expert", "medium-expert", "replay")
@@ -362,19 +362,6 @@ class NumpyActor:
 def sampling(actor: NumpyActor, seed: int) -> Policy:
     rng = np.random.default_rng(seed)
     return lambda obs: actor(obs, rng)
-
-
-def episode_returns(env: gymnasium.Env, policy: Policy, episodes: int, seed: int) -> list[float]:
-    returns = []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed + i)
-        total, done = 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, _ = env.step(policy(obs))
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-    return returns
 
 
 # --- qualities ----------------------------------------------------------------------------

@@ -47,3 +47,17 @@ def rollout(env: gymnasium.Env, policy: Policy, n_steps: int, seed: int) -> Tran
         obs = env.reset()[0] if terminated or truncated else next_obs
     timeouts[-1] |= not terminals[-1]
     return Transitions(observations, actions, rewards, next_observations, terminals, timeouts)
+
+
+def episode_returns(env: gymnasium.Env, policy: Policy, episodes: int, seed: int) -> list[float]:
+    """Undiscounted returns of `episodes` whole episodes, reset with seeds seed, seed+1, ..."""
+    returns = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    return returns

@@ -25,6 +25,7 @@ from dynshift.datasets import Transitions
 from dynshift.errors import DynshiftError
 from dynshift.offline.iql import IQL, IQLConfig
 from dynshift.offline.sampling import METHODS, Arrays, Sampler, dara_rewards
+from dynshift.rollouts import episode_returns
 from dynshift.scoring import load_scorer, make_scorer
 from dynshift.scoring.base import Normaliser, check_data
 from dynshift.variants import atomic_dir
@@ -74,19 +75,13 @@ def evaluate(
     actor: Any, env: gymnasium.Env, norm: Normaliser, episodes: int, seed: int
 ) -> list[float]:
     """Returns of the deterministic (mean) action in `env`."""
-    returns = []
     mean, std = torch.from_numpy(norm.mean), torch.from_numpy(norm.std)
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed + i)
-        total, done = 0.0, False
-        while not done:
-            s = (torch.as_tensor(obs, dtype=torch.float32) - mean) / std
-            action = actor.act(s[None])[0].numpy()
-            obs, reward, terminated, truncated, _ = env.step(action)
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-    return returns
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        s = (torch.as_tensor(obs, dtype=torch.float32) - mean) / std
+        return actor.act(s[None])[0].numpy()
+
+    return episode_returns(env, policy, episodes, seed)
 
 
 def _scores(

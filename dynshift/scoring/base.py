@@ -162,3 +162,19 @@ def seeded_generator(seed: int) -> torch.Generator:
 
 def as_tensor(x: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+
+
+class TorchScorer:
+    """What the trained scorers share: the state normaliser and training under
+    `torch_threads`. Subclasses define `config` (with `train_threads`) and `_fit`."""
+
+    config: Any
+
+    def _set_norm(self, norm: Normaliser) -> None:
+        self.norm = norm
+        self._mean, self._std = as_tensor(norm.mean), as_tensor(norm.std)
+
+    def fit(self, target: Transitions, source: Transitions) -> FitReport:
+        check_data(target, source)
+        with torch_threads(self.config.train_threads):
+            return self._fit(target, source)

@@ -28,14 +28,13 @@ from dynshift.errors import DynshiftError
 from dynshift.scoring.base import (
     FitReport,
     Normaliser,
+    TorchScorer,
     as_tensor,
-    check_data,
     mlp,
     prefixed,
     read_config,
     read_tensors,
     seeded_generator,
-    torch_threads,
     write_model,
 )
 
@@ -87,7 +86,7 @@ class ContrastiveConfig:
         return self.objective == "infonce"
 
 
-class ContrastiveScorer:
+class ContrastiveScorer(TorchScorer):
     """phi(s, a) and psi(s') encoders trained contrastively, then frozen."""
 
     def __init__(
@@ -119,10 +118,6 @@ class ContrastiveScorer:
         z = self.psi((s - self._mean) / self._std)
         return F.normalize(z, dim=1) if self.config.unit_norm else z
 
-    def _set_norm(self, norm: Normaliser) -> None:
-        self.norm = norm
-        self._mean, self._std = as_tensor(norm.mean), as_tensor(norm.std)
-
     def _logits(
         self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor, negatives: torch.Tensor
     ) -> torch.Tensor:
@@ -139,11 +134,6 @@ class ContrastiveScorer:
         return F.binary_cross_entropy_with_logits(logits, labels)
 
     # protocol ----------------------------------------------------------------------------
-
-    def fit(self, target: Transitions, source: Transitions) -> FitReport:
-        check_data(target, source)
-        with torch_threads(self.config.train_threads):
-            return self._fit(target, source)
 
     def _fit(self, target: Transitions, source: Transitions) -> FitReport:
         cfg = self.config

@@ -21,14 +21,13 @@ from dynshift.errors import DynshiftError
 from dynshift.scoring.base import (
     FitReport,
     Normaliser,
+    TorchScorer,
     as_tensor,
-    check_data,
     mlp,
     prefixed,
     read_config,
     read_tensors,
     seeded_generator,
-    torch_threads,
     write_model,
 )
 
@@ -62,7 +61,7 @@ class DaraConfig:
         object.__setattr__(self, "hidden", tuple(self.hidden))
 
 
-class DaraScorer:
+class DaraScorer(TorchScorer):
     """Two classifiers; the score is the clipped logit difference delta."""
 
     name = "dara"
@@ -83,21 +82,12 @@ class DaraScorer:
         self.sas = mlp(2 * obs_dim + act_dim, self.config.hidden, 1)
         self.sa = mlp(obs_dim + act_dim, self.config.hidden, 1)
 
-    def _set_norm(self, norm: Normaliser) -> None:
-        self.norm = norm
-        self._mean, self._std = as_tensor(norm.mean), as_tensor(norm.std)
-
     def _logits(
         self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         s, s_next = (s - self._mean) / self._std, (s_next - self._mean) / self._std
         sa = torch.cat([s, a], dim=1)
         return self.sas(torch.cat([sa, s_next], dim=1))[:, 0], self.sa(sa)[:, 0]
-
-    def fit(self, target: Transitions, source: Transitions) -> FitReport:
-        check_data(target, source)
-        with torch_threads(self.config.train_threads):
-            return self._fit(target, source)
 
     def _fit(self, target: Transitions, source: Transitions) -> FitReport:
         cfg = self.config
