@@ -4,42 +4,65 @@
 # medium dataset of hopper-mass; IQL with target-only, mix, dara and igdf over 3 seeds.
 #
 # Every stage is resumable or skipped when its output exists, so the script can be killed and
-# rerun. Budgets are environment variables; the defaults fit a few hours on 2 CPU cores:
-#   SAC_STEPS=150000 SIZE=1000000 IQL_STEPS=100000 SEEDS="0 1 2" bash pipelines/reduced-reproduction.sh
+# rerun. Budgets are environment variables; docs/results.md was made with
+#   JOBS=2 SAC_STEPS=150000 IQL_STEPS=50000 bash pipelines/reduced-reproduction.sh
+# JOBS runs that many single-threaded processes side by side (SAC in both domains, then IQL
+# runs); on a 2-core machine JOBS=2 nearly halves the wall time.
 set -euo pipefail
 SAC_STEPS=${SAC_STEPS:-150000}
 SIZE=${SIZE:-1000000}
-IQL_STEPS=${IQL_STEPS:-100000}
+IQL_STEPS=${IQL_STEPS:-50000}
 TARGET_TRANSITIONS=${TARGET_TRANSITIONS:-100000}  # the paper's 10%: the first 1e5
 SEEDS=${SEEDS:-"0 1 2"}
+METHODS=${METHODS:-"target-only mix dara igdf"}
+JOBS=${JOBS:-1}
+IQL_EVAL_EVERY=${IQL_EVAL_EVERY:-10000}
 WORK=${WORK:-workdir/reproduction}
 D=${DYNSHIFT:-dynshift}
-have() { $D info "$1" >/dev/null 2>&1; }
-
-# SAC in the target env first, so the source dataset's ref_max_score is a measured target expert.
-have dynshift/hopper/medium-v0 || $D collect --env hopper --quality medium --size "$SIZE" \
-    --sac-steps "$SAC_STEPS" --workdir "$WORK/sac" --dataset-id dynshift/hopper/medium-v0
-have dynshift/hopper/medium-10pct-v0 || $D subset dynshift/hopper/medium-v0 \
-    --transitions "$TARGET_TRANSITIONS" --dataset-id dynshift/hopper/medium-10pct-v0
-have dynshift/hopper-mass/medium-v0 || $D collect --env hopper-mass --quality medium \
-    --size "$SIZE" --sac-steps "$SAC_STEPS" --workdir "$WORK/sac" \
-    --dataset-id dynshift/hopper-mass/medium-v0
-
 TARGET=dynshift/hopper/medium-10pct-v0
 SOURCE=dynshift/hopper-mass/medium-v0
+CURATED=dynshift/hopper-mass/medium-igdf-v0  # written by the filter stage
+[ "$JOBS" -gt 1 ] && export OMP_NUM_THREADS=1
+have() { $D info "$1" >/dev/null 2>&1; }
+throttle() { while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n; done; }
+sac_args=()
+for kv in ${SAC_SETTINGS:-}; do sac_args+=(--sac "$kv"); done  # e.g. "learning_starts=500"
+collect_medium() {  # env, dataset id (extra args passed through)
+  $D collect --env "$1" --quality medium --size "$SIZE" --sac-steps "$SAC_STEPS" \
+      --workdir "$WORK/sac" --dataset-id "$2" "${sac_args[@]}" "${@:3}" \
+      >"$WORK/collect-$1.log" 2>&1
+}
+mkdir -p "$WORK/runs"
+
+# SAC in both domains. The source dataset's ref_max_score is the target's measured expert, so
+# when the two run side by side and the source finishes first, it is recorded again (its SAC
+# run is done by then; only the rollouts are repeated).
+have dynshift/hopper/medium-v0 || { throttle; collect_medium hopper dynshift/hopper/medium-v0 & }
+have "$SOURCE" || { throttle; collect_medium hopper-mass "$SOURCE" & }
+wait
+if $D info "$SOURCE" --json | grep -q '"ref_max_source": "D4RL constant'; then
+  collect_medium hopper-mass "$SOURCE" --force
+fi
+have "$TARGET" || $D subset dynshift/hopper/medium-v0 \
+    --transitions "$TARGET_TRANSITIONS" --dataset-id "$TARGET"
+
+# The filter's report and curated dataset; igdf runs train their own scorer per seed, as in
+# the paper's Algorithm 2, so the seed spread includes the scorer's.
 [ -d "$WORK/scorer-igdf" ] || $D filter --source "$SOURCE" --target "$TARGET" --xi 0.25 \
-    --output dynshift/hopper-mass/medium-igdf-v0 --save-model "$WORK/scorer-igdf" \
+    --output "$CURATED" --save-model "$WORK/scorer-igdf" \
     --report "$WORK/filter-report" --force
 for seed in $SEEDS; do
-  for method in target-only mix dara igdf; do
+  for method in $METHODS; do
     out="$WORK/runs/$method-s$seed"
     [ -f "$out/run.json" ] && continue
-    extra=()
-    [ "$method" = igdf ] && extra+=(--scorer-model "$WORK/scorer-igdf")
+    source=$SOURCE
+    [ "$method" = igdf-static ] && source=$CURATED
+    throttle
     # target-only ignores --source but records it, so all methods share one task row
-    $D train --target "$TARGET" --source "$SOURCE" --method "$method" "${extra[@]}" \
-        --steps "$IQL_STEPS" \
-        --seed "$seed" --eval-every 10000 --eval-episodes 10 --out "$out"
+    $D train --target "$TARGET" --source "$source" --method "$method" --steps "$IQL_STEPS" \
+        --seed "$seed" --eval-every "$IQL_EVAL_EVERY" --eval-episodes 10 --out "$out" \
+        >"$WORK/runs/$method-s$seed.log" 2>&1 &
   done
 done
-$D compare "$WORK"/runs/* --baseline mix | tee "$WORK/results.md"
+wait
+$D compare "$WORK"/runs/*/ --baseline mix | tee "$WORK/results.md"

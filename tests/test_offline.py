@@ -167,6 +167,29 @@ def test_compare_puts_every_method_of_a_task_on_one_row(data_root: Path) -> None
     assert "(n=2)" in lines[2] and "vs mix" in lines[2]
 
 
+def test_igdf_static_runs_share_the_row_of_the_source_they_were_curated_from(
+    data_root: Path,
+) -> None:
+    source, curated = "test/hopper-morph/random-v0", "test/hopper-morph/random-igdf-v0"
+    runner = CliRunner()
+    target = "test/hopper/random-v0"
+    args = ["filter", "--source", source, "--target", target, "--output", curated]
+    filtered = runner.invoke(main, [*args, "--set", "updates=20"])
+    assert filtered.exit_code == 0, filtered.output
+    runs = []
+    for method, src in (("mix", source), ("igdf-static", curated)):
+        out = data_root / method
+        args = [*ARGS, "--source", src, "--method", method, "--out", str(out)]
+        assert runner.invoke(main, args).exit_code == 0
+        runs.append(str(out))
+    assert (
+        json.loads((data_root / "igdf-static" / "run.json").read_text())["source"]["id"] == curated
+    )
+    lines = runner.invoke(main, ["compare", *runs]).stdout.strip().splitlines()
+    assert lines[0] == "| task | mix | igdf-static |" and len(lines) == 3
+    assert lines[2].startswith(f"| {source} -> ")
+
+
 def test_bad_train_input(data_root: Path) -> None:
     runner = CliRunner()
     result = runner.invoke(main, [*ARGS, "--method", "mix", "--out", str(data_root / "r")])

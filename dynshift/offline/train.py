@@ -105,6 +105,18 @@ def _scores(
     return scorer.score(source)
 
 
+def _task_source(config: TrainConfig, source_ds: Any) -> str | None:
+    """The source id of the task row: for igdf-static, the dataset the curated one came from.
+
+    A curated source is a view of the original one, so its runs belong in the same row as the
+    other methods' (the run's own `source.id` still names the curated dataset).
+    """
+    if config.method == "igdf-static" and source_ds is not None:
+        origin = datasets.provenance(source_ds).get("filter", {}).get("source", {}).get("id")
+        return origin or config.source
+    return config.source
+
+
 def _run(config: TrainConfig, folder: Path, progress: ProgressHook | None) -> dict[str, Any]:
     target_ds = datasets.load(config.target)
     source_ds = datasets.load(config.source) if config.source else None  # checks the id
@@ -161,7 +173,7 @@ def _run(config: TrainConfig, folder: Path, progress: ProgressHook | None) -> di
     _write_outputs(folder, rows, model, norm)
     return {
         "config": {**asdict(config), "scorer_model": str(config.scorer_model or "")},
-        "task": f"{config.source or '-'} -> {config.target}",
+        "task": f"{_task_source(config, source_ds) or '-'} -> {config.target}",
         "method": config.method,
         "seed": config.iql.seed,
         "eval_env": eval_spec.id,
