@@ -61,6 +61,28 @@ def _plots(outcome: FilterOutcome, folder: Path, fractions: np.ndarray) -> None:
     plt.close(fig)
 
 
+def saturation_note(metadata: dict) -> str | None:
+    """A warning when the source scores are nearly all equal, else None.
+
+    A scorer that separates the domains completely (often because the two datasets also come
+    from different behaviour policies) pushes every source score to its floor; the top-xi cut
+    is then decided by differences far smaller than the domain gap. The measure is the spread
+    of the middle 90% of source scores relative to the gap between the target and source
+    medians; below 1% the note is given.
+    """
+    src, tgt = metadata["scores"], metadata["target_scores"]
+    gap = abs(tgt["median"] - src["median"])
+    spread = src["q95"] - src["q05"]
+    if gap == 0 or spread >= 0.01 * gap:
+        return None
+    return (
+        f"- **saturated**: the middle 90% of source scores spans {spread:.3g}, "
+        f"{spread / gap:.2%} of the target-source gap ({gap:.3g}); which source transitions "
+        "are kept is decided by small differences, not by a graded match to the target. "
+        "Check that both datasets come from similar behaviour policies."
+    )
+
+
 def _summary(outcome: FilterOutcome, fractions: np.ndarray) -> str:
     m = outcome.metadata
     fit = m["fit"]
@@ -77,6 +99,9 @@ def _summary(outcome: FilterOutcome, fractions: np.ndarray) -> str:
         "0.5 means the scorer cannot tell the domains apart from single transitions: either "
         "the shift is small there or the scorer did not learn it; 1.0 means fully separated.",
     ]
+    note = saturation_note(m)
+    if note:
+        lines.append(note)
     if "I_NCE" in fit:
         lines.append(
             f"- I_NCE = log(K-1) - L_NCE on held-out target data: {fit['I_NCE']:.4f} "

@@ -16,6 +16,7 @@ from dynshift import DynshiftError
 from dynshift import datasets as D
 from dynshift.cli import main
 from dynshift.filter import roc_auc, segments, select_top
+from dynshift.report import saturation_note
 from dynshift.rollouts import random_policy, rollout
 from dynshift.scoring import ContrastiveConfig, ContrastiveScorer, load_scorer, make_scorer
 
@@ -263,3 +264,20 @@ def test_bad_input_is_refused_before_training(real: Path, monkeypatch) -> None:
     assert exists.exit_code == 2 and "exists; pass --force" in exists.stderr
     meta = json.loads(minari.load_dataset("test/out-v0").storage.metadata["dynshift"])
     assert meta["filter"]["xi"] == 0.25
+
+
+def _quantiles(median: float, q05: float, q95: float) -> dict[str, float]:
+    return {"median": median, "q05": q05, "q95": q95}
+
+
+def test_the_report_flags_source_scores_piled_at_one_value() -> None:
+    saturated = {  # the reduced reproduction's igdf scorer: all source scores near 1/e
+        "scores": _quantiles(0.36796, 0.36791, 0.36808),
+        "target_scores": _quantiles(2.71825, 2.71803, 2.71827),
+    }
+    graded = {
+        "scores": _quantiles(0.9, 0.4, 2.2),
+        "target_scores": _quantiles(2.5, 1.0, 2.7),
+    }
+    assert "saturated" in saturation_note(saturated)
+    assert saturation_note(graded) is None
