@@ -65,4 +65,10 @@ for seed in $SEEDS; do
   done
 done
 wait
+for seed in $SEEDS; do
+  for method in $METHODS; do
+    [ -f "$WORK/runs/$method-s$seed/run.json" ] || {
+      echo "run $method-s$seed did not finish: see $WORK/runs/$method-s$seed.log" >&2; exit 1; }
+  done
+done
 $D compare "$WORK"/runs/*/ --baseline mix | tee "$WORK/results.md"
