@@ -26,9 +26,9 @@ import gymnasium
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_envs import write_section
 
-from dynshift import datasets
-from dynshift.collect import NumpyActor, SACConfig, SACRun, sampling
-from dynshift.rollouts import rollout
+from dynshift import data as datasets
+from dynshift.data.rollouts import rollout
+from dynshift.data.sac import NumpyActor, SACConfig, SACRun, sampling
 
 SECTION = "## Collection (bench_collect.py)"
 

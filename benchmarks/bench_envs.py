@@ -21,7 +21,7 @@ import gymnasium
 import numpy as np
 
 from dynshift import BASE_ENVS, PRESETS
-from dynshift.variants import build_variant
+from dynshift.envs.variants import build_variant
 
 SECTION = "## Shifted environments (bench_envs.py)"
 

@@ -35,8 +35,9 @@ CHILD = r"""
 import json, resource, sys, time
 import numpy as np, torch
 import dynshift
-from dynshift import datasets
-from dynshift.filter import filter_datasets
+from dynshift import data as datasets
+from dynshift.core.transitions import FIELDS
+from dynshift.filtering.filter import FilterConfig, filter_datasets
 from dynshift.scoring import make_scorer
 
 def rss_mb():
@@ -46,7 +47,8 @@ mode = sys.argv[1]
 base = rss_mb()
 if mode == "filter":
     start = time.perf_counter()
-    out = filter_datasets(sys.argv[2], sys.argv[3], 0.25, "bench/curated-v0", force=True)
+    request = FilterConfig(source=sys.argv[2], target=sys.argv[3], output="bench/curated-v0")
+    out = filter_datasets(request, force=True)
     wall = time.perf_counter() - start
     print(json.dumps({"wall": wall, "phases": out.metadata["seconds"],
                       "peak_mb": rss_mb(), "base_mb": base, "kept": out.metadata["kept"],
@@ -55,7 +57,7 @@ if mode == "filter":
 else:
     source = datasets.read_transitions(datasets.load(sys.argv[2]))
     target = datasets.read_transitions(datasets.load(sys.argv[3]))
-    raw = sum(getattr(d, f).nbytes for d in (source, target) for f in datasets._FIELDS)
+    raw = sum(getattr(d, f).nbytes for d in (source, target) for f in FIELDS)
     scorer = make_scorer("igdf", overrides={"updates": "10"})
     scorer.fit(target, source)
     scorer.score(source.take(slice(0, 100000)))
@@ -94,8 +96,8 @@ def prepare(workdir: Path) -> None:
     import gymnasium
 
     import dynshift
-    from dynshift import datasets
-    from dynshift.rollouts import rollout
+    from dynshift import data as datasets
+    from dynshift.data.rollouts import rollout
 
     os.environ["MINARI_DATASETS_PATH"] = str(workdir / "minari")
     for env_name, dataset_id, n, seed in (

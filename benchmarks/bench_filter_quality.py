@@ -26,10 +26,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_envs import write_section
 
 import dynshift
-from dynshift.collect import SACConfig, SACRun, sampling
-from dynshift.datasets import concatenate
-from dynshift.filter import roc_auc, select_top
-from dynshift.rollouts import rollout
+from dynshift.core.transitions import concatenate
+from dynshift.data.rollouts import rollout
+from dynshift.data.sac import SACConfig, SACRun, sampling
+from dynshift.filtering.select import roc_auc, select_top
 from dynshift.scoring import SCORERS, make_scorer
 
 SECTION = "## Filter quality on mixed Hopper sources (bench_filter_quality.py)"

@@ -32,9 +32,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_envs import write_section
 
-from dynshift.datasets import Transitions
+from dynshift.core.transitions import Transitions
 from dynshift.offline.iql import IQL, IQLConfig
-from dynshift.offline.sampling import Arrays, Sampler
+from dynshift.offline.methods import Arrays, Sampler
 
 SECTION = "## Offline RL speed (bench_iql.py)"
 

@@ -6,10 +6,18 @@ Importing the package registers the ``dynshift/*`` Gymnasium ids (``dynshift/Hop
 
 from importlib.metadata import PackageNotFoundError, version
 
-from dynshift.envs import BASE_ENVS, build_env, make_env, register_envs
-from dynshift.errors import DynshiftError
-from dynshift.presets import PRESETS, Preset, get_preset
-from dynshift.shifts import ShiftOp, ShiftSpec
+from dynshift.core.errors import DynshiftError
+from dynshift.envs import (
+    BASE_ENVS,
+    PRESETS,
+    Preset,
+    ShiftOp,
+    ShiftSpec,
+    build_env,
+    get_preset,
+    make_env,
+    register_envs,
+)
 
 try:
     __version__ = version("dynshift")

@@ -12,12 +12,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from dynshift.collect import CollectConfig, ProgressHook, SACConfig, collect
-from dynshift.envs import BASE_ENVS
-from dynshift.filter import FilterOutcome, filter_datasets
-from dynshift.presets import PRESETS
-from dynshift.report import write_report
-from dynshift.variants import build_variant, write_variant
+from dynshift.core.errors import DynshiftError
+from dynshift.data.collect import CollectConfig, collect
+from dynshift.data.sac import ProgressHook, SACConfig
+from dynshift.envs.base import BASE_ENVS
+from dynshift.envs.presets import PRESETS
+from dynshift.envs.variants import build_variant, write_variant
+from dynshift.filtering.filter import FilterConfig, FilterOutcome, filter_datasets
+from dynshift.filtering.report import write_report
 
 TARGET_ID = "dynshift-demo/hopper/medium-v0"
 SOURCE_ID = "dynshift-demo/hopper-morph/replay-v0"
@@ -30,7 +32,7 @@ class DemoConfig:
 
     Attributes:
         workdir: Where the variant, SAC runs, scorer and report go.
-        sac_steps: SAC steps per run (two runs).
+        sac_steps: SAC steps of each of the two runs (at least 400).
         target_size: Transitions of the target (medium) dataset.
         xi: Fraction of source transitions the filter keeps.
         filter_updates: Adam updates of the IGDF encoders (the paper's 7000).
@@ -44,7 +46,12 @@ class DemoConfig:
     filter_updates: int = 7000
     seed: int = 0
 
+    def __post_init__(self) -> None:
+        if self.sac_steps < 400:
+            raise DynshiftError(f"--sac-steps must be >= 400, got {self.sac_steps}")
+
     def sac(self) -> SACConfig:
+        """Both runs' SAC settings: a quarter of the budget random, four evaluations."""
         return SACConfig(
             total_steps=self.sac_steps,
             learning_starts=self.sac_steps // 4,
@@ -74,15 +81,15 @@ def run_demo(
     echo(f"[3/4] source: SAC {sac.total_steps} steps in {preset.gym_id}, its replay buffer")
     collect(source, SOURCE_ID, work / "sac", force=True, progress=progress)
     echo(f"[4/4] IGDF filter, xi = {config.xi:g}")
-    outcome = filter_datasets(
-        SOURCE_ID,
-        TARGET_ID,
-        config.xi,
-        CURATED_ID,
+    request = FilterConfig(
+        source=SOURCE_ID,
+        target=TARGET_ID,
+        output=CURATED_ID,
+        xi=config.xi,
         save_model=work / "scorer",
         seed=config.seed,
-        force=True,
-        overrides={"updates": str(config.filter_updates)},
+        settings={"updates": str(config.filter_updates)},
     )
+    outcome = filter_datasets(request, force=True)
     write_report(outcome, work / "report")
     return outcome

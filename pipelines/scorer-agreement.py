@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from dynshift import datasets
-from dynshift.filter import select_top
+from dynshift import data as datasets
+from dynshift.filtering.select import select_top
 from dynshift.scoring import load_scorer
 
 

@@ -1,6 +1,8 @@
-"""Shared fixtures: every test gets its own XML cache, so no test depends on another's files."""
+"""Shared fixtures: every test gets its own XML cache; datasets go to a temp Minari root."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import pytest
 import torch
@@ -13,3 +15,11 @@ torch.set_num_threads(1)
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch):
     monkeypatch.setenv("DYNSHIFT_CACHE", str(tmp_path_factory.mktemp("cache")))
+
+
+@pytest.fixture
+def minari_root(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A fresh, empty Minari datasets folder for this test ($MINARI_DATASETS_PATH)."""
+    root = tmp_path / "minari"
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    return root

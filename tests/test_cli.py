@@ -127,14 +127,14 @@ def test_external_entity_in_base_xml_does_not_leak(tmp_path: Path) -> None:
 
 
 def test_cli_choices_match_the_library() -> None:
-    from dynshift.collect import QUALITIES
-    from dynshift.offline.sampling import METHODS
+    from dynshift.data.qualities import QUALITIES
+    from dynshift.offline.methods import METHODS
     from dynshift.scoring import SCORERS
 
     def choices(command: str, option: str) -> tuple[str, ...]:
         params = {p.name: p for p in main.commands[command].params}
         return tuple(params[option].type.choices)
 
-    assert choices("collect", "quality") == QUALITIES
-    assert choices("train", "method") == METHODS
-    assert choices("filter", "scorer") == SCORERS
+    assert choices("collect", "quality") == QUALITIES.names()
+    assert choices("train", "method") == METHODS.names()
+    assert choices("filter", "scorer") == SCORERS.names()

@@ -14,9 +14,11 @@ import pytest
 from click.testing import CliRunner
 
 from dynshift import DynshiftError
-from dynshift import datasets as D
+from dynshift import data as D
 from dynshift.cli import main
-from dynshift.collect import QUALITIES, CollectConfig, NumpyActor, SACConfig, SACRun, collect
+from dynshift.data.collect import CollectConfig, collect
+from dynshift.data.qualities import QUALITIES
+from dynshift.data.sac import NumpyActor, SACConfig, SACRun
 
 TINY = SACConfig(
     total_steps=400,
@@ -94,7 +96,7 @@ def test_same_seed_same_data_and_a_killed_run_resumes_identically(tmp_path: Path
     uninterrupted.train()
     killed = SACRun(tmp_path / "b", "hopper", "", 1, TINY)
     code = (
-        "import sys; from pathlib import Path; from dynshift.collect import SACConfig, SACRun\n"
+        "import sys; from pathlib import Path; from dynshift.data.sac import SACConfig, SACRun\n"
         "cfg = SACConfig(total_steps=400, learning_starts=100, batch_size=64, eval_every=200,"
         " eval_episodes=1, net_arch=(32, 32))\n"
         "SACRun(Path(sys.argv[1]), 'hopper', '', 1, cfg).train()\n"
@@ -115,8 +117,7 @@ def test_same_seed_same_data_and_a_killed_run_resumes_identically(tmp_path: Path
     assert other.replay(400).content_hash() != uninterrupted.replay(400).content_hash()
 
 
-def test_bad_input_fails_before_any_training(tmp_path: Path, monkeypatch) -> None:
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+def test_bad_input_fails_before_any_training(tmp_path: Path, minari_root: Path) -> None:
     runner = CliRunner()
     base = [
         "collect",
@@ -145,8 +146,7 @@ def test_bad_input_fails_before_any_training(tmp_path: Path, monkeypatch) -> Non
     assert not (tmp_path / "work").exists()
 
 
-def test_cli_collect_random_and_existing_id(tmp_path: Path, monkeypatch) -> None:
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+def test_cli_collect_random_and_existing_id(tmp_path: Path, minari_root: Path) -> None:
     args = [
         "collect",
         "--env",

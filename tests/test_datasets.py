@@ -17,41 +17,31 @@ from click.testing import CliRunner
 
 import dynshift
 from dynshift import DynshiftError
-from dynshift import datasets as D
+from dynshift import data as D
 from dynshift.cli import main
-from dynshift.rollouts import random_policy, rollout
+from dynshift.core.transitions import FIELDS
+from dynshift.data import fast_writer, minari_io
+from dynshift.data.rollouts import rollout
+from tests.helpers import random_data, step_info, write_random
 
 ID = "dynshift/hopper-morph/random-v0"
 
 
 @pytest.fixture(autouse=True)
-def datasets_root(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    root = tmp_path / "minari"
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
-    return root
+def datasets_root(minari_root: Path) -> Path:
+    return minari_root
 
 
 def make_data(n: int = 2000, preset: str = "hopper-morph", seed: int = 0) -> D.Transitions:
-    env = dynshift.make_env(preset)
-    return rollout(env, random_policy(env, seed), n, seed=seed)
+    return random_data(n, preset, seed)
 
 
 def write(dataset_id: str = ID, data: D.Transitions | None = None) -> minari.MinariDataset:
-    data = make_data() if data is None else data
-    info = D.DatasetInfo(
-        env_spec=dynshift.make_env("hopper-morph").spec,
-        eval_env_spec=gymnasium.make("Hopper-v5").spec,
-        ref_min_score=-20.272305,
-        ref_max_score=3234.3,
-        description="random actions in the big-head Hopper",
-        provenance={"quality": "random", "seed": 0},
-        algorithm_name="random",
-    )
-    return D.write_dataset(dataset_id, data, info)
+    return write_random(dataset_id, "hopper-morph", 2000, data=data)
 
 
 def assert_same(a: D.Transitions, b: D.Transitions) -> None:
-    for name in D._FIELDS:
+    for name in FIELDS:
         np.testing.assert_allclose(
             np.asarray(getattr(a, name), dtype=float),
             np.asarray(getattr(b, name), dtype=float),
@@ -252,7 +242,9 @@ def test_a_relative_datasets_path_works(tmp_path: Path, monkeypatch) -> None:
 
 
 def test_files_read_back_identically_with_minaris_own_reader(monkeypatch) -> None:
-    monkeypatch.setattr(D, "_EPISODES_PER_OPEN", 7)  # cross the file-reopening boundaries
+    # cross the file-reopening boundaries of both the writer and the reader
+    monkeypatch.setattr(fast_writer, "EPISODES_PER_OPEN", 7)
+    monkeypatch.setattr(minari_io, "EPISODES_PER_OPEN", 7)
     data = make_data(1500)
     scores = np.random.default_rng(0).random(len(data))
     info = D.DatasetInfo(
@@ -277,7 +269,7 @@ def test_files_read_back_identically_with_minaris_own_reader(monkeypatch) -> Non
         assert ep.truncations[-1] == (not data.terminals[end - 1])
         np.testing.assert_array_equal(ep.infos["igdf_score"][1:], scores[start:end])
         assert np.isnan(ep.infos["igdf_score"][0])
-    np.testing.assert_array_equal(D.read_step_info(dataset, "igdf_score"), scores)
+    np.testing.assert_array_equal(step_info(dataset, "igdf_score"), scores)
     assert D.read_transitions(dataset).content_hash() == data.content_hash()
     sample = dataset.sample_episodes(3)
     assert len(sample) == 3

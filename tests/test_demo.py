@@ -7,13 +7,12 @@ from pathlib import Path
 import minari
 from click.testing import CliRunner
 
-from dynshift import datasets as D
+from dynshift import data as D
 from dynshift.cli import main
 from dynshift.demo import CURATED_ID, SOURCE_ID, TARGET_ID
 
 
-def test_demo_runs_every_stage(tmp_path: Path, monkeypatch) -> None:
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+def test_demo_runs_every_stage(tmp_path: Path, minari_root: Path) -> None:
     work = tmp_path / "demo"
     args = ["demo", "--workdir", str(work), "--sac-steps", "400", "--filter-updates", "100"]
     result = CliRunner().invoke(main, args)

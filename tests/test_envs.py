@@ -14,6 +14,7 @@ from gymnasium.utils.env_checker import check_env
 
 import dynshift
 from dynshift import BASE_ENVS, PRESETS, DynshiftError, ShiftSpec, build_env, make_env
+from tests.helpers import stock_model
 
 
 def raw_model(name: str) -> mujoco.MjModel:
@@ -21,8 +22,7 @@ def raw_model(name: str) -> mujoco.MjModel:
     return build_env(BASE_ENVS[preset.env], preset.shift).unwrapped.model
 
 
-def stock(env: str) -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_path(str(BASE_ENVS[env].xml_path))
+stock = stock_model
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import gymnasium
 import minari
 import numpy as np
 import pytest
@@ -13,12 +12,14 @@ from click.testing import CliRunner
 
 import dynshift
 from dynshift import DynshiftError
-from dynshift import datasets as D
+from dynshift import data as D
 from dynshift.cli import main
-from dynshift.filter import roc_auc, segments, select_top
-from dynshift.report import saturation_note
-from dynshift.rollouts import random_policy, rollout
-from dynshift.scoring import ContrastiveConfig, ContrastiveScorer, load_scorer, make_scorer
+from dynshift.data.rollouts import random_policy, rollout
+from dynshift.filtering.report import saturation_note
+from dynshift.filtering.select import roc_auc, segments, select_top
+from dynshift.scoring import load_scorer, make_scorer
+from dynshift.scoring.contrastive import ContrastiveConfig, ContrastiveScorer
+from tests.helpers import step_info, write_random
 
 
 def synthetic(n: int, shifted: bool, seed: int) -> D.Transitions:
@@ -126,24 +127,9 @@ def test_roc_auc_handles_ties() -> None:
 
 
 @pytest.fixture
-def real(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    for preset, dataset_id, n in (
-        ("hopper", "test/hopper/random-v0", 600),
-        ("hopper-morph", "test/hopper-morph/random-v0", 1500),
-    ):
-        env = dynshift.make_env(preset)
-        data = rollout(env, random_policy(env, 0), n, seed=0)
-        info = D.DatasetInfo(
-            env.spec,
-            gymnasium.make("Hopper-v5").spec,
-            0.0,
-            1.0,
-            "test",
-            {"quality": "random"},
-            algorithm_name="random",
-        )
-        D.write_dataset(dataset_id, data, info)
+def real(tmp_path: Path, minari_root: Path) -> Path:
+    write_random("test/hopper/random-v0", "hopper", 600, refs=(0.0, 1.0))
+    write_random("test/hopper-morph/random-v0", "hopper-morph", 1500, refs=(0.0, 1.0))
     return tmp_path
 
 
@@ -176,7 +162,7 @@ def test_filter_segments_with_report_and_saved_model(real: Path) -> None:
     assert result.exit_code == 0, result.output
     curated = minari.load_dataset("test/curated-v0")
     assert curated.total_steps == 375
-    scores = D.read_step_info(curated, "igdf_score")
+    scores = step_info(curated, "igdf_score")
     prov = D.provenance(curated)["filter"]
     assert len(scores) == 375 and scores.min() >= prov["threshold"]
     assert prov["kept"] == 375 and prov["source"]["id"] == "test/hopper-morph/random-v0"
@@ -196,7 +182,7 @@ def test_filter_segments_with_report_and_saved_model(real: Path) -> None:
     )
     assert again.exit_code == 0, again.output
     np.testing.assert_array_equal(
-        D.read_step_info(minari.load_dataset("test/again-v0"), "igdf_score"), scores
+        step_info(minari.load_dataset("test/again-v0"), "igdf_score"), scores
     )
 
 
@@ -219,7 +205,7 @@ def test_filter_annotate_keeps_every_episode(real: Path) -> None:
     annotated = minari.load_dataset("test/annotated-v0")
     source = minari.load_dataset("test/hopper-morph/random-v0")
     assert annotated.total_steps == 1500 and annotated.total_episodes == source.total_episodes
-    assert D.read_step_info(annotated, "keep").sum() == 750
+    assert step_info(annotated, "keep").sum() == 750
 
 
 def test_bad_input_is_refused_before_training(real: Path, monkeypatch) -> None:

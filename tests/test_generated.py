@@ -9,7 +9,7 @@ from click.testing import CliRunner
 
 from dynshift import BASE_ENVS, PRESETS
 from dynshift.cli import main
-from dynshift.envs import patch_base
+from dynshift.envs.patch import patch_base
 
 ROOT = Path(__file__).resolve().parents[1]
 REGENERATE = "regenerate with `dynshift make-env --all --out xml_variants`"

@@ -5,24 +5,21 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import gymnasium
 import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
 
-import dynshift
-from dynshift import datasets as D
+from dynshift import data as D
 from dynshift.cli import main
 from dynshift.offline.iql import IQL, IQLConfig
-from dynshift.offline.sampling import Arrays, Sampler, dara_rewards
-from dynshift.rollouts import random_policy, rollout
+from dynshift.offline.methods import Arrays, Sampler, dara_rewards
 from dynshift.scoring import make_scorer
+from tests.helpers import random_data, write_random
 
 
 def hopper_data(n: int, preset: str = "hopper", seed: int = 0) -> D.Transitions:
-    env = dynshift.make_env(preset)
-    return rollout(env, random_policy(env, seed), n, seed=seed)
+    return random_data(n, preset, seed)
 
 
 def arrays(data: D.Transitions) -> Arrays:
@@ -85,23 +82,9 @@ def test_dara_relabel_matches_the_formula() -> None:
 
 
 @pytest.fixture
-def data_root(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    target_spec = gymnasium.make("Hopper-v5").spec
-    for preset, dataset_id, n in (
-        ("hopper", "test/hopper/random-v0", 400),
-        ("hopper-morph", "test/hopper-morph/random-v0", 800),
-    ):
-        info = D.DatasetInfo(
-            dynshift.make_env(preset).spec,
-            target_spec,
-            -20.0,
-            3000.0,
-            "t",
-            {},
-            algorithm_name="random",
-        )
-        D.write_dataset(dataset_id, hopper_data(n, preset), info)
+def data_root(tmp_path: Path, minari_root: Path) -> Path:
+    write_random("test/hopper/random-v0", "hopper", 400, refs=(-20.0, 3000.0))
+    write_random("test/hopper-morph/random-v0", "hopper-morph", 800, refs=(-20.0, 3000.0))
     return tmp_path
 
 

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from dynshift import DynshiftError, ShiftOp, ShiftSpec
-from dynshift.shifts import OP_KINDS
+from dynshift.envs.kinds import KINDS
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
 positive = st.floats(min_value=1e-6, max_value=1e6, allow_nan=False, allow_infinity=False)
@@ -21,7 +21,7 @@ names = st.builds(
 
 @st.composite
 def ops(draw: st.DrawFn) -> ShiftOp:
-    kind = OP_KINDS[draw(st.sampled_from(sorted(OP_KINDS)))]
+    kind = KINDS.get(draw(st.sampled_from(sorted(KINDS))))
     if kind.target is None:
         target = None
     elif kind.target == "action index":

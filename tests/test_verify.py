@@ -3,7 +3,7 @@ from __future__ import annotations
 import pytest
 
 from dynshift import BASE_ENVS, PRESETS, ShiftSpec
-from dynshift.verify import verify_shift
+from dynshift.envs.verify import verify_shift
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))

@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 
 from dynshift import BASE_ENVS, DynshiftError, ShiftSpec
-from dynshift.envs import patch_base
-from dynshift.verify import verify_shift
-from dynshift.xml import parse_mjcf, patch_mjcf
+from dynshift.envs.mjcf import parse_mjcf
+from dynshift.envs.patch import patch_base, patch_mjcf
+from dynshift.envs.verify import verify_shift
+from tests.helpers import stock_model
 
 
 def compiled(text: str) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(text)
 
 
-def stock(env: str) -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_path(str(BASE_ENVS[env].xml_path))
+stock = stock_model
 
 
 def patched(env: str, spec: str) -> mujoco.MjModel:

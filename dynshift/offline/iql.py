@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import torch
 
-from dynshift.scoring.base import mlp
+from dynshift.core.nets import mlp
 
 
 @dataclass(frozen=True)

@@ -1,19 +1,20 @@
-"""The scorer protocol and what every scorer shares: normalisation, MLPs, saving as tensors."""
+"""The scorer protocol and the one training loop, batched scoring and save/load they share."""
 
 from __future__ import annotations
 
-import contextlib
 import json
-from collections.abc import Iterator
-from dataclasses import dataclass, field
+import time
+from abc import ABC, abstractmethod
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 import torch
 
-from dynshift.datasets import Transitions
-from dynshift.errors import DynshiftError
+from dynshift.core.errors import DynshiftError
+from dynshift.core.nets import Normaliser, as_tensor, seeded_generator, torch_threads
+from dynshift.core.transitions import Transitions
 
 
 @dataclass(frozen=True)
@@ -32,9 +33,16 @@ class FitReport:
 
 
 class Scorer(Protocol):
-    """Scores transitions by how well they follow the target dynamics (higher is closer)."""
+    """Scores transitions by how well they follow the target dynamics (higher is closer).
+
+    Attributes:
+        name: The registry name the scorer was made under.
+        held_out: Target transitions kept out of training (None when all were used); the
+            filter scores these to compare target and source scores honestly.
+    """
 
     name: str
+    held_out: Transitions | None
 
     def fit(self, target: Transitions, source: Transitions) -> FitReport:
         """Trains on target transitions (positives) against source transitions."""
@@ -51,47 +59,6 @@ class Scorer(Protocol):
     def config_dict(self) -> dict[str, Any]:
         """Every setting, for provenance."""
         ...
-
-
-@dataclass(frozen=True)
-class Normaliser:
-    """Per-dimension state mean and std over target and source states."""
-
-    mean: np.ndarray
-    std: np.ndarray
-
-    @classmethod
-    def fit(cls, *states: np.ndarray, block: int = 65536) -> Normaliser:
-        """Mean and std over all rows, in blocks: no temporary the size of the data."""
-        n = sum(len(x) for x in states)
-        total = sum(
-            x[i : i + block].sum(axis=0, dtype=np.float64)
-            for x in states
-            for i in range(0, len(x), block)
-        )
-        mean = total / n
-        square = sum(
-            ((x[i : i + block] - mean) ** 2).sum(axis=0)
-            for x in states
-            for i in range(0, len(x), block)
-        )
-        return cls(mean.astype(np.float32), np.sqrt(square / n).astype(np.float32) + 1e-6)
-
-    def tensors(self) -> dict[str, torch.Tensor]:
-        return {"state_mean": torch.from_numpy(self.mean), "state_std": torch.from_numpy(self.std)}
-
-    @classmethod
-    def from_tensors(cls, tensors: dict[str, torch.Tensor]) -> Normaliser:
-        return cls(tensors["state_mean"].numpy(), tensors["state_std"].numpy())
-
-
-def mlp(inputs: int, hidden: tuple[int, ...], outputs: int) -> torch.nn.Sequential:
-    layers: list[torch.nn.Module] = []
-    for width in hidden:
-        layers += [torch.nn.Linear(inputs, width), torch.nn.ReLU()]
-        inputs = width
-    layers.append(torch.nn.Linear(inputs, outputs))
-    return torch.nn.Sequential(*layers)
 
 
 def check_data(target: Transitions, source: Transitions) -> None:
@@ -115,22 +82,18 @@ def check_data(target: Transitions, source: Transitions) -> None:
 
 
 def write_model(path: Path, config: dict[str, Any], tensors: dict[str, torch.Tensor]) -> None:
+    """A scorer folder: config.json and the weights as plain tensors."""
     path.mkdir(parents=True, exist_ok=True)
     (path / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
     torch.save({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, path / "weights.pt")
 
 
 def read_config(path: Path) -> dict[str, Any]:
+    """The config.json of a scorer folder, or a one-line error."""
     try:
-        return json.loads((path / "config.json").read_text())
+        return json.loads((Path(path) / "config.json").read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise DynshiftError(f"cannot read a scorer from {path}: {exc}") from None
-
-
-def prefixed(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
-    """The entries of one network in a flat state dict saved as ``<prefix>.<name>``."""
-    start = len(prefix) + 1
-    return {k[start:]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
 
 
 def read_tensors(path: Path) -> dict[str, torch.Tensor]:
@@ -138,43 +101,140 @@ def read_tensors(path: Path) -> dict[str, torch.Tensor]:
     return torch.load(path / "weights.pt", map_location="cpu", weights_only=True)
 
 
-@contextlib.contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """Runs a training block with `n` torch threads and denormal floats flushed to zero.
+def _prefixed(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    """The entries of one network in a flat state dict saved as ``<prefix>.<name>``."""
+    start = len(prefix) + 1
+    return {k[start:]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
 
-    Small-batch updates are fastest on one thread (hand-offs cost more than a 128-row matmul
-    saves), and tiny gradients late in training produce denormals that make CPU float math
-    several times slower (measured: 6.6 against 2.6 ms per IGDF update on Hopper data).
+
+class TorchScorer(ABC):
+    """A trained scorer: networks over normalised states, fitted by one shared loop.
+
+    A subclass gives its networks (`make_networks`), the tensors an update draws from
+    (`training_data`), one update's loss (`loss`), the score of a block of rows (`score_rows`)
+    and optionally held-out metrics (`after_fit`) and its optimiser. Training, batched scoring
+    and saving/loading as plain tensors live here, once.
+
+    Its config must have `seed`, `lr`, `updates`, `score_batch` and `train_threads`.
     """
-    old = torch.get_num_threads()
-    torch.set_num_threads(n)
-    torch.set_flush_denormal(True)
-    try:
-        yield
-    finally:
-        torch.set_flush_denormal(False)
-        torch.set_num_threads(old)
 
+    name: str
+    config_class: ClassVar[type]
 
-def seeded_generator(seed: int) -> torch.Generator:
-    return torch.Generator().manual_seed(seed)
+    def __init__(self, config: Any, obs_dim: int | None = None, act_dim: int | None = None) -> None:
+        self.config = config
+        self.nets: dict[str, torch.nn.Module] = {}
+        self.norm: Normaliser | None = None
+        self.metrics: dict[str, float] = {}
+        self.held_out: Transitions | None = None
+        if obs_dim is not None and act_dim is not None:
+            self._build(obs_dim, act_dim)
 
+    # what a subclass defines ---------------------------------------------------------------
 
-def as_tensor(x: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+    @abstractmethod
+    def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
+        """The networks by name (the name prefixes their tensors in weights.pt)."""
 
+    @abstractmethod
+    def training_data(self, target: Transitions, source: Transitions, gen: torch.Generator) -> Any:
+        """What `loss` draws its batches from (tensors, a hold-out split)."""
 
-class TorchScorer:
-    """What the trained scorers share: the state normaliser and training under
-    `torch_threads`. Subclasses define `config` (with `train_threads`) and `_fit`."""
+    @abstractmethod
+    def loss(self, data: Any, gen: torch.Generator) -> torch.Tensor:
+        """The loss of one update, its batch drawn from `data` with `gen`."""
 
-    config: Any
+    @abstractmethod
+    def score_rows(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
+        """The scores of a block of rows (unnormalised states)."""
+
+    def after_fit(self, data: Any, source: Transitions) -> dict[str, float]:
+        """Held-out metrics once training ends (none by default)."""
+        return {}
+
+    def optimiser(self, params: list[torch.nn.Parameter]) -> torch.optim.Optimizer:
+        return torch.optim.Adam(params, lr=self.config.lr)
+
+    # shared --------------------------------------------------------------------------------
+
+    def _build(self, obs_dim: int, act_dim: int) -> None:
+        torch.manual_seed(self.config.seed)
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.nets = self.make_networks(obs_dim, act_dim)
 
     def _set_norm(self, norm: Normaliser) -> None:
         self.norm = norm
         self._mean, self._std = as_tensor(norm.mean), as_tensor(norm.std)
 
+    def normalise(self, s: torch.Tensor) -> torch.Tensor:
+        return (s - self._mean) / self._std
+
     def fit(self, target: Transitions, source: Transitions) -> FitReport:
+        """Builds fresh networks and trains them for `config.updates` updates."""
         check_data(target, source)
         with torch_threads(self.config.train_threads):
-            return self._fit(target, source)
+            start = time.perf_counter()
+            self._build(target.observations.shape[1], target.actions.shape[1])
+            self._set_norm(Normaliser.fit(target.observations, source.observations))
+            gen = seeded_generator(self.config.seed)
+            data = self.training_data(target, source, gen)
+            params = [p for net in self.nets.values() for p in net.parameters()]
+            optimiser = self.optimiser(params)
+            losses = []
+            for update in range(self.config.updates):
+                loss = self.loss(data, gen)
+                optimiser.zero_grad(set_to_none=True)
+                loss.backward()
+                optimiser.step()
+                if update % 100 == 0:
+                    losses.append(loss.item())
+            self.metrics = self.after_fit(data, source)
+            return FitReport(tuple(losses), time.perf_counter() - start, dict(self.metrics))
+
+    @torch.inference_mode()
+    def score(self, data: Transitions) -> np.ndarray:
+        """Scores in blocks of `config.score_batch` rows (activations stay in cache)."""
+        if not self.nets:
+            raise DynshiftError("the scorer is not trained; fit it or load a saved one")
+        out = np.empty(len(data), dtype=np.float64)
+        step = self.config.score_batch
+        for lo in range(0, len(data), step):
+            hi = min(lo + step, len(data))
+            out[lo:hi] = self.score_rows(
+                as_tensor(data.observations[lo:hi]),
+                as_tensor(data.actions[lo:hi]),
+                as_tensor(data.next_observations[lo:hi]),
+            ).numpy()
+        return out
+
+    def config_dict(self) -> dict[str, Any]:
+        return {"scorer": self.name, **asdict(self.config)}
+
+    def save(self, path: Path) -> None:
+        if self.norm is None:
+            raise DynshiftError("the scorer is not trained; nothing to save")
+        tensors = {
+            f"{name}.{k}": v for name, net in self.nets.items() for k, v in net.state_dict().items()
+        }
+        tensors |= self.norm.tensors()
+        config = {
+            **self.config_dict(),
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            "metrics": self.metrics,
+        }
+        write_model(Path(path), config, tensors)
+
+    @classmethod
+    def load(cls, path: Path) -> TorchScorer:
+        """A scorer saved by `save`: its config, networks and normaliser."""
+        raw = read_config(path)
+        names = {f.name for f in fields(cls.config_class)}
+        config = cls.config_class(**{k: v for k, v in raw.items() if k in names})
+        scorer = cls(config, raw["obs_dim"], raw["act_dim"])
+        tensors = read_tensors(Path(path))
+        for name, net in scorer.nets.items():
+            net.load_state_dict(_prefixed(tensors, name))
+        scorer._set_norm(Normaliser.from_tensors(tensors))
+        scorer.metrics = raw.get("metrics", {})
+        return scorer

@@ -14,29 +14,19 @@ I_NCE = log(K-1) - L_NCE on held-out target transitions is a lower bound on the 
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from dynshift.datasets import Transitions
-from dynshift.errors import DynshiftError
-from dynshift.scoring.base import (
-    FitReport,
-    Normaliser,
-    TorchScorer,
-    as_tensor,
-    mlp,
-    prefixed,
-    read_config,
-    read_tensors,
-    seeded_generator,
-    write_model,
-)
+from dynshift.core.errors import DynshiftError
+from dynshift.core.nets import as_tensor, mlp, seeded_generator
+from dynshift.core.transitions import Transitions
+from dynshift.scoring.base import TorchScorer
+from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
 
 OBJECTIVES = ("infonce", "binary")
 
@@ -89,33 +79,26 @@ class ContrastiveConfig:
 class ContrastiveScorer(TorchScorer):
     """phi(s, a) and psi(s') encoders trained contrastively, then frozen."""
 
+    config_class = ContrastiveConfig
+
     def __init__(
         self, config: ContrastiveConfig, obs_dim: int | None = None, act_dim: int | None = None
     ) -> None:
-        self.config = config
         self.name = config.name
-        self.phi: torch.nn.Module | None = None
-        self.psi: torch.nn.Module | None = None
-        self.norm: Normaliser | None = None
-        self.metrics: dict[str, float] = {}
-        self.held_out: Transitions | None = None  # target rows kept out of training
-        if obs_dim is not None and act_dim is not None:
-            self._build(obs_dim, act_dim)
+        super().__init__(config, obs_dim, act_dim)
 
-    def _build(self, obs_dim: int, act_dim: int) -> None:
-        torch.manual_seed(self.config.seed)
-        self.obs_dim, self.act_dim = obs_dim, act_dim
-        self.phi = mlp(obs_dim + act_dim, self.config.hidden, self.config.dim)
-        self.psi = mlp(obs_dim, self.config.hidden, self.config.dim)
+    def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
+        hidden, dim = self.config.hidden, self.config.dim
+        return {"phi": mlp(obs_dim + act_dim, hidden, dim), "psi": mlp(obs_dim, hidden, dim)}
 
     # representations ---------------------------------------------------------------------
 
     def _encode_sa(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        z = self.phi(torch.cat([(s - self._mean) / self._std, a], dim=1))
+        z = self.nets["phi"](torch.cat([self.normalise(s), a], dim=1))
         return F.normalize(z, dim=1) if self.config.unit_norm else z
 
     def _encode_s(self, s: torch.Tensor) -> torch.Tensor:
-        z = self.psi((s - self._mean) / self._std)
+        z = self.nets["psi"](self.normalise(s))
         return F.normalize(z, dim=1) if self.config.unit_norm else z
 
     def _logits(
@@ -126,43 +109,39 @@ class ContrastiveScorer(TorchScorer):
         positive = (phi * self._encode_s(s_next)).sum(dim=1, keepdim=True)
         return torch.cat([positive, phi @ self._encode_s(negatives).T], dim=1)
 
-    def _loss(self, logits: torch.Tensor) -> torch.Tensor:
-        if self.config.objective == "infonce":
+    # training ----------------------------------------------------------------------------
+
+    def training_data(
+        self, target: Transitions, source: Transitions, gen: torch.Generator
+    ) -> dict[str, Any]:
+        """The target rows to train on (a hold-out split kept aside) and the negatives."""
+        order = torch.randperm(len(target), generator=gen).numpy()
+        n_hold = round(self.config.holdout * len(target)) if len(target) >= 10 else 0
+        hold, train = order[:n_hold], order[n_hold:]
+        return {
+            "s": as_tensor(target.observations[train]),
+            "a": as_tensor(target.actions[train]),
+            "s_next": as_tensor(target.next_observations[train]),
+            "negatives": as_tensor(source.next_observations),
+            "held_out": target.take(hold) if n_hold else None,
+        }
+
+    def loss(self, data: dict[str, Any], gen: torch.Generator) -> torch.Tensor:
+        cfg = self.config
+        rows = torch.randint(len(data["s"]), (cfg.batch,), generator=gen)
+        neg = torch.randint(len(data["negatives"]), (cfg.negatives,), generator=gen)
+        logits = self._logits(
+            data["s"][rows], data["a"][rows], data["s_next"][rows], data["negatives"][neg]
+        )
+        if cfg.objective == "infonce":
             return F.cross_entropy(logits, torch.zeros(len(logits), dtype=torch.long))
         labels = torch.zeros_like(logits)
         labels[:, 0] = 1.0
         return F.binary_cross_entropy_with_logits(logits, labels)
 
-    # protocol ----------------------------------------------------------------------------
-
-    def _fit(self, target: Transitions, source: Transitions) -> FitReport:
-        cfg = self.config
-        start = time.perf_counter()
-        self._build(target.observations.shape[1], target.actions.shape[1])
-        self._set_norm(Normaliser.fit(target.observations, source.observations))
-        gen = seeded_generator(cfg.seed)
-        order = torch.randperm(len(target), generator=gen).numpy()
-        n_hold = round(cfg.holdout * len(target)) if len(target) >= 10 else 0
-        hold, train = order[:n_hold], order[n_hold:]
-        s, a = as_tensor(target.observations[train]), as_tensor(target.actions[train])
-        s_next = as_tensor(target.next_observations[train])
-        negatives = as_tensor(source.next_observations)
-        params = [*self.phi.parameters(), *self.psi.parameters()]
-        optimiser = torch.optim.Adam(params, lr=cfg.lr)
-        losses = []
-        for update in range(cfg.updates):
-            rows = torch.randint(len(s), (cfg.batch,), generator=gen)
-            neg = torch.randint(len(negatives), (cfg.negatives,), generator=gen)
-            loss = self._loss(self._logits(s[rows], a[rows], s_next[rows], negatives[neg]))
-            optimiser.zero_grad(set_to_none=True)
-            loss.backward()
-            optimiser.step()
-            if update % 100 == 0:
-                losses.append(loss.item())
-        self.held_out = target.take(hold) if n_hold else None
-        if self.held_out is not None:
-            self.metrics = self.held_out_metrics(self.held_out, source)
-        return FitReport(tuple(losses), time.perf_counter() - start, dict(self.metrics))
+    def after_fit(self, data: dict[str, Any], source: Transitions) -> dict[str, float]:
+        self.held_out = data["held_out"]
+        return {} if self.held_out is None else self.held_out_metrics(self.held_out, source)
 
     @torch.inference_mode()
     def held_out_metrics(
@@ -184,47 +163,41 @@ class ContrastiveScorer(TorchScorer):
             "held_out_transitions": float(len(target)),
         }
 
-    @torch.inference_mode()
-    def score(self, data: Transitions) -> np.ndarray:
-        if self.phi is None:
-            raise DynshiftError("the scorer is not trained; fit it or load a saved one")
-        out = np.empty(len(data), dtype=np.float64)
-        step = self.config.score_batch
-        for lo in range(0, len(data), step):
-            hi = min(lo + step, len(data))
-            phi = self._encode_sa(
-                as_tensor(data.observations[lo:hi]), as_tensor(data.actions[lo:hi])
-            )
-            psi = self._encode_s(as_tensor(data.next_observations[lo:hi]))
-            if self.config.unit_norm:
-                out[lo:hi] = torch.exp((phi * psi).sum(dim=1)).numpy()
-            else:
-                out[lo:hi] = F.cosine_similarity(phi, psi, dim=1).numpy()
-        return out
+    # scoring -----------------------------------------------------------------------------
 
-    def config_dict(self) -> dict[str, Any]:
-        return {"scorer": self.name, **asdict(self.config)}
+    def score_rows(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
+        """h = exp(phi^T psi) for the paper's objective, cosine similarity for the binary one."""
+        phi, psi = self._encode_sa(s, a), self._encode_s(s_next)
+        if self.config.unit_norm:
+            return torch.exp((phi * psi).sum(dim=1))
+        return F.cosine_similarity(phi, psi, dim=1)
 
-    def save(self, path: Path) -> None:
-        tensors = {f"phi.{k}": v for k, v in self.phi.state_dict().items()}
-        tensors |= {f"psi.{k}": v for k, v in self.psi.state_dict().items()}
-        tensors |= self.norm.tensors()
-        config = {
-            **self.config_dict(),
-            "obs_dim": self.obs_dim,
-            "act_dim": self.act_dim,
-            "metrics": self.metrics,
-        }
-        write_model(Path(path), config, tensors)
 
-    @classmethod
-    def load(cls, path: Path) -> ContrastiveScorer:
-        raw = read_config(path)
-        fields = {k: raw[k] for k in ContrastiveConfig.__dataclass_fields__ if k in raw}
-        scorer = cls(ContrastiveConfig(**fields), raw["obs_dim"], raw["act_dim"])
-        tensors = read_tensors(path)
-        scorer.phi.load_state_dict(prefixed(tensors, "phi"))
-        scorer.psi.load_state_dict(prefixed(tensors, "psi"))
-        scorer._set_norm(Normaliser.from_tensors(tensors))
-        scorer.metrics = raw.get("metrics", {})
-        return scorer
+def _maker(objective: str) -> Callable[[int, Mapping[str, str]], ContrastiveScorer]:
+    def make(seed: int, settings: Mapping[str, str]) -> ContrastiveScorer:
+        config = ContrastiveConfig(objective=objective, seed=seed)
+        return ContrastiveScorer(configured(config, settings, fixed=("objective", "seed")))
+
+    return make
+
+
+SCORERS.add(
+    "igdf",
+    ScorerEntry(
+        "igdf",
+        _maker("infonce"),
+        ContrastiveScorer.load,
+        "similarity",
+        "the paper's InfoNCE (Eq. 9): unit-norm phi, psi; h = exp(phi^T psi)",
+    ),
+)
+SCORERS.add(
+    "igdf-binary",
+    ScorerEntry(
+        "igdf-binary",
+        _maker("binary"),
+        ContrastiveScorer.load,
+        "similarity",
+        "the authors' code: binary NCE on unnormalised phi, psi; cosine similarity",
+    ),
+)

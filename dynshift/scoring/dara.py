@@ -7,29 +7,15 @@ difference clipped to [-clip, clip], so higher means closer to the target dynami
 
 from __future__ import annotations
 
-import time
-from dataclasses import asdict, dataclass
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
-from dynshift.datasets import Transitions
-from dynshift.errors import DynshiftError
-from dynshift.scoring.base import (
-    FitReport,
-    Normaliser,
-    TorchScorer,
-    as_tensor,
-    mlp,
-    prefixed,
-    read_config,
-    read_tensors,
-    seeded_generator,
-    write_model,
-)
+from dynshift.core.nets import as_tensor, mlp
+from dynshift.core.transitions import Transitions
+from dynshift.scoring.base import TorchScorer
+from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
 
 
 @dataclass(frozen=True)
@@ -65,100 +51,54 @@ class DaraScorer(TorchScorer):
     """Two classifiers; the score is the clipped logit difference delta."""
 
     name = "dara"
+    config_class = DaraConfig
 
-    def __init__(
-        self, config: DaraConfig, obs_dim: int | None = None, act_dim: int | None = None
-    ) -> None:
-        self.config = config
-        self.sas: torch.nn.Module | None = None
-        self.sa: torch.nn.Module | None = None
-        self.metrics: dict[str, float] = {}
-        if obs_dim is not None and act_dim is not None:
-            self._build(obs_dim, act_dim)
-
-    def _build(self, obs_dim: int, act_dim: int) -> None:
-        torch.manual_seed(self.config.seed)
-        self.obs_dim, self.act_dim = obs_dim, act_dim
-        self.sas = mlp(2 * obs_dim + act_dim, self.config.hidden, 1)
-        self.sa = mlp(obs_dim + act_dim, self.config.hidden, 1)
+    def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
+        hidden = self.config.hidden
+        return {
+            "sas": mlp(2 * obs_dim + act_dim, hidden, 1),
+            "sa": mlp(obs_dim + act_dim, hidden, 1),
+        }
 
     def _logits(
         self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        s, s_next = (s - self._mean) / self._std, (s_next - self._mean) / self._std
+        s, s_next = self.normalise(s), self.normalise(s_next)
         sa = torch.cat([s, a], dim=1)
-        return self.sas(torch.cat([sa, s_next], dim=1))[:, 0], self.sa(sa)[:, 0]
+        return self.nets["sas"](torch.cat([sa, s_next], dim=1))[:, 0], self.nets["sa"](sa)[:, 0]
 
-    def _fit(self, target: Transitions, source: Transitions) -> FitReport:
-        cfg = self.config
-        start = time.perf_counter()
-        self._build(target.observations.shape[1], target.actions.shape[1])
-        self._set_norm(Normaliser.fit(target.observations, source.observations))
-        gen = seeded_generator(cfg.seed)
-        domains = [
-            tuple(
-                as_tensor(getattr(d, f)) for f in ("observations", "actions", "next_observations")
-            )
-            for d in (target, source)
-        ]
-        labels = torch.cat([torch.ones(cfg.batch), torch.zeros(cfg.batch)])
-        params = [*self.sas.parameters(), *self.sa.parameters()]
-        optimiser = torch.optim.Adam(params, lr=cfg.lr)
-        losses = []
-        for update in range(cfg.updates):
-            batch = []
-            for s, a, s_next in domains:
-                rows = torch.randint(len(s), (cfg.batch,), generator=gen)
-                batch.append((s[rows], a[rows], s_next[rows]))
-            s, a, s_next = (torch.cat(parts) for parts in zip(*batch, strict=True))
-            logit_sas, logit_sa = self._logits(s, a, s_next)
-            loss = F.binary_cross_entropy_with_logits(
-                logit_sas, labels
-            ) + F.binary_cross_entropy_with_logits(logit_sa, labels)
-            optimiser.zero_grad(set_to_none=True)
-            loss.backward()
-            optimiser.step()
-            if update % 100 == 0:
-                losses.append(loss.item())
-        return FitReport(tuple(losses), time.perf_counter() - start, {})
+    def training_data(
+        self, target: Transitions, source: Transitions, gen: torch.Generator
+    ) -> list[tuple[torch.Tensor, ...]]:
+        """(s, a, s') tensors of each domain, target first."""
+        names = ("observations", "actions", "next_observations")
+        return [tuple(as_tensor(getattr(d, f)) for f in names) for d in (target, source)]
 
-    @torch.inference_mode()
-    def score(self, data: Transitions) -> np.ndarray:
-        if self.sas is None:
-            raise DynshiftError("the scorer is not trained; fit it or load a saved one")
-        out = np.empty(len(data), dtype=np.float64)
-        for lo in range(0, len(data), self.config.score_batch):
-            hi = min(lo + self.config.score_batch, len(data))
-            logit_sas, logit_sa = self._logits(
-                as_tensor(data.observations[lo:hi]),
-                as_tensor(data.actions[lo:hi]),
-                as_tensor(data.next_observations[lo:hi]),
-            )
-            out[lo:hi] = torch.clamp(
-                logit_sas - logit_sa, -self.config.clip, self.config.clip
-            ).numpy()
-        return out
+    def loss(self, data: list[tuple[torch.Tensor, ...]], gen: torch.Generator) -> torch.Tensor:
+        """Both classifiers' cross-entropy on a balanced batch (target label 1)."""
+        batch = []
+        for s, a, s_next in data:
+            rows = torch.randint(len(s), (self.config.batch,), generator=gen)
+            batch.append((s[rows], a[rows], s_next[rows]))
+        s, a, s_next = (torch.cat(parts) for parts in zip(*batch, strict=True))
+        labels = torch.cat([torch.ones(self.config.batch), torch.zeros(self.config.batch)])
+        logit_sas, logit_sa = self._logits(s, a, s_next)
+        return F.binary_cross_entropy_with_logits(
+            logit_sas, labels
+        ) + F.binary_cross_entropy_with_logits(logit_sa, labels)
 
-    def config_dict(self) -> dict[str, Any]:
-        return {"scorer": self.name, **asdict(self.config)}
+    def score_rows(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
+        logit_sas, logit_sa = self._logits(s, a, s_next)
+        return torch.clamp(logit_sas - logit_sa, -self.config.clip, self.config.clip)
 
-    def save(self, path: Path) -> None:
-        tensors = {f"sas.{k}": v for k, v in self.sas.state_dict().items()}
-        tensors |= {f"sa.{k}": v for k, v in self.sa.state_dict().items()}
-        tensors |= self.norm.tensors()
-        write_model(
-            Path(path),
-            {**self.config_dict(), "obs_dim": self.obs_dim, "act_dim": self.act_dim},
-            tensors,
-        )
 
-    @classmethod
-    def load(cls, path: Path) -> DaraScorer:
-        raw = read_config(path)
-        fields = {k: raw[k] for k in DaraConfig.__dataclass_fields__ if k in raw}
-        scorer = cls(DaraConfig(**fields), raw["obs_dim"], raw["act_dim"])
-        tensors = read_tensors(path)
-        scorer.sas.load_state_dict(prefixed(tensors, "sas"))
-        scorer.sa.load_state_dict(prefixed(tensors, "sa"))
-        scorer._set_norm(Normaliser.from_tensors(tensors))
-        return scorer
+SCORERS.add(
+    "dara",
+    ScorerEntry(
+        "dara",
+        lambda seed, settings: DaraScorer(configured(DaraConfig(seed=seed), settings)),
+        DaraScorer.load,
+        "delta",
+        "DARA's domain classifiers: delta = logit q(s,a,s') - logit q(s,a), clipped",
+    ),
+)

@@ -2,19 +2,23 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dynshift.datasets import Transitions
+from dynshift.core.errors import DynshiftError
+from dynshift.core.transitions import Transitions
 from dynshift.scoring.base import FitReport, check_data, read_config, write_model
+from dynshift.scoring.registry import SCORERS, ScorerEntry
 
 
 class RandomScorer:
     """Uniform random scores, seeded: any filter must beat it."""
 
     name = "random"
+    held_out: Transitions | None = None
 
     def __init__(self, seed: int = 0) -> None:
         self.seed = seed
@@ -34,4 +38,19 @@ class RandomScorer:
 
     @classmethod
     def load(cls, path: Path) -> RandomScorer:
+        """The scorer saved by `save` (only its seed)."""
         return cls(seed=read_config(path)["seed"])
+
+
+def _make(seed: int, settings: Mapping[str, str]) -> RandomScorer:
+    if settings:
+        raise DynshiftError("the random scorer has no settings to override")
+    return RandomScorer(seed=seed)
+
+
+SCORERS.add(
+    "random",
+    ScorerEntry(
+        "random", _make, RandomScorer.load, "similarity", "uniform random scores (the control)"
+    ),
+)

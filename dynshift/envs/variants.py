@@ -10,22 +10,41 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import tempfile
-from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
-from dynshift.envs import BASE_ENVS, BaseEnv, patch_base
-from dynshift.errors import DynshiftError
-from dynshift.presets import ENV_TITLES, PRESETS, Preset
-from dynshift.shifts import ShiftSpec
-from dynshift.verify import NOOP_TOLERANCE, Verification, compiled_model_changes, verify_shift
-from dynshift.xml import PatchedXml
+from dynshift.core.errors import DynshiftError
+from dynshift.core.files import atomic_dir
+from dynshift.envs.base import BASE_ENVS, ENV_TITLES, BaseEnv
+from dynshift.envs.mjcf import PatchedXml
+from dynshift.envs.patch import patch_base
+from dynshift.envs.presets import PRESETS, Preset
+from dynshift.envs.spec import ShiftSpec
+from dynshift.envs.verify import NOOP_TOLERANCE, Verification, compiled_model_changes, verify_shift
 
 INDEX = "INDEX.json"
+
+
+@dataclass(frozen=True)
+class VariantConfig:
+    """How a shift is checked before it is written.
+
+    Attributes:
+        n_states: States for the verification (at least 2).
+        seed: Seed of the verification states.
+        allow_noop: Write a shift even if it changes nothing.
+    """
+
+    n_states: int = 500
+    seed: int = 0
+    allow_noop: bool = False
+
+    def __post_init__(self) -> None:
+        if self.n_states < 2:
+            raise DynshiftError(f"--n-states must be >= 2, got {self.n_states}")
 
 
 @dataclass(frozen=True)
@@ -43,6 +62,7 @@ class Variant:
 
     @property
     def name(self) -> str:
+        """The preset's name, or ``<env>-custom``."""
         return self.preset.name if self.preset else f"{self.base.name}-custom"
 
     def record(self) -> dict[str, Any]:
@@ -68,9 +88,7 @@ def build_variant(
     spec: ShiftSpec,
     preset: Preset | None = None,
     base_xml: str | Path | None = None,
-    n_states: int = 500,
-    seed: int = 0,
-    allow_noop: bool = False,
+    config: VariantConfig = VariantConfig(),
 ) -> Variant:
     """Patches, compiles and verifies a shift.
 
@@ -86,12 +104,12 @@ def build_variant(
         verification = verify_shift(
             base,
             spec,
-            n_states=n_states,
-            seed=seed,
+            n_states=config.n_states,
+            seed=config.seed,
             target_xml=str(base_path) if base_xml is not None else None,
             source_xml=str(source_xml),
         )
-    if verification.is_noop and not allow_noop:
+    if verification.is_noop and not config.allow_noop:
         raise DynshiftError(
             f"shift {str(spec)!r} has no measurable effect on the dynamics (mean one-step "
             f"difference {verification.mean_diff:.3g} std < {NOOP_TOLERANCE:g}); "
@@ -115,27 +133,8 @@ def _write_files(variant: Variant, folder: Path) -> None:
     (folder / "shift.json").write_text(json.dumps(variant.record(), indent=2) + "\n")
 
 
-def atomic_dir(out: Path, fill: Callable[[Path], None], replace: bool) -> None:
-    """Builds a directory with `fill(tmp)` beside `out`, then renames it into place.
-
-    Raises:
-        DynshiftError: if `out` exists and `replace` is False (checked before any work).
-    """
-    out = Path(out)
-    if out.exists() and not replace:
-        raise DynshiftError(f"{out} exists; pass --force to replace it")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
-        fill(tmp / "new")
-        if out.exists():
-            out.rename(tmp / "old")
-        (tmp / "new").rename(out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
 def write_variant(variant: Variant, out: Path, force: bool = False) -> Path:
+    """Writes `variant` as the folder `out` (model.xml, shift.json), atomically."""
     atomic_dir(out, lambda folder: _write_files(variant, folder), replace=force)
     return out
 
@@ -149,11 +148,11 @@ def check_writable(out: Path, force: bool, all_presets: bool = False) -> None:
     raise DynshiftError(f"{out} exists; pass --force to replace it")
 
 
-def build_all(n_states: int = 500, seed: int = 0) -> list[Variant]:
+def build_all(config: VariantConfig = VariantConfig()) -> list[Variant]:
     """Every preset, built and verified (none may be a no-op)."""
+    strict = VariantConfig(config.n_states, config.seed, allow_noop=False)
     return [
-        build_variant(BASE_ENVS[p.env], p.shift, preset=p, n_states=n_states, seed=seed)
-        for p in PRESETS.values()
+        build_variant(BASE_ENVS[p.env], p.shift, preset=p, config=strict) for p in PRESETS.values()
     ]
 
 

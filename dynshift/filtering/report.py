@@ -8,14 +8,16 @@ source episode), and ``summary.md``. Written to a temp folder and renamed into p
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from dynshift.filter import FilterOutcome
-from dynshift.variants import atomic_dir
+from dynshift.core.files import atomic_dir
+from dynshift.filtering.filter import FilterOutcome
 
 
 def kept_per_episode(outcome: FilterOutcome) -> np.ndarray:
+    """The kept fraction of every source episode."""
     return np.array([outcome.keep[a:b].mean() for a, b in outcome.source.episode_bounds()])
 
 
@@ -61,7 +63,7 @@ def _plots(outcome: FilterOutcome, folder: Path, fractions: np.ndarray) -> None:
     plt.close(fig)
 
 
-def saturation_note(metadata: dict) -> str | None:
+def saturation_note(metadata: dict[str, Any]) -> str | None:
     """A warning when the source scores are nearly all equal, else None.
 
     A scorer that separates the domains completely (often because the two datasets also come
@@ -123,6 +125,7 @@ def _summary(outcome: FilterOutcome, fractions: np.ndarray) -> str:
 
 
 def write_report(outcome: FilterOutcome, out: Path) -> Path:
+    """Writes the report folder `out` (plots, per-episode CSV, summary.md), atomically."""
     fractions = kept_per_episode(outcome)
 
     def fill(folder: Path) -> None:

@@ -7,7 +7,7 @@ from collections.abc import Callable
 import gymnasium
 import numpy as np
 
-from dynshift.datasets import Transitions
+from dynshift.core.transitions import Transitions
 
 Policy = Callable[[np.ndarray], np.ndarray]
 

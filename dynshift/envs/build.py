@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -19,76 +17,12 @@ import gymnasium
 import numpy as np
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
-from dynshift.errors import DynshiftError, choices
-from dynshift.presets import ENV_TITLES, PRESETS, get_preset
-from dynshift.shifts import ShiftSpec, as_spec
-from dynshift.xml import PatchedXml, patch_mjcf, read_mjcf
-
-ASSETS = Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets"
-
-
-@dataclass(frozen=True)
-class BaseEnv:
-    """A stock Gymnasium MuJoCo v5 task that shifts apply to.
-
-    Attributes:
-        name: dynshift's name (``hopper``).
-        gym_id: The stock Gymnasium id (``Hopper-v5``), the target domain.
-        entry_point: The v5 env class.
-        xml: The XML file v5 loads from Gymnasium's assets (Walker2d-v5 loads walker2d_v5.xml).
-        d4rl_random: D4RL's random-policy reference return (gym v2).
-        d4rl_expert: D4RL's expert reference return (gym v2).
-    """
-
-    name: str
-    gym_id: str
-    entry_point: str
-    xml: str
-    d4rl_random: float
-    d4rl_expert: float
-
-    @property
-    def xml_path(self) -> Path:
-        return ASSETS / self.xml
-
-
-BASE_ENVS: dict[str, BaseEnv] = {
-    "halfcheetah": BaseEnv(
-        "halfcheetah",
-        "HalfCheetah-v5",
-        "gymnasium.envs.mujoco.half_cheetah_v5:HalfCheetahEnv",
-        "half_cheetah.xml",
-        -280.178953,
-        12135.0,
-    ),
-    "hopper": BaseEnv(
-        "hopper",
-        "Hopper-v5",
-        "gymnasium.envs.mujoco.hopper_v5:HopperEnv",
-        "hopper.xml",
-        -20.272305,
-        3234.3,
-    ),
-    "walker2d": BaseEnv(
-        "walker2d",
-        "Walker2d-v5",
-        "gymnasium.envs.mujoco.walker2d_v5:Walker2dEnv",
-        "walker2d_v5.xml",
-        1.629008,
-        4592.3,
-    ),
-}
-_ALIASES = {"half_cheetah": "halfcheetah", "half-cheetah": "halfcheetah", "walker": "walker2d"}
-
-
-def get_base_env(name: str) -> BaseEnv:
-    """The base env called `name` (case-insensitive, ``Hopper-v5`` accepted too)."""
-    key = name.lower()
-    key = _ALIASES.get(key, key)
-    for base in BASE_ENVS.values():
-        if key in (base.name, base.gym_id.lower()):
-            return base
-    raise DynshiftError(f"unknown env {name!r}; valid envs: {choices(BASE_ENVS)}")
+from dynshift.core.errors import DynshiftError
+from dynshift.core.files import atomic_write_text
+from dynshift.envs.base import BASE_ENVS, ENV_TITLES, BaseEnv, get_base_env
+from dynshift.envs.patch import patch_base
+from dynshift.envs.presets import PRESETS, get_preset
+from dynshift.envs.spec import ShiftSpec, as_spec
 
 
 def resolve(name: str, shift: ShiftSpec | str | None = None) -> tuple[BaseEnv, ShiftSpec]:
@@ -113,28 +47,6 @@ def cache_dir() -> Path:
     """Where generated XML lives: $DYNSHIFT_CACHE, else ~/.cache/dynshift."""
     root = os.environ.get("DYNSHIFT_CACHE") or Path.home() / ".cache" / "dynshift"
     return Path(root) / "xml"
-
-
-def patch_base(base: BaseEnv, spec: ShiftSpec, base_xml: str | Path | None = None) -> PatchedXml:
-    """The patched XML of `base` (or of a user's own model file) under `spec`."""
-    if base_xml is None:
-        root, source = read_mjcf(base.xml_path), base.xml
-    else:
-        root, source = read_mjcf(base_xml), Path(base_xml).name
-    return patch_mjcf(root, spec, source=source)
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Writes via a temp file in the same folder and a rename, so readers never see half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def xml_file(base: BaseEnv, spec: ShiftSpec) -> str:
@@ -251,7 +163,7 @@ def _register(gym_id: str, base_env: str, shift: str) -> None:
         return
     gymnasium.register(
         id=gym_id,
-        entry_point="dynshift.envs:make_shifted",
+        entry_point="dynshift.envs:make_shifted",  # stored in datasets' env specs: keep it
         max_episode_steps=1000,
         kwargs={"base_env": base_env, "shift": shift},
     )

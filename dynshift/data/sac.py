@@ -1,13 +1,12 @@
-"""`dynshift collect`: SB3 SAC training and the D4RL dataset qualities, resumable.
+"""Resumable SB3 SAC runs: one run per (env, shift, seed, SAC config) serves every quality.
 
-One SAC run per (env, shift, seed, SAC config) serves every quality. The run lives in a folder
-of the workdir and advances in chunks of `eval_every` steps. Every chunk, in a fresh process or
-not, starts the same way: load the last committed checkpoint and replay buffer from disk, seed
-every generator with (seed, chunk), reset the env. A run killed at any point and started again
-therefore repeats exactly what the uninterrupted run does. The price is that an episode running
-at a chunk boundary is cut there (recorded as a timeout, never a terminal), once per
-`eval_every` steps. `run.json` is written last, atomically: it is the commit point, and files of
-an uncommitted chunk are simply overwritten.
+The run lives in a folder of the workdir and advances in chunks of `eval_every` steps. Every
+chunk, in a fresh process or not, starts the same way: load the last committed checkpoint and
+replay buffer from disk, seed every generator with (seed, chunk), reset the env. A run killed at
+any point and started again therefore repeats exactly what the uninterrupted run does. The price
+is that an episode running at a chunk boundary is cut there (recorded as a timeout, never a
+terminal), once per `eval_every` steps. `run.json` is written last, atomically: it is the commit
+point, and files of an uncommitted chunk are simply overwritten.
 """
 
 from __future__ import annotations
@@ -15,7 +14,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -25,15 +23,14 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from dynshift import datasets
-from dynshift.datasets import DatasetInfo, Transitions
-from dynshift.envs import BaseEnv, atomic_write_text, make_env, resolve
-from dynshift.errors import DynshiftError
-from dynshift.presets import PRESETS
-from dynshift.rollouts import Policy, episode_returns, random_policy, rollout
-from dynshift.settings import with_settings
+from dynshift.core.errors import DynshiftError
+from dynshift.core.files import atomic_file, atomic_write_text
+from dynshift.core.overrides import with_settings
+from dynshift.core.transitions import Transitions
+from dynshift.data.rollouts import Policy, episode_returns
+from dynshift.envs.build import make_env, resolve
+from dynshift.envs.presets import PRESETS
 
-QUALITIES = ("random", "medium", "medium-replay", "expert", "medium-expert", "replay")
 ProgressHook = Callable[[int, int, float | None], None]  # (steps done, total, last eval)
 
 
@@ -91,42 +88,6 @@ class SACConfig:
         return with_settings(self, overrides, "SAC")
 
 
-@dataclass(frozen=True)
-class CollectConfig:
-    """What to collect.
-
-    Attributes:
-        env: A preset (``hopper-mass``) or a stock env (``hopper``, the target domain).
-        shift: A shift spec when `env` is a stock env.
-        quality: One of `QUALITIES`.
-        size: Transitions for random, medium and expert; medium-expert has half of each.
-            Replay qualities are the buffer itself.
-        medium_fraction: Medium is the first checkpoint reaching this fraction of the expert's
-            evaluation return (D4RL: about 1/3).
-        seed: Seeds SAC, the envs and the rollouts.
-        device: Torch device for SAC ("auto", "cpu", "cuda").
-        sac: SAC settings.
-    """
-
-    env: str
-    quality: str
-    shift: str = ""
-    size: int = 1_000_000
-    medium_fraction: float = 1 / 3
-    seed: int = 0
-    device: str = "auto"
-    sac: SACConfig = field(default_factory=SACConfig)
-
-    def __post_init__(self) -> None:
-        if self.quality not in QUALITIES:
-            raise DynshiftError(f"unknown quality {self.quality!r}; valid: {', '.join(QUALITIES)}")
-        if self.size < 2:
-            raise DynshiftError(f"--size must be >= 2, got {self.size}")
-        if not 0 < self.medium_fraction <= 1:
-            raise DynshiftError(f"--medium-fraction must be in (0, 1], got {self.medium_fraction}")
-        resolve(self.env, self.shift or None)  # unknown env or preset fails here, before work
-
-
 # --- the SAC run --------------------------------------------------------------------------
 
 
@@ -165,6 +126,7 @@ class SACRun:
         return self.folder / f"replay_{step}.pkl"
 
     def load_state(self) -> RunState:
+        """What the last committed chunk recorded (nothing yet: a fresh state)."""
         path = self.folder / "run.json"
         if not path.exists():
             return RunState()
@@ -176,6 +138,7 @@ class SACRun:
         atomic_write_text(self.folder / "run.json", json.dumps(record, indent=2) + "\n")
 
     def make_env(self) -> gymnasium.Env:
+        """The run's training env (the shifted one), with Gymnasium's standard wrappers."""
         return make_env(self.env_name, shift=self.shift or None)
 
     # training
@@ -236,15 +199,12 @@ class SACRun:
         return float(np.mean(returns)), float(np.std(returns))
 
     def _save(self, model: Any, step: int) -> None:
-        """Writes the chunk's checkpoint and buffer under temp names, then renames them."""
-        target, buffer = self.checkpoint(step), self.buffer(step)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        model.save(target.with_name(f".{target.name}.tmp"))
-        model.save_replay_buffer(buffer.with_name(f".{buffer.name}.tmp"))
-        os.replace(target.with_name(f".{target.name}.tmp"), target)
-        os.replace(buffer.with_name(f".{buffer.name}.tmp"), buffer)
+        """Writes the chunk's checkpoint and buffer atomically (committed later by run.json)."""
+        atomic_file(self.checkpoint(step), model.save)
+        atomic_file(self.buffer(step), model.save_replay_buffer)
 
     def load_policy(self, step: int) -> NumpyActor:
+        """The actor of the checkpoint at `step`, in NumPy."""
         from stable_baselines3 import SAC
 
         return NumpyActor.from_sac(SAC.load(self.checkpoint(step), device="cpu"))
@@ -310,9 +270,6 @@ class _ProgressCallback:
         return Callback()
 
 
-# --- policies and rollouts ----------------------------------------------------------------
-
-
 @dataclass(frozen=True)
 class NumpyActor:
     """SB3's SAC actor in NumPy: one observation costs microseconds, not a torch dispatch.
@@ -360,137 +317,6 @@ class NumpyActor:
 
 
 def sampling(actor: NumpyActor, seed: int) -> Policy:
+    """The actor's stochastic policy, its noise drawn from a generator seeded by `seed`."""
     rng = np.random.default_rng(seed)
     return lambda obs: actor(obs, rng)
-
-
-# --- qualities ----------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Collected:
-    """The transitions of a quality and what produced them."""
-
-    data: Transitions
-    provenance: dict[str, Any]
-    algorithm: str
-
-
-def medium_checkpoint(state: RunState, fraction: float) -> dict[str, float]:
-    """The first checkpoint whose evaluation reaches `fraction` of the final (expert) one."""
-    expert = state.evals[-1]["return"]
-    threshold = fraction * expert
-    return next(e for e in state.evals if e["return"] >= threshold)
-
-
-def collect_quality(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
-    """Trains (or reuses) the run as needed and returns the quality's transitions."""
-    env = run.make_env()
-    if config.quality == "random":
-        data = rollout(env, random_policy(env, config.seed), config.size, seed=config.seed)
-        return Collected(data, {"rollout_seed": config.seed}, "random")
-    state = run.train(progress)
-    expert = state.evals[-1]
-    medium = medium_checkpoint(state, config.medium_fraction)
-    info: dict[str, Any] = {
-        "expert_checkpoint": expert,
-        "medium_checkpoint": medium,
-        "medium_threshold": config.medium_fraction * expert["return"],
-        "sac_run": run.folder.name,
-    }
-    if config.quality == "replay":
-        return Collected(run.replay(state.steps), info, "sb3/SAC (replay buffer)")
-    if config.quality == "medium-replay":
-        return Collected(run.replay(int(medium["step"])), info, "sb3/SAC (replay buffer)")
-    parts = []
-    plan = {
-        "medium": [("medium", config.size)],
-        "expert": [("expert", config.size)],
-        "medium-expert": [("medium", config.size // 2), ("expert", config.size - config.size // 2)],
-    }[config.quality]
-    for offset, (which, n) in enumerate(plan, start=1):
-        step = int((medium if which == "medium" else expert)["step"])
-        seed = config.seed + 1000 * offset
-        parts.append(rollout(env, sampling(run.load_policy(step), seed), n, seed=seed))
-    info["action_sampling"] = "stochastic (the SAC policy's squashed Gaussian)"
-    return Collected(datasets.concatenate(parts), info, "sb3/SAC")
-
-
-def reference_scores(base: BaseEnv, run: SACRun, workdir: Path, seed: int) -> dict[str, Any]:
-    """ref_min: a random policy in the target env; ref_max: a measured target expert.
-
-    The target expert is the final evaluation of the stock env's SAC run with the same seed and
-    settings in this workdir (collect the target first); without one, D4RL's constant is used
-    and the metadata says so.
-    """
-    target = gymnasium.make(base.gym_id)
-    ref_min = float(np.mean(episode_returns(target, random_policy(target, seed), 10, seed)))
-    target_run = SACRun(workdir, base.name, "", seed, run.sac, run.device)
-    state = target_run.load_state()
-    finished = state.steps >= run.sac.total_steps
-    if finished and state.evals[-1]["return"] > ref_min:
-        ref_max, source = state.evals[-1]["return"], f"measured: {target_run.folder.name}"
-    elif finished:  # an expert no better than random cannot normalise anything
-        ref_max, source = base.d4rl_expert, "D4RL constant (the target run's expert <= random)"
-    else:
-        ref_max, source = base.d4rl_expert, "D4RL constant (no finished target run in workdir)"
-    return {
-        "ref_min_score": ref_min,
-        "ref_max_score": ref_max,
-        "ref_max_source": source,
-        "d4rl_ref_min_score": base.d4rl_random,
-        "d4rl_ref_max_score": base.d4rl_expert,
-    }
-
-
-def collect(
-    config: CollectConfig,
-    dataset_id: str,
-    workdir: Path,
-    force: bool = False,
-    progress: ProgressHook | None = None,
-) -> Any:
-    """Collects a quality and writes it as a Minari dataset; returns the `MinariDataset`."""
-    datasets.check_new_dataset(dataset_id, force)  # before any training
-    run = SACRun(workdir, config.env, config.shift, config.seed, config.sac, config.device)
-    collected = collect_quality(config, run, progress)
-    refs = reference_scores(run.base, run, Path(workdir), config.seed)
-    env_spec = run.make_env().spec
-    provenance = {
-        "quality": config.quality,
-        "env": run.base.name,
-        "preset": config.env if config.env in PRESETS else None,
-        "shift": str(run.spec),
-        "collect_config": asdict(config),
-        "seed": config.seed,
-        **collected.provenance,
-        **refs,
-        "versions": datasets.versions(),
-    }
-    info = DatasetInfo(
-        env_spec=env_spec,
-        eval_env_spec=gymnasium.make(run.base.gym_id).spec,
-        ref_min_score=refs["ref_min_score"],
-        ref_max_score=refs["ref_max_score"],
-        description=_description(config, run),
-        provenance=provenance,
-        algorithm_name=collected.algorithm,
-    )
-    return datasets.write_dataset(dataset_id, collected.data, info, force=force)
-
-
-def _description(config: CollectConfig, run: SACRun) -> str:
-    what = {
-        "random": "uniform random actions",
-        "medium": "a SAC policy at the first checkpoint reaching "
-        f"{config.medium_fraction:.3g} of the expert's return",
-        "medium-replay": "the SAC replay buffer up to the medium checkpoint",
-        "expert": f"the SAC policy after {config.sac.total_steps} steps",
-        "medium-expert": "medium and expert data, half each (medium first)",
-        "replay": f"the whole SAC replay buffer ({config.sac.total_steps} steps)",
-    }[config.quality]
-    shift = str(run.spec) or "none (stock dynamics)"
-    return (
-        f"{config.quality} data of {run.base.gym_id} with shift {shift}: {what}. "
-        f"Scored on the stock {run.base.gym_id} (eval_env). Made by dynshift collect."
-    )

@@ -15,8 +15,9 @@ import gymnasium
 import mujoco
 import numpy as np
 
-from dynshift.envs import BaseEnv, build_env
-from dynshift.shifts import ShiftSpec
+from dynshift.envs.base import BaseEnv
+from dynshift.envs.build import build_env
+from dynshift.envs.spec import ShiftSpec
 
 NOOP_TOLERANCE = 1e-6  # mean normalised difference below this counts as "no effect"
 

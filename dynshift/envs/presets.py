@@ -8,10 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dynshift.errors import DynshiftError, choices
-from dynshift.shifts import ShiftSpec
-
-ENV_TITLES = {"halfcheetah": "HalfCheetah", "hopper": "Hopper", "walker2d": "Walker2d"}
+from dynshift.core.errors import DynshiftError, choices
+from dynshift.envs.base import ENV_TITLES
+from dynshift.envs.spec import ShiftSpec
 
 
 @dataclass(frozen=True)

@@ -17,54 +17,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from dynshift.errors import DynshiftError, choices
-
-
-@dataclass(frozen=True)
-class OpKind:
-    """What one kind of operation accepts.
-
-    Attributes:
-        name: The spelling in a spec string.
-        target: What the target names ("body", "joint", "geom", "action index") or None for an
-            operation on the whole model.
-        scale: Whether a multiplier (``2x``) is accepted.
-        arity: The numbers of values an absolute value may have.
-        positive: Whether absolute values (and multipliers) must be > 0.
-        summary: One line for docs and error messages.
-    """
-
-    name: str
-    target: str | None
-    scale: bool
-    arity: tuple[int, ...]
-    positive: bool
-    summary: str
-
-
-OP_KINDS: dict[str, OpKind] = {
-    k.name: k
-    for k in (
-        OpKind(
-            "mass", "body", True, (1,), True, "body mass in kg (geometry kept, inertia follows)"
-        ),
-        OpKind("joint-range", "joint", True, (2,), False, "joint limits lo,hi in XML units"),
-        OpKind("joint-pos", "joint", False, (3,), False, "joint anchor x,y,z in the body frame"),
-        OpKind("geom-size", "geom", True, (1, 2, 3), True, "leading geom size values"),
-        OpKind("geom-fromto", "geom", False, (6,), False, "capsule end points (replaces pos)"),
-        OpKind("body-pos", "body", False, (3,), False, "body origin x,y,z in the parent frame"),
-        OpKind("damping", "joint", True, (1,), False, "joint damping"),
-        OpKind("gravity", None, True, (3,), False, "gravity vector x,y,z"),
-        OpKind("friction", None, True, (), True, "friction of every geom and the floor"),
-        OpKind("action-noise", "action index", False, (1,), True, "uniform noise half-width"),
-    )
-}
-
-
-def format_number(x: float) -> str:
-    """Shortest exact decimal form, so that ``float(format_number(x)) == x``."""
-    text = repr(float(x))
-    return text[:-2] if text.endswith(".0") else text
+from dynshift.core.errors import DynshiftError
+from dynshift.core.text import format_number
+from dynshift.envs.kinds import KINDS, validate
 
 
 def _parse_number(text: str, where: str) -> float:
@@ -82,7 +37,7 @@ class ShiftOp:
     """One operation of a spec.
 
     Attributes:
-        kind: A key of `OP_KINDS`.
+        kind: A name in `dynshift.envs.kinds.KINDS`.
         target: Name of the body, joint or geom; the action index as text for action noise;
             None for whole-model operations.
         values: The absolute values, or the single multiplier when `scale` is True.
@@ -96,7 +51,7 @@ class ShiftOp:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "values", tuple(float(v) for v in self.values))
-        _validate(self)
+        validate(self)
 
     def __str__(self) -> str:
         head = self.kind if self.target is None else f"{self.kind}:{self.target}"
@@ -110,6 +65,7 @@ class ShiftOp:
         return int(self.target)
 
     def to_dict(self) -> dict[str, Any]:
+        """The JSON form stored in shift.json and provenance."""
         return {
             "kind": self.kind,
             "target": self.target,
@@ -126,6 +82,7 @@ class ShiftOp:
 
     @classmethod
     def parse(cls, text: str) -> ShiftOp:
+        """Parses ``kind[:target]=value`` (a trailing ``x`` makes the value a multiplier)."""
         where = f"shift op {text!r}"
         head, sep, value = text.partition("=")
         if not sep or not value.strip():
@@ -137,45 +94,6 @@ class ShiftOp:
             value = value[:-1]
         values = tuple(_parse_number(v.strip(), where) for v in value.split(","))
         return cls(kind.strip(), target.strip() or None, values, scale)
-
-
-def _validate(op: ShiftOp) -> None:
-    where = f"shift op {op.kind}"
-    spec = OP_KINDS.get(op.kind)
-    if spec is None:
-        raise DynshiftError(f"unknown shift kind {op.kind!r}; valid kinds: {choices(OP_KINDS)}")
-    if spec.target is None and op.target is not None:
-        raise DynshiftError(f"{where} takes no target (write {op.kind}=...), got {op.target!r}")
-    if spec.target is not None and not op.target:
-        raise DynshiftError(f"{where} needs a {spec.target}: {op.kind}:NAME=...")
-    if spec.target == "action index":
-        try:
-            int(op.target or "")
-        except ValueError:
-            raise DynshiftError(
-                f"{where}: target must be an integer index, got {op.target!r}"
-            ) from None
-    if not all(math.isfinite(v) for v in op.values):
-        raise DynshiftError(f"{where}: values must be finite, got {op.values}")
-    if op.scale:
-        if not spec.scale:
-            raise DynshiftError(f"{where} does not take a multiplier ('x'); give absolute values")
-        if len(op.values) != 1:
-            raise DynshiftError(f"{where}: a multiplier is one number, got {len(op.values)}")
-        if op.values[0] <= 0 and op.kind != "gravity":
-            raise DynshiftError(f"{where}: the multiplier must be > 0, got {op.values[0]}")
-        return
-    if not spec.arity:
-        raise DynshiftError(f"{where} only takes a multiplier, e.g. {op.kind}=2x")
-    if len(op.values) not in spec.arity:
-        expected = " or ".join(str(n) for n in spec.arity)
-        raise DynshiftError(f"{where}: expected {expected} value(s), got {len(op.values)}")
-    if spec.positive and any(v <= 0 for v in op.values):
-        raise DynshiftError(f"{where}: values must be > 0, got {op.values}")
-    if op.kind == "damping" and op.values[0] < 0:
-        raise DynshiftError(f"{where}: damping must be >= 0, got {op.values[0]}")
-    if op.kind == "joint-range" and op.values[0] > op.values[1]:
-        raise DynshiftError(f"{where}: range lo must be <= hi, got {op.values}")
 
 
 @dataclass(frozen=True)
@@ -200,7 +118,7 @@ class ShiftSpec:
     @property
     def xml_ops(self) -> tuple[ShiftOp, ...]:
         """The operations that change the MuJoCo model (everything but action noise)."""
-        return tuple(op for op in self.ops if op.kind != "action-noise")
+        return tuple(op for op in self.ops if KINDS.get(op.kind).apply is not None)
 
     @property
     def action_noise(self) -> tuple[ShiftOp, ...]:

@@ -1,0 +1,177 @@
+"""Dataset commands: `collect`, `subset`, `import`, `export`, `info`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import click
+
+from dynshift.cli.options import config_from, config_options
+from dynshift.cli.progress import ProgressBar
+from dynshift.core.overrides import read_settings
+from dynshift.data.collect import CollectConfig
+from dynshift.data.sac import SACConfig
+
+
+@click.command("import")
+@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--env", "env", required=True, help="Preset, stock env, or env with --shift.")
+@click.option("--shift", "shift_text", default=None, help="Shift spec of the env that made it.")
+@click.option("--dataset-id", required=True, help="Minari id, namespace/name-vN.")
+@click.option("--force", is_flag=True, help="Replace an existing dataset.")
+def import_(file: Path, env: str, shift_text: str | None, dataset_id: str, force: bool) -> None:
+    """Import D4RL-layout HDF5 (observations, actions, rewards, terminals, timeouts).
+
+    Reference scores are D4RL's constants for the env (the provenance says so).
+    """
+    import gymnasium
+
+    from dynshift.data.d4rl import import_dataset
+    from dynshift.data.minari_io import check_new_dataset
+    from dynshift.envs.build import make_env, resolve
+
+    check_new_dataset(dataset_id, force)
+    base, _ = resolve(env, shift_text)
+    dataset, dropped = import_dataset(
+        file,
+        dataset_id,
+        make_env(env, shift=shift_text).spec,
+        gymnasium.make(base.gym_id).spec,
+        (base.d4rl_random, base.d4rl_expert),
+        "D4RL constants (gym v2)",
+        force=force,
+    )
+    click.echo(
+        f"wrote {dataset_id}: {dataset.total_steps} transitions, "
+        f"{dataset.total_episodes} episodes ({dropped} steps without s' dropped)"
+    )
+
+
+@click.command("export")
+@click.argument("dataset_id")
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+def export(dataset_id: str, file: Path) -> None:
+    """Export a dataset to D4RL-layout HDF5 (with next_observations)."""
+    from dynshift.data.d4rl import export_d4rl
+    from dynshift.data.minari_io import load, read_transitions
+
+    data = read_transitions(load(dataset_id))
+    export_d4rl(data, file)
+    click.echo(f"wrote {file}: {len(data)} transitions")
+
+
+@click.command()
+@click.argument("dataset_id")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+def info(dataset_id: str, as_json: bool) -> None:
+    """Size, episodes, return statistics (raw and normalised), shift and provenance."""
+    from dynshift.data.minari_io import summary
+
+    result = summary(dataset_id)
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+        return
+    r = result["return"]
+    click.echo(f"{dataset_id}: {result['total_steps']} steps, {result['total_episodes']} episodes")
+    click.echo(
+        f"  env {result['env']} shift {result['shift'] or '(none)'}; eval env {result['eval_env']}"
+    )
+    click.echo(
+        f"  return mean {r['mean']:.2f} std {r['std']:.2f} min {r['min']:.2f} max {r['max']:.2f}"
+    )
+    if "normalised_return" in result:
+        n = result["normalised_return"]
+        click.echo(
+            f"  normalised {n['mean']:.2f} +- {n['std']:.2f} (refs "
+            f"{result['ref_min_score']:.6g} / {result['ref_max_score']:.6g})"
+        )
+    click.echo("  provenance: " + json.dumps(result["provenance"], sort_keys=True))
+
+
+@click.command()
+@click.argument("dataset_id")
+@click.option(
+    "--fraction", type=float, help="Keep this fraction of the transitions, from the start."
+)
+@click.option("--transitions", type=int, help="Keep this many transitions from the start.")
+@click.option("--head-tail", is_flag=True, help="Keep the first and the last N (medium-expert).")
+@click.option("--dataset-id", "new_id", required=True, help="Id of the subset.")
+@click.option("--force", is_flag=True, help="Replace an existing dataset.")
+def subset(
+    dataset_id: str,
+    fraction: float | None,
+    transitions: int | None,
+    head_tail: bool,
+    new_id: str,
+    force: bool,
+) -> None:
+    """The paper's reduced target data: the first N transitions (or first and last N)."""
+    from dynshift.data.subsets import subset_dataset
+
+    dataset = subset_dataset(
+        dataset_id,
+        new_id,
+        transitions=transitions,
+        fraction=fraction,
+        head_tail=head_tail,
+        force=force,
+    )
+    click.echo(f"wrote {new_id}: {dataset.total_steps} transitions of {dataset_id}")
+
+
+@click.command()
+@config_options(CollectConfig, exclude=("sac",))
+@click.option("--dataset-id", required=True, help="Minari id, namespace/name-vN.")
+@config_options(SACConfig, only=("total_steps",), flags={"total_steps": "--sac-steps"})
+@click.option(
+    "--workdir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default="workdir",
+    show_default=True,
+    help="Where SAC runs (checkpoints, buffers, logs) live.",
+)
+@click.option("--sac", "sac_settings", multiple=True, help="SAC setting key=value (repeatable).")
+@click.option(
+    "--sac-config",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="JSON file of SAC settings.",
+)
+@click.option("--force", is_flag=True, help="Replace an existing dataset.")
+def collect(
+    dataset_id: str,
+    total_steps: int,
+    workdir: Path,
+    sac_settings: tuple[str, ...],
+    sac_config: Path | None,
+    force: bool,
+    **params: Any,
+) -> None:
+    """Train SAC (once per env and seed) and record a dataset of the given quality."""
+    from dynshift.data.collect import collect as collect_dataset
+    from dynshift.data.minari_io import check_new_dataset
+
+    settings = read_settings(sac_settings, "--sac", sac_config)
+    if "total_steps" not in settings or _given("total_steps"):  # an explicit flag wins
+        settings["total_steps"] = str(total_steps)
+    config = config_from(CollectConfig, params, sac=SACConfig().with_overrides(settings))
+    check_new_dataset(dataset_id, force)
+    progress = ProgressBar()
+    try:
+        dataset = collect_dataset(config, dataset_id, workdir, force=force, progress=progress)
+    finally:
+        progress.stop()
+    click.echo(
+        f"wrote {dataset_id}: {dataset.total_steps} transitions, "
+        f"{dataset.total_episodes} episodes (SAC run in {workdir})"
+    )
+
+
+def _given(param: str) -> bool:
+    """Whether the user typed the option, rather than click filling in its default."""
+    source = click.get_current_context().get_parameter_source(param)
+    return source is click.core.ParameterSource.COMMANDLINE
+
+
+COMMANDS = [collect, subset, import_, export, info]

@@ -1,0 +1,76 @@
+"""`dynshift train` and `dynshift compare`: IQL runs scored in the target env, and their table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+
+from dynshift.cli.options import config_from, config_options
+from dynshift.cli.progress import ProgressBar
+from dynshift.core.files import check_new_path
+from dynshift.core.overrides import read_settings, with_settings
+from dynshift.offline.iql import IQLConfig
+from dynshift.offline.train import TrainConfig
+
+
+@click.command()
+@config_options(TrainConfig, exclude=("iql",))
+@config_options(IQLConfig, only=("steps", "seed"), required=("steps",))
+@click.option("--iql", "iql_settings", multiple=True, help="IQL setting key=value (repeatable).")
+@click.option(
+    "--iql-config",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="JSON file of IQL settings (--iql wins; --steps and --seed are set by their flags).",
+)
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--force", is_flag=True, help="Replace an existing run folder.")
+def train(
+    steps: int,
+    seed: int,
+    iql_settings: tuple[str, ...],
+    iql_config: Path | None,
+    out: Path,
+    force: bool,
+    **params: Any,
+) -> None:
+    """IQL on target (+ source) data, scored in the target dataset's eval env."""
+    from dynshift.offline.train import train as run_training
+
+    iql = with_settings(
+        IQLConfig(steps=steps, seed=seed),
+        read_settings(iql_settings, "--iql", iql_config),
+        "IQL",
+        fixed=("steps", "seed"),
+    )
+    config = config_from(TrainConfig, params, iql=iql)
+    check_new_path(out, force)
+    progress = ProgressBar(label="IQL", score_name="score")
+    try:
+        record = run_training(config, out, force=force, progress=progress)
+    finally:
+        progress.stop()
+    click.echo(
+        f"{config.method}: normalised score {record['final_normalised_score']:.1f} in "
+        f"{record['eval_env']} after {steps} steps "
+        f"({record['steps_per_second']:.0f} steps/s); run in {out}"
+    )
+
+
+@click.command()
+@click.argument(
+    "run_dirs",
+    nargs=-1,
+    required=True,
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+)
+@click.option("--baseline", default=None, help="Method to report changes against, e.g. mix.")
+def compare(run_dirs: tuple[Path, ...], baseline: str | None) -> None:
+    """The paper-style table of runs: task x method, mean +- std over seeds (markdown)."""
+    from dynshift.offline.compare import compare as table
+
+    click.echo(table(list(run_dirs), baseline), nl=False)
+
+
+COMMANDS = [train, compare]

@@ -1,0 +1,150 @@
+"""Click options made from configuration dataclasses: one home for every default and help text.
+
+A command's options are its config's fields: the type and default come from the field, the help
+text from the class docstring's ``Attributes:`` entry, the choices from a registry named in the
+field's metadata (read when the command runs, so entries registered later are valid too). A
+config's `__post_init__` validates, so the CLI and the library reject the same inputs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import re
+import types
+import typing
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+F = TypeVar("F", bound=Callable[..., Any])
+C = TypeVar("C")
+
+
+class NamesChoice(click.Choice):
+    """A choice whose valid names are read from a live collection (a registry) when used."""
+
+    def __init__(self, names: Iterable[str]) -> None:
+        self._names = names
+        super().__init__([], case_sensitive=True)
+
+    @property  # type: ignore[override]
+    def choices(self) -> tuple[str, ...]:
+        return tuple(self._names)
+
+    @choices.setter
+    def choices(self, value: Any) -> None:  # click sets it in __init__; the registry decides
+        pass
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Field name -> its description in the class docstring's ``Attributes:`` section."""
+    doc = inspect.cleandoc(cls.__doc__ or "")
+    section = doc.split("Attributes:", 1)[1] if "Attributes:" in doc else ""
+    docs: dict[str, str] = {}
+    current = None
+    for line in section.splitlines():
+        match = re.match(r"^    (\w+): (.*)$", line)
+        if match:
+            current = match.group(1)
+            docs[current] = match.group(2).strip()
+        elif current and line.startswith("        "):
+            docs[current] += " " + line.strip()
+        elif line.strip() and not line.startswith(" "):
+            break  # the next section
+    return {k: v.replace("``", "").replace("`", "") for k, v in docs.items()}
+
+
+def _base_type(hint: Any) -> tuple[Any, bool]:
+    """(the type without None, whether None is allowed)."""
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        return args[0], len(args) < len(typing.get_args(hint))
+    return hint, False
+
+
+def _default(f: dataclasses.Field[Any]) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return dataclasses.MISSING
+
+
+def config_options(
+    cls: type,
+    only: Iterable[str] | None = None,
+    exclude: Iterable[str] = (),
+    required: Iterable[str] = (),
+    flags: Mapping[str, str] | None = None,
+) -> Callable[[F], F]:
+    """Adds one click option per field of the dataclass `cls`, in field order.
+
+    Args:
+        cls: A configuration dataclass.
+        only: Fields to turn into options (default: every field not excluded).
+        exclude: Fields set otherwise (nested configs, key=value settings).
+        required: Fields that must be given although they have a default.
+        flags: Field -> option name where it is not ``--field-name``.
+    """
+    hints = typing.get_type_hints(cls)
+    docs = field_docs(cls)
+    chosen = [
+        f
+        for f in dataclasses.fields(cls)
+        if (only is None or f.name in only) and f.name not in set(exclude)
+    ]
+    decorators = [
+        _option(f, hints[f.name], docs.get(f.name, ""), f.name in set(required), flags or {})
+        for f in chosen
+    ]
+
+    def decorate(command: F) -> F:
+        for decorator in reversed(decorators):  # click lists options in decoration order
+            command = decorator(command)
+        return command
+
+    return decorate
+
+
+def _option(
+    f: dataclasses.Field[Any], hint: Any, doc: str, required: bool, flags: Mapping[str, str]
+) -> Callable[[F], F]:
+    base, _ = _base_type(hint)
+    default = _default(f)
+    name = flags.get(f.name, "--" + f.name.replace("_", "-"))
+    kwargs: dict[str, Any] = {"help": doc}
+    if base is bool:
+        kwargs["is_flag"] = True
+        kwargs["default"] = bool(default) if default is not dataclasses.MISSING else False
+        return click.option(name, f.name, **kwargs)
+    if "choices" in f.metadata:
+        kwargs["type"] = NamesChoice(f.metadata["choices"])
+    elif base is Path:
+        kwargs["type"] = click.Path(path_type=Path)
+    elif base in (int, float, str):
+        kwargs["type"] = base
+    if default is dataclasses.MISSING or required:
+        kwargs["required"] = True
+    else:
+        kwargs["default"] = default
+        kwargs["show_default"] = _shown(default)
+    return click.option(name, f.name, **kwargs)
+
+
+def _shown(default: Any) -> bool | str:
+    """How --help shows a default: floats short, nothing for None or an empty string."""
+    if default is None or default == "":
+        return False
+    if isinstance(default, float) and len(repr(default)) > 8:
+        return f"about {default:.4g}"
+    return True
+
+
+def config_from(cls: type[C], params: Mapping[str, Any], **extra: Any) -> C:
+    """An instance of `cls` from the command's parameters of the same names, plus `extra`."""
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    values = {k: v for k, v in params.items() if k in names}
+    return cls(**values, **extra)

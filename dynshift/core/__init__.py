@@ -1,0 +1,1 @@
+"""What every stage shares: errors, registries, settings, atomic files, torch parts, timing."""

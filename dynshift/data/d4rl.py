@@ -1,0 +1,109 @@
+"""D4RL-layout HDF5 in and out: the exchange format other offline-RL codebases read."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import minari
+import numpy as np
+from gymnasium.envs.registration import EnvSpec
+
+from dynshift.core.errors import DynshiftError
+from dynshift.core.files import atomic_file
+from dynshift.core.transitions import Transitions
+from dynshift.data.minari_io import DatasetInfo, check_new_dataset, write_dataset
+
+D4RL_KEYS = ("observations", "actions", "rewards", "terminals", "timeouts")
+
+
+def import_d4rl(path: Path) -> tuple[Transitions, int]:
+    """Reads D4RL-layout HDF5; returns the transitions and how many steps were dropped.
+
+    Without `next_observations`, s' is the next row within an episode and each episode's last
+    step has none, so it is dropped (as D4RL's own `qlearning_dataset` does).
+    """
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise DynshiftError(f"cannot read {path} as HDF5: {exc}") from None
+    with f:
+        missing = [k for k in D4RL_KEYS if k not in f]
+        if missing:
+            raise DynshiftError(f"{path}: missing key(s) {', '.join(missing)}; need {D4RL_KEYS}")
+        arrays = {k: f[k][()] for k in (*D4RL_KEYS, "next_observations") if k in f}
+    n = len(arrays["observations"])
+    for key, value in arrays.items():
+        if len(value) != n:
+            raise DynshiftError(f"{path}: {key} has {len(value)} rows, observations has {n}")
+    terminals = arrays["terminals"].astype(bool).reshape(-1)
+    timeouts = arrays["timeouts"].astype(bool).reshape(-1) & ~terminals
+    obs = arrays["observations"]
+    if "next_observations" in arrays:
+        next_obs, keep = arrays["next_observations"], np.ones(n, dtype=bool)
+    else:
+        # s' is the next row only inside an episode; an episode's last step has no s'.
+        next_obs = np.concatenate([obs[1:], obs[-1:]])
+        keep = ~(terminals | timeouts)
+        keep[-1] = False
+    rewards = arrays["rewards"].reshape(-1)
+    data = Transitions(obs, arrays["actions"], rewards, next_obs, terminals, timeouts)
+    if keep.all():
+        return data, 0
+    kept = data.take(keep)
+    followed_by_drop = np.append(~keep[1:], True)[keep]
+    kept.timeouts[followed_by_drop & ~kept.terminals] = True
+    return kept, int((~keep).sum())
+
+
+def import_dataset(
+    path: Path,
+    dataset_id: str,
+    env_spec: EnvSpec,
+    eval_env: EnvSpec,
+    ref_scores: tuple[float, float],
+    ref_source: str,
+    force: bool = False,
+) -> tuple[minari.MinariDataset, int]:
+    """D4RL-layout HDF5 as a Minari dataset; returns it and the number of dropped steps.
+
+    Args:
+        path: The HDF5 file.
+        dataset_id: The new Minari id.
+        env_spec: The env that generated the data.
+        eval_env: The target env.
+        ref_scores: (random, expert) reference returns of the target env.
+        ref_source: Where the reference returns come from, for the provenance.
+        force: Replace an existing dataset of that id.
+    """
+    check_new_dataset(dataset_id, force)
+    data, dropped = import_d4rl(path)
+    info = DatasetInfo(
+        env_spec=env_spec,
+        eval_env_spec=eval_env,
+        ref_min_score=ref_scores[0],
+        ref_max_score=ref_scores[1],
+        description=f"Imported from {Path(path).name} (D4RL layout).",
+        provenance={
+            "imported_from": Path(path).name,
+            "dropped_steps_without_next_obs": dropped,
+            "reference_scores": ref_source,
+        },
+        algorithm_name="imported",
+    )
+    return write_dataset(dataset_id, data, info, force=force), dropped
+
+
+def export_d4rl(data: Transitions, path: Path) -> None:
+    """Writes the layout other offline-RL codebases read (observations, ..., timeouts)."""
+
+    def write(tmp: Path) -> None:
+        with h5py.File(tmp, "w") as f:
+            f["observations"] = data.observations.astype(np.float32)
+            f["actions"] = data.actions.astype(np.float32)
+            f["rewards"] = data.rewards.astype(np.float32)
+            f["next_observations"] = data.next_observations.astype(np.float32)
+            f["terminals"] = data.terminals
+            f["timeouts"] = data.timeouts
+
+    atomic_file(Path(path), write)

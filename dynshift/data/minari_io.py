@@ -1,0 +1,338 @@
+"""Minari datasets from flat transition arrays, and back: ids, metadata, provenance.
+
+Writing needs no jax and no per-step collector: Minari's `create_dataset_from_buffers` writes
+the first episode (and with it the metadata and the file layout), and
+`dynshift.data.fast_writer.append_episodes` adds the rest in the same layout. Creation happens
+under a temporary datasets root beside the real one and the finished folder is renamed into
+place, so an interrupted write never leaves a dataset or a corrupt file behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any
+
+import h5py
+import minari
+import numpy as np
+from gymnasium.envs.registration import EnvSpec
+from minari.dataset.minari_dataset import parse_dataset_id
+from minari.storage import get_dataset_path
+
+from dynshift.core.errors import DynshiftError
+from dynshift.core.files import swap_dir
+from dynshift.core.transitions import Transitions
+from dynshift.data.fast_writer import EPISODES_PER_OPEN, append_episodes, to_buffers
+
+_ID_RE = re.compile(r"^(?:[A-Za-z0-9_-]+/)*[A-Za-z0-9_-]+-v\d+$")
+PROVENANCE_KEY = "dynshift"
+
+
+# --- ids and paths ------------------------------------------------------------------------
+
+
+def validate_dataset_id(dataset_id: str) -> None:
+    """Minari's id rules, checked up front so no work is wasted on an id it would reject."""
+    if "." in dataset_id:
+        raise DynshiftError(f"dataset id {dataset_id!r}: Minari ids cannot contain dots")
+    try:
+        parse_dataset_id(dataset_id)
+        valid = _ID_RE.fullmatch(dataset_id) is not None
+    except (ValueError, TypeError):  # Minari raises TypeError when -vN is missing
+        valid = False
+    if not valid:
+        raise DynshiftError(
+            f"dataset id {dataset_id!r} is malformed: use namespace/name-vN, "
+            "e.g. dynshift/hopper-morph/replay-v0 (letters, digits, '_' and '-', and -vN)"
+        )
+
+
+def dataset_exists(dataset_id: str) -> bool:
+    """Whether a local dataset of that id exists (under $MINARI_DATASETS_PATH)."""
+    return (get_dataset_path() / dataset_id).exists()
+
+
+def check_new_dataset(dataset_id: str, force: bool) -> None:
+    """Fails before any work when `dataset_id` is invalid or taken (without `force`)."""
+    validate_dataset_id(dataset_id)
+    if dataset_exists(dataset_id) and not force:
+        raise DynshiftError(f"dataset {dataset_id!r} exists; pass --force to replace it")
+
+
+def load(dataset_id: str) -> minari.MinariDataset:
+    """A local dataset, or an error naming the local ones."""
+    validate_dataset_id(dataset_id)
+    if not dataset_exists(dataset_id):
+        local = sorted(minari.list_local_datasets()) or ["(none)"]
+        raise DynshiftError(
+            f"no local dataset {dataset_id!r} under {get_dataset_path()}; local: {', '.join(local)}"
+        )
+    return minari.load_dataset(dataset_id)
+
+
+@contextlib.contextmanager
+def _datasets_root(path: Path) -> Iterator[None]:
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(path)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+# --- writing ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DatasetInfo:
+    """What Minari's metadata holds besides the data, written into every dataset.
+
+    Attributes:
+        env_spec: The env that generated the data (portable: dynshift ids hold no paths).
+        eval_env_spec: The target env (stock dynamics) that policies are scored in.
+        ref_min_score: Return of a random policy in the target env.
+        ref_max_score: The expert reference return in the target env.
+        description: What the dataset is, for a stranger.
+        provenance: Everything needed to rebuild it (spec, config, seeds, versions, sources).
+        algorithm_name: What produced the actions.
+        author: Who made it ($DYNSHIFT_AUTHOR).
+        author_email: A contact ($DYNSHIFT_AUTHOR_EMAIL); Minari warns when there is none.
+        code_permalink: The code that made it ($DYNSHIFT_CODE_PERMALINK, else the package
+            version, until the project has a public repository to point at).
+    """
+
+    env_spec: EnvSpec
+    eval_env_spec: EnvSpec | None
+    ref_min_score: float | None
+    ref_max_score: float | None
+    description: str
+    provenance: dict[str, Any]
+    algorithm_name: str = "sb3/SAC"
+    author: str = field(default_factory=lambda: os.environ.get("DYNSHIFT_AUTHOR", "dynshift"))
+    author_email: str | None = field(
+        default_factory=lambda: os.environ.get("DYNSHIFT_AUTHOR_EMAIL") or None
+    )
+    code_permalink: str = field(
+        default_factory=lambda: os.environ.get(
+            "DYNSHIFT_CODE_PERMALINK", f"dynshift=={version('dynshift')} (pip)"
+        )
+    )
+
+
+def derived_info(
+    source: minari.MinariDataset, description: str, provenance: dict[str, Any]
+) -> DatasetInfo:
+    """The metadata of a dataset made from `source` (a subset, a curated dataset).
+
+    Env, eval env, reference scores and algorithm are the source's: the transitions are a
+    selection of its own.
+    """
+    meta = source.storage.metadata
+    return DatasetInfo(
+        env_spec=source.spec.env_spec,
+        eval_env_spec=eval_env_spec(source),
+        ref_min_score=meta.get("ref_min_score"),
+        ref_max_score=meta.get("ref_max_score"),
+        description=description,
+        provenance=provenance,
+        algorithm_name=meta.get("algorithm_name", "unknown"),
+    )
+
+
+REQUIREMENTS = ["dynshift", "mujoco", "gymnasium[mujoco]>=1.0"]
+
+
+def versions() -> dict[str, str]:
+    """The versions of every package that shapes a dataset, for provenance."""
+    names = ("dynshift", "mujoco", "gymnasium", "minari", "stable_baselines3", "torch", "numpy")
+    return {n: version(n.replace("_", "-")) for n in names}
+
+
+def write_dataset(
+    dataset_id: str,
+    data: Transitions,
+    info: DatasetInfo,
+    force: bool = False,
+    step_infos: dict[str, np.ndarray] | None = None,
+) -> minari.MinariDataset:
+    """Writes `data` as a Minari dataset, atomically (see module doc).
+
+    Args:
+        dataset_id: The Minari id.
+        data: The transitions.
+        info: Metadata and provenance.
+        force: Replace an existing dataset of that id.
+        step_infos: Per-transition arrays stored in the episodes' infos (see `to_buffers`).
+    """
+    check_new_dataset(dataset_id, force)
+    if len(data) == 0:
+        raise DynshiftError(f"refusing to write dataset {dataset_id!r} with no transitions")
+    root = get_dataset_path().resolve()  # Minari mishandles a relative datasets path
+    _remove_stale_temp_dirs(root)
+    tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".dynshift-tmp-{os.getpid()}-"))
+    try:
+        with _datasets_root(tmp):
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id=dataset_id,
+                buffer=to_buffers(data, step_infos, limit=1),  # Minari writes the layout
+                env=info.env_spec,
+                eval_env=info.eval_env_spec,
+                algorithm_name=info.algorithm_name,
+                author=info.author,
+                author_email=info.author_email,
+                code_permalink=info.code_permalink,
+                ref_min_score=info.ref_min_score,
+                ref_max_score=info.ref_max_score,
+                description=info.description,
+                requirements=REQUIREMENTS,
+                data_format="hdf5",
+            )
+            bounds = data.episode_bounds()
+            h5_path = Path(dataset.storage.data_path) / "main_data.hdf5"
+            append_episodes(h5_path, data, bounds[1:], first_id=1, infos=step_infos)
+            dataset.storage.update_metadata(
+                {"total_steps": len(data), "total_episodes": len(bounds)}
+            )
+            dataset.storage.update_metadata({"dataset_size": dataset.storage.get_size()})
+            provenance = {**info.provenance, "content_sha256": data.content_hash()}
+            provenance.setdefault("versions", versions())
+            dataset.storage.update_metadata({PROVENANCE_KEY: json.dumps(provenance)})
+        swap_dir(tmp / dataset_id, root / dataset_id, tmp / "replaced")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return minari.load_dataset(dataset_id)
+
+
+def _remove_stale_temp_dirs(root: Path) -> None:
+    """Deletes temp folders of writers that were killed (their process no longer exists)."""
+    for folder in root.glob(".dynshift-tmp-*"):
+        try:
+            pid = int(folder.name.split("-")[2])
+            os.kill(pid, 0)
+        except (ValueError, IndexError, ProcessLookupError):
+            shutil.rmtree(folder, ignore_errors=True)
+        except PermissionError:
+            continue  # another user's live process
+
+
+# --- reading ------------------------------------------------------------------------------
+
+
+def _episodes(dataset: minari.MinariDataset) -> Iterator[dict[str, Any]]:
+    """Episodes as dicts of arrays; straight from the HDF5 file when there is one (Minari's
+    `iterate_episodes` costs about 10 ms per episode in decoding)."""
+    path = Path(dataset.storage.data_path) / "main_data.hdf5"
+    if not path.exists():
+        for ep in dataset.iterate_episodes():
+            yield {
+                "observations": ep.observations,
+                "actions": ep.actions,
+                "rewards": ep.rewards,
+                "terminations": ep.terminations,
+                "truncations": ep.truncations,
+                "infos": ep.infos,
+            }
+        return
+    indices = dataset.episode_indices
+    for lo in range(0, len(indices), EPISODES_PER_OPEN):
+        with h5py.File(path, "r") as f:
+            for i in indices[lo : lo + EPISODES_PER_OPEN]:
+                group = f[f"episode_{i}"]
+                ep = {k: v[()] for k, v in group.items() if isinstance(v, h5py.Dataset)}
+                infos = group.get("infos")
+                ep["infos"] = {k: v[()] for k, v in infos.items()} if infos is not None else {}
+                yield ep
+
+
+def read_transitions(dataset: minari.MinariDataset) -> Transitions:
+    """The flat arrays of a dataset; episode ends become terminals or timeouts.
+
+    The arrays are allocated once at their final size and filled episode by episode, so
+    reading never holds the data twice (peak memory matters for 1e6-transition sources).
+    """
+    n = int(dataset.total_steps)
+    if n == 0:
+        raise DynshiftError(f"dataset {dataset.spec.dataset_id!r} has no episodes")
+    obs_shape = dataset.observation_space.shape
+    out: Transitions | None = None
+    at = 0
+    for ep in _episodes(dataset):
+        obs, actions = np.asarray(ep["observations"]), np.asarray(ep["actions"])
+        if out is None:
+            out = Transitions(
+                np.empty((n, *obs_shape), obs.dtype),
+                np.empty((n, *actions.shape[1:]), actions.dtype),
+                np.empty(n),
+                np.empty((n, *obs_shape), obs.dtype),
+                np.zeros(n, dtype=bool),
+                np.zeros(n, dtype=bool),
+            )
+        k = len(actions)
+        rows = slice(at, at + k)
+        out.observations[rows], out.next_observations[rows] = obs[:k], obs[1 : k + 1]
+        out.actions[rows], out.rewards[rows] = actions, ep["rewards"]
+        out.terminals[rows] = ep["terminations"]
+        out.timeouts[rows] = ep["truncations"]
+        out.timeouts[at + k - 1] = not out.terminals[at + k - 1]  # every episode ends somehow
+        at += k
+    assert out is not None and at == n, f"metadata says {n} steps, episodes hold {at}"
+    return out
+
+
+def eval_env_spec(dataset: minari.MinariDataset) -> EnvSpec | None:
+    """The target env a dataset's policies are scored in (Minari stores it as JSON)."""
+    text = dataset.storage.metadata.get("eval_env_spec")
+    return EnvSpec.from_json(text) if text else None
+
+
+def provenance(dataset: minari.MinariDataset) -> dict[str, Any]:
+    """What dynshift recorded about how `dataset` was made ({} for a foreign dataset)."""
+    raw = dataset.storage.metadata.get(PROVENANCE_KEY)
+    return json.loads(raw) if raw else {}
+
+
+def normalised_score(returns: np.ndarray, ref_min: float, ref_max: float) -> np.ndarray:
+    """D4RL's score: 100 * (R - R_random) / (R_expert - R_random)."""
+    return 100.0 * (np.asarray(returns) - ref_min) / (ref_max - ref_min)
+
+
+def summary(dataset_id: str) -> dict[str, Any]:
+    """Size, episodes, return statistics (raw and normalised), shift and provenance."""
+    dataset = load(dataset_id)
+    meta = dataset.storage.metadata
+    env_spec, eval_spec = dataset.spec.env_spec, eval_env_spec(dataset)
+    returns = np.array([float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()])
+    stats = {
+        "mean": returns.mean(),
+        "std": returns.std(),
+        "min": returns.min(),
+        "max": returns.max(),
+    }
+    result: dict[str, Any] = {
+        "dataset_id": dataset_id,
+        "total_steps": int(meta["total_steps"]),
+        "total_episodes": int(meta["total_episodes"]),
+        "return": {k: float(v) for k, v in stats.items()},
+        "env": env_spec.id if env_spec else None,
+        "shift": (env_spec.kwargs or {}).get("shift") if env_spec else None,
+        "eval_env": eval_spec.id if eval_spec else None,
+        "ref_min_score": meta.get("ref_min_score"),
+        "ref_max_score": meta.get("ref_max_score"),
+        "provenance": provenance(dataset),
+    }
+    if meta.get("ref_min_score") is not None and meta.get("ref_max_score") is not None:
+        scores = normalised_score(returns, meta["ref_min_score"], meta["ref_max_score"])
+        result["normalised_return"] = {"mean": float(scores.mean()), "std": float(scores.std())}
+    return result

@@ -1,0 +1,154 @@
+"""The dataset qualities (D4RL's, plus the whole replay buffer) as a registry.
+
+Each quality says what it records and how, in one entry: a `record` function from the request
+(config, SAC run, progress hook) to transitions with their provenance, and a one-line
+description for the dataset's metadata. Adding a quality is one `QUALITIES.add` here plus its
+test; `dynshift collect --quality` and its errors read the names from the table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from dynshift.core.registry import Registry
+from dynshift.core.transitions import Transitions, concatenate
+from dynshift.data.rollouts import random_policy, rollout
+from dynshift.data.sac import ProgressHook, RunState, SACRun, sampling
+
+if TYPE_CHECKING:
+    from dynshift.data.collect import CollectConfig
+
+
+@dataclass(frozen=True)
+class Collected:
+    """The transitions of a quality and what produced them."""
+
+    data: Transitions
+    provenance: dict[str, Any]
+    algorithm: str
+
+
+@dataclass(frozen=True)
+class Quality:
+    """One dataset quality.
+
+    Attributes:
+        name: The `--quality` spelling.
+        record: Trains or reuses the SAC run as needed and returns the transitions.
+        describe: What the data is, for the dataset's description (given the config).
+    """
+
+    name: str
+    record: Callable[[CollectConfig, SACRun, ProgressHook | None], Collected]
+    describe: Callable[[CollectConfig], str]
+
+
+QUALITIES: Registry[Quality] = Registry("quality")
+
+
+def medium_checkpoint(state: RunState, fraction: float) -> dict[str, float]:
+    """The first checkpoint whose evaluation reaches `fraction` of the final (expert) one."""
+    expert = state.evals[-1]["return"]
+    threshold = fraction * expert
+    return next(e for e in state.evals if e["return"] >= threshold)
+
+
+def _trained(
+    config: CollectConfig, run: SACRun, progress: ProgressHook | None
+) -> tuple[RunState, dict[str, Any]]:
+    """The finished run and the checkpoints that every SAC quality records in provenance."""
+    state = run.train(progress)
+    expert = state.evals[-1]
+    info: dict[str, Any] = {
+        "expert_checkpoint": expert,
+        "medium_checkpoint": medium_checkpoint(state, config.medium_fraction),
+        "medium_threshold": config.medium_fraction * expert["return"],
+        "sac_run": run.folder.name,
+    }
+    return state, info
+
+
+def _random(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
+    env = run.make_env()
+    data = rollout(env, random_policy(env, config.seed), config.size, seed=config.seed)
+    return Collected(data, {"rollout_seed": config.seed}, "random")
+
+
+def _replay(
+    until_medium: bool,
+) -> Callable[[CollectConfig, SACRun, ProgressHook | None], Collected]:
+    """The run's replay buffer up to the medium checkpoint, or all of it."""
+
+    def record(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
+        state, info = _trained(config, run, progress)
+        end = int(info["medium_checkpoint"]["step"]) if until_medium else state.steps
+        return Collected(run.replay(end), info, "sb3/SAC (replay buffer)")
+
+    return record
+
+
+def _rollouts(
+    plan: Callable[[int], list[tuple[str, int]]],
+) -> Callable[[CollectConfig, SACRun, ProgressHook | None], Collected]:
+    """Rollouts of checkpoint policies; `plan(size)` lists (medium|expert, transitions)."""
+
+    def record(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
+        _, info = _trained(config, run, progress)
+        env = run.make_env()
+        parts = []
+        for offset, (which, n) in enumerate(plan(config.size), start=1):
+            step = int(info[f"{which}_checkpoint"]["step"])
+            seed = config.seed + 1000 * offset
+            parts.append(rollout(env, sampling(run.load_policy(step), seed), n, seed=seed))
+        info["action_sampling"] = "stochastic (the SAC policy's squashed Gaussian)"
+        return Collected(concatenate(parts), info, "sb3/SAC")
+
+    return record
+
+
+QUALITIES.add("random", Quality("random", _random, lambda c: "uniform random actions"))
+QUALITIES.add(
+    "medium",
+    Quality(
+        "medium",
+        _rollouts(lambda n: [("medium", n)]),
+        lambda c: (
+            "a SAC policy at the first checkpoint reaching "
+            f"{c.medium_fraction:.3g} of the expert's return"
+        ),
+    ),
+)
+QUALITIES.add(
+    "medium-replay",
+    Quality(
+        "medium-replay",
+        _replay(until_medium=True),
+        lambda c: "the SAC replay buffer up to the medium checkpoint",
+    ),
+)
+QUALITIES.add(
+    "expert",
+    Quality(
+        "expert",
+        _rollouts(lambda n: [("expert", n)]),
+        lambda c: f"the SAC policy after {c.sac.total_steps} steps",
+    ),
+)
+QUALITIES.add(
+    "medium-expert",
+    Quality(
+        "medium-expert",
+        _rollouts(lambda n: [("medium", n // 2), ("expert", n - n // 2)]),
+        lambda c: "medium and expert data, half each (medium first)",
+    ),
+)
+QUALITIES.add(
+    "replay",
+    Quality(
+        "replay",
+        _replay(until_medium=False),
+        lambda c: f"the whole SAC replay buffer ({c.sac.total_steps} steps)",
+    ),
+)

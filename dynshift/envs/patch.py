@@ -1,0 +1,44 @@
+"""A `ShiftSpec` applied to MJCF: every model edit of the spec in order, by its kind's entry."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+from lxml import etree
+
+from dynshift.envs.base import BaseEnv
+from dynshift.envs.kinds import KINDS
+from dynshift.envs.mjcf import PatchedXml, bake_settotalmass_if_set, read_mjcf, to_text
+from dynshift.envs.spec import ShiftSpec
+
+
+def patch_mjcf(root: etree._Element, spec: ShiftSpec, source: str = "model") -> PatchedXml:
+    """Applies every XML operation of `spec` in order to a copy of `root`.
+
+    The patched document starts with a comment naming the source file and the spec, so a
+    model file found on its own still says where it came from.
+    """
+    root = copy.deepcopy(root.getroottree()).getroot()  # keeps the file's leading comments
+    changes = []
+    for op in spec.xml_ops:
+        apply = KINDS.get(op.kind).apply
+        assert apply is not None  # xml_ops holds only model edits
+        changes += apply(root, op)
+    if spec.xml_ops:
+        # MuJoCo 4 deprecates settotalmass; bake it (same masses and inertias) once all geometry
+        # edits are in, so they are renormalised exactly as the stock attribute would do.
+        changes += bake_settotalmass_if_set(root)
+    note = etree.Comment(f" dynshift: {source} patched with shift {str(spec)!r} ")
+    note.tail, root.text = root.text, root.text
+    root.insert(0, note)
+    return PatchedXml(to_text(root), tuple(changes))
+
+
+def patch_base(base: BaseEnv, spec: ShiftSpec, base_xml: str | Path | None = None) -> PatchedXml:
+    """The patched XML of `base` (or of a user's own model file) under `spec`."""
+    if base_xml is None:
+        root, source = read_mjcf(base.xml_path), base.xml
+    else:
+        root, source = read_mjcf(base_xml), Path(base_xml).name
+    return patch_mjcf(root, spec, source=source)

@@ -1,0 +1,7 @@
+"""Filtering: source transitions scored, the top xi kept, written as a curated dataset.
+
+- `select`: selection by score and its statistics.
+- `layouts`: the registry of curated-dataset layouts (segments, annotate).
+- `filter`: `dynshift filter` as named steps.
+- `report`: plots and a summary for a person to inspect.
+"""

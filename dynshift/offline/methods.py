@@ -1,0 +1,219 @@
+"""The training methods as a registry: the batch of every step and each row's Q-loss weight.
+
+* ``target-only``: B target transitions.
+* ``mix`` (the paper's "w/o Aug"): B transitions uniformly from target and all source data.
+* ``igdf-static``: ``mix`` with a source curated beforehand by `dynshift filter`.
+* ``dara``: ``mix`` with source rewards relabelled r + eta * clip(delta, -10, 10).
+* ``igdf`` (Algorithm 1): B/2 target transitions and B/(2 xi) source transitions, of which the
+  top xi by the frozen scorer's h are kept and weighted alpha * h in the Q loss.
+
+The scorer is frozen, so h of every source transition is computed once up front; a step's
+selection is then a top-k over the sampled rows' precomputed scores, identical to scoring them
+on the fly. Adding a method is one `METHODS.add` here (plus its test); `dynshift train
+--method`, `compare` and their errors read the names from the table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from dynshift.core.errors import DynshiftError
+from dynshift.core.registry import Registry
+from dynshift.core.transitions import Transitions
+
+Batch = dict[str, torch.Tensor]
+
+
+@dataclass(frozen=True)
+class Arrays:
+    """Transitions as float32 tensors with IQL's names (states already normalised)."""
+
+    s: torch.Tensor
+    a: torch.Tensor
+    r: torch.Tensor
+    s_next: torch.Tensor
+    done: torch.Tensor
+
+    @classmethod
+    def of(
+        cls, data: Transitions, mean: np.ndarray, std: np.ndarray, rewards: np.ndarray | None = None
+    ) -> Arrays:
+        """`data` with states normalised by (mean, std); `rewards` replaces the data's."""
+
+        def f32(x: np.ndarray) -> torch.Tensor:
+            return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+
+        return cls(
+            f32((data.observations - mean) / std),
+            f32(data.actions),
+            f32(data.rewards if rewards is None else rewards),
+            f32((data.next_observations - mean) / std),
+            f32(data.terminals),
+        )
+
+    def __len__(self) -> int:
+        return len(self.s)
+
+    def rows(self, index: torch.Tensor) -> Batch:
+        return {
+            "s": self.s[index],
+            "a": self.a[index],
+            "r": self.r[index],
+            "s_next": self.s_next[index],
+            "done": self.done[index],
+        }
+
+
+def cat(parts: list[Batch]) -> Batch:
+    """Row-wise concatenation of batches with the same keys."""
+    return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+
+
+def dara_rewards(
+    rewards: np.ndarray, delta: np.ndarray, eta: float = 0.1, clip: float = 10.0
+) -> np.ndarray:
+    """DARA's relabelled source rewards: r + eta * clip(delta, -clip, clip)."""
+    return rewards + eta * np.clip(delta, -clip, clip)
+
+
+@dataclass(frozen=True)
+class Method:
+    """One training method.
+
+    Attributes:
+        name: The `--method` spelling.
+        summary: One line for docs and help.
+        needs_source: Whether it trains on source data at all.
+        scores: The scorer estimate it needs per source transition: "similarity" (igdf's h),
+            "delta" (DARA's correction) or None.
+        default_scorer: The scorer trained per run when no saved one is given.
+        draw: One step's batch from the sampler's data, generator and settings.
+        relabel: New source rewards from (rewards, scores, eta), or None to keep them.
+    """
+
+    name: str
+    summary: str
+    needs_source: bool
+    draw: Callable[[Sampler], Batch]
+    scores: str | None = None
+    default_scorer: str | None = None
+    relabel: Callable[[np.ndarray, np.ndarray, float], np.ndarray] | None = None
+
+
+METHODS: Registry[Method] = Registry("method")
+
+
+class Sampler:
+    """Draws each step's batch for one method from its own seeded generator."""
+
+    def __init__(
+        self,
+        method: str,
+        target: Arrays,
+        source: Arrays | None,
+        batch: int,
+        seed: int,
+        scores: np.ndarray | None = None,
+        xi: float = 0.25,
+        alpha: float = 1.0,
+    ) -> None:
+        self.method = METHODS.get(method)
+        if self.method.needs_source and source is None:
+            raise DynshiftError(f"method {method} needs a source dataset")
+        if self.method.scores is not None and scores is None:
+            raise DynshiftError(f"method {method} needs the source scores ({self.method.scores})")
+        if not 0 < xi <= 1:
+            raise DynshiftError(f"xi must be in (0, 1], got {xi}")
+        self.target, self.source, self.batch = target, source, batch
+        self.xi, self.alpha = xi, alpha
+        self.scores = None if scores is None else torch.as_tensor(scores, dtype=torch.float32)
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def draw(self, data: Arrays, n: int) -> torch.Tensor:
+        """`n` row indices of `data`, uniformly with replacement."""
+        return torch.randint(len(data), (n,), generator=self.gen)
+
+    def sample(self) -> Batch:
+        return self.method.draw(self)
+
+
+def _source(sampler: Sampler) -> Arrays:
+    assert sampler.source is not None  # checked when the sampler was made
+    return sampler.source
+
+
+def _target_only(sampler: Sampler) -> Batch:
+    rows = sampler.target.rows(sampler.draw(sampler.target, sampler.batch))
+    return {**rows, "weight": torch.ones(sampler.batch)}
+
+
+def _uniform_union(sampler: Sampler) -> Batch:
+    """B rows drawn uniformly from target and source together (the paper's "w/o Aug")."""
+    source = _source(sampler)
+    n_target, n_all = len(sampler.target), len(sampler.target) + len(source)
+    index = torch.randint(n_all, (sampler.batch,), generator=sampler.gen)
+    is_target = index < n_target
+    parts = [sampler.target.rows(index[is_target]), source.rows(index[~is_target] - n_target)]
+    return {**cat(parts), "weight": torch.ones(sampler.batch)}
+
+
+def _igdf(sampler: Sampler) -> Batch:
+    """Algorithm 1: B/2 target rows; the top xi of B/(2 xi) source rows, weighted alpha * h."""
+    assert sampler.scores is not None
+    source = _source(sampler)
+    n_source = round(sampler.batch / (2 * sampler.xi))
+    n_keep = round(sampler.xi * n_source)
+    target = sampler.target.rows(sampler.draw(sampler.target, sampler.batch // 2))
+    candidates = sampler.draw(source, n_source)
+    h = sampler.scores[candidates]
+    # The top xi by h; stable order, so ties keep the earlier draw.
+    top = torch.argsort(h, descending=True, stable=True)[:n_keep]
+    weight = torch.cat([torch.ones(sampler.batch // 2), sampler.alpha * h[top]])
+    return {
+        **cat([target, source.rows(candidates[top])]),
+        "weight": weight,
+        "source_index": candidates[top],
+    }
+
+
+METHODS.add("target-only", Method("target-only", "B target transitions", False, _target_only))
+METHODS.add(
+    "mix",
+    Method("mix", "B transitions uniformly from target and all source data", True, _uniform_union),
+)
+METHODS.add(
+    "igdf",
+    Method(
+        "igdf",
+        "B/2 target rows and the top xi of B/(2 xi) source rows by h, weighted alpha * h",
+        True,
+        _igdf,
+        scores="similarity",
+        default_scorer="igdf",
+    ),
+)
+METHODS.add(
+    "igdf-static",
+    Method(
+        "igdf-static",
+        "mix with a source curated beforehand by dynshift filter",
+        True,
+        _uniform_union,
+    ),
+)
+METHODS.add(
+    "dara",
+    Method(
+        "dara",
+        "mix with source rewards relabelled r + eta * clip(delta, -10, 10)",
+        True,
+        _uniform_union,
+        scores="delta",
+        default_scorer="dara",
+        relabel=dara_rewards,
+    ),
+)

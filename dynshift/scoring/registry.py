@@ -1,0 +1,65 @@
+"""The scorer registry: name -> how to make, load and use a scorer.
+
+Each scorer module registers its names at its bottom; `dynshift.scoring` imports every module
+of the package, so a new scorer is one new file here (plus its test). `dynshift filter
+--scorer`, `dynshift train` and their errors read the names from `SCORERS`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+from dynshift.core.overrides import with_settings
+from dynshift.core.registry import Registry
+from dynshift.scoring.base import Scorer, read_config
+
+C = TypeVar("C")
+DEFAULT_SCORER = "igdf"
+
+
+@dataclass(frozen=True)
+class ScorerEntry:
+    """One registered scorer.
+
+    Attributes:
+        name: The `--scorer` spelling, also stored as "scorer" in a saved model's config.json.
+        make: A fresh, untrained scorer from (seed, ``key=value`` settings).
+        load: The scorer saved by its `save` in a folder.
+        estimates: What its score means to training: "similarity" (h: higher is closer,
+            usable as the igdf weight) or "delta" (a log density-ratio, DARA's reward
+            correction).
+        summary: One line for docs and help.
+    """
+
+    name: str
+    make: Callable[[int, Mapping[str, str]], Scorer]
+    load: Callable[[Path], Scorer]
+    estimates: str
+    summary: str
+
+
+SCORERS: Registry[ScorerEntry] = Registry("scorer")
+
+
+def configured(config: C, settings: Mapping[str, str], fixed: tuple[str, ...] = ("seed",)) -> C:
+    """`config` with a scorer's ``key=value`` settings applied (`fixed` fields excluded)."""
+    return with_settings(config, settings, "scorer", fixed=fixed)
+
+
+def make_scorer(name: str, seed: int = 0, overrides: Mapping[str, str] | None = None) -> Scorer:
+    """A fresh, untrained scorer: its default config with `key=value` overrides applied."""
+    return SCORERS.get(name).make(seed, overrides or {})
+
+
+def load_scorer(path: str | Path) -> Scorer:
+    """A trained scorer saved by `Scorer.save` (a folder with config.json and tensors)."""
+    config: dict[str, Any] = read_config(Path(path))
+    return SCORERS.get(str(config.get("scorer"))).load(Path(path))
+
+
+def scorer_entry(scorer: Scorer) -> ScorerEntry:
+    """The registry entry a scorer was made from."""
+    return SCORERS.get(scorer.name)
