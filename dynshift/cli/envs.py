@@ -11,6 +11,7 @@ import click
 
 from dynshift.cli.options import config_from, config_options
 from dynshift.core.errors import DynshiftError
+from dynshift.envs.catalogue import Entry
 from dynshift.envs.variants import Variant, VariantConfig
 
 
@@ -21,7 +22,7 @@ from dynshift.envs.variants import Variant, VariantConfig
 def envs(as_json: bool, markdown: bool, env_filter: str | None) -> None:
     """The shift presets: id, env, family and what changes (element, attribute, old -> new)."""
     from dynshift.envs.base import get_base_env
-    from dynshift.envs.catalogue import Entry, catalogue
+    from dynshift.envs.catalogue import catalogue
     from dynshift.envs.catalogue import markdown as render_markdown
 
     entries: list[Entry] = catalogue()
@@ -36,7 +37,7 @@ def envs(as_json: bool, markdown: bool, env_filter: str | None) -> None:
         _print_table(entries)
 
 
-def _print_table(entries: list[Any]) -> None:
+def _print_table(entries: list[Entry]) -> None:
     from rich.console import Console
     from rich.table import Table
 

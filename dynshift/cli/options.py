@@ -30,7 +30,7 @@ class NamesChoice(click.Choice):
         self._names = names
         super().__init__([], case_sensitive=True)
 
-    @property  # type: ignore[override]
+    @property
     def choices(self) -> tuple[str, ...]:
         return tuple(self._names)
 

@@ -33,7 +33,11 @@ def atomic_file(path: Path, write: Callable[[Path], None]) -> None:
 
 def atomic_write_text(path: Path, text: str) -> None:
     """Writes `text` to `path` atomically (see `atomic_file`)."""
-    atomic_file(path, lambda tmp: tmp.write_text(text))
+
+    def write(tmp: Path) -> None:
+        tmp.write_text(text)
+
+    atomic_file(path, write)
 
 
 def swap_dir(new: Path, final: Path, trash: Path) -> None:

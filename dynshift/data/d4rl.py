@@ -59,8 +59,8 @@ def import_d4rl(path: Path) -> tuple[Transitions, int]:
 def import_dataset(
     path: Path,
     dataset_id: str,
-    env_spec: EnvSpec,
-    eval_env: EnvSpec,
+    env_spec: EnvSpec | None,
+    eval_env: EnvSpec | None,
     ref_scores: tuple[float, float],
     ref_source: str,
     force: bool = False,

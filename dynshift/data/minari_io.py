@@ -113,7 +113,7 @@ class DatasetInfo:
             version, until the project has a public repository to point at).
     """
 
-    env_spec: EnvSpec
+    env_spec: EnvSpec | None
     eval_env_spec: EnvSpec | None
     ref_min_score: float | None
     ref_max_score: float | None

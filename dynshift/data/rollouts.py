@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import cast
 
 import gymnasium
 import numpy as np
+from gymnasium.spaces import Box
 
 from dynshift.core.transitions import Transitions
 
@@ -15,8 +17,8 @@ Policy = Callable[[np.ndarray], np.ndarray]
 def random_policy(env: gymnasium.Env, seed: int) -> Policy:
     """Uniform random actions from a seeded generator (the D4RL 'random' quality)."""
     rng = np.random.default_rng(seed)
-    low, high = env.action_space.low, env.action_space.high
-    return lambda _obs: rng.uniform(low, high).astype(env.action_space.dtype)
+    space = cast(Box, env.action_space)
+    return lambda _obs: rng.uniform(space.low, space.high).astype(space.dtype)
 
 
 def rollout(env: gymnasium.Env, policy: Policy, n_steps: int, seed: int) -> Transitions:
@@ -26,7 +28,8 @@ def rollout(env: gymnasium.Env, policy: Policy, n_steps: int, seed: int) -> Tran
     the end of the budget also ends as a timeout. Actions are recorded as the policy chose them,
     so an action-noise env's perturbation is not in the data.
     """
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    obs_dim = cast(Box, env.observation_space).shape[0]
+    act_dim = cast(Box, env.action_space).shape[0]
     observations = np.empty((n_steps, obs_dim))
     next_observations = np.empty((n_steps, obs_dim))
     actions = np.empty((n_steps, act_dim), dtype=np.float32)

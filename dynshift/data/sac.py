@@ -18,10 +18,11 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium
 import numpy as np
+from gymnasium.spaces import Box
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_file, atomic_write_text
@@ -30,6 +31,10 @@ from dynshift.core.transitions import Transitions
 from dynshift.data.rollouts import Policy, episode_returns
 from dynshift.envs.build import make_env, resolve
 from dynshift.envs.presets import PRESETS
+
+if TYPE_CHECKING:
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.buffers import ReplayBuffer
 
 ProgressHook = Callable[[int, int, float | None], None]  # (steps done, total, last eval)
 
@@ -171,6 +176,7 @@ class SACRun:
             callback = _ProgressCallback(progress, self.sac.total_steps, state)
             model.learn(steps, reset_num_timesteps=state.steps == 0, callback=callback)
             elapsed = time.perf_counter() - start
+            assert model.replay_buffer is not None
             _cut_running_episode(model.replay_buffer)
             mean, std = self.evaluate(model, chunk)
             step = int(model.num_timesteps)
@@ -186,7 +192,7 @@ class SACRun:
             env.close()
         return state
 
-    def evaluate(self, model: Any, chunk: int) -> tuple[float, float]:
+    def evaluate(self, model: SAC, chunk: int) -> tuple[float, float]:
         """Deterministic return in the training env, seeded by the chunk."""
         env = self.make_env()
         actor = NumpyActor.from_sac(model)
@@ -198,7 +204,7 @@ class SACRun:
         )
         return float(np.mean(returns)), float(np.std(returns))
 
-    def _save(self, model: Any, step: int) -> None:
+    def _save(self, model: SAC, step: int) -> None:
         """Writes the chunk's checkpoint and buffer atomically (committed later by run.json)."""
         atomic_file(self.checkpoint(step), model.save)
         atomic_file(self.buffer(step), model.save_replay_buffer)
@@ -228,7 +234,7 @@ def _logger(folder: Path) -> logging.Logger:
     return log
 
 
-def _cut_running_episode(buffer: Any) -> None:
+def _cut_running_episode(buffer: ReplayBuffer) -> None:
     """Marks the last stored step as a time-limit end: the next chunk starts a new episode."""
     last = buffer.pos - 1 if buffer.pos > 0 else buffer.buffer_size - 1
     if not buffer.dones[last, 0]:
@@ -236,10 +242,11 @@ def _cut_running_episode(buffer: Any) -> None:
         buffer.timeouts[last, 0] = 1.0
 
 
-def _buffer_transitions(buffer: Any, end: int) -> Transitions:
+def _buffer_transitions(buffer: ReplayBuffer, end: int) -> Transitions:
     dones = buffer.dones[:end, 0].astype(bool)
     timeouts = buffer.timeouts[:end, 0].astype(bool) & dones
-    low, high = buffer.action_space.low, buffer.action_space.high
+    space = cast(Box, buffer.action_space)
+    low, high = space.low, space.high
     actions = low + 0.5 * (buffer.actions[:end, 0] + 1.0) * (high - low)  # SAC stores [-1, 1]
     data = Transitions(
         buffer.observations[:end, 0].astype(np.float64),
@@ -285,16 +292,16 @@ class NumpyActor:
     high: np.ndarray
 
     @classmethod
-    def from_sac(cls, model: Any) -> NumpyActor:
+    def from_sac(cls, model: SAC) -> NumpyActor:
         import torch
 
         actor = model.policy.actor
         linear = [m for m in actor.latent_pi if isinstance(m, torch.nn.Linear)]
 
-        def wb(m: torch.nn.Linear) -> tuple[np.ndarray, np.ndarray]:
+        def wb(m: Any) -> tuple[np.ndarray, np.ndarray]:  # SB3 types mu as a Module
             return m.weight.detach().cpu().numpy().T.copy(), m.bias.detach().cpu().numpy().copy()
 
-        space = model.action_space
+        space = cast(Box, model.action_space)
         return cls(
             tuple(wb(m) for m in linear),
             wb(actor.mu),

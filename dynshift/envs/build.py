@@ -11,11 +11,12 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium
 import numpy as np
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+from gymnasium.spaces import Box
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_write_text
@@ -75,7 +76,7 @@ class ActionNoise(gymnasium.Wrapper):
 
     def __init__(self, env: gymnasium.Env, noise: dict[int, float]) -> None:
         super().__init__(env)
-        n = env.action_space.shape[0]
+        n = cast(Box, env.action_space).shape[0]
         for index in noise:
             if not -n <= index < n:
                 raise DynshiftError(f"action-noise index {index} out of range for {n} actions")
@@ -85,7 +86,7 @@ class ActionNoise(gymnasium.Wrapper):
         self._rng = np.random.default_rng()
 
     @property
-    def spec(self) -> Any:
+    def spec(self) -> Any:  # type: ignore[override]
         # The noise is part of the env its entry point builds, not an extra wrapper to replay.
         return self.env.spec
 
@@ -117,7 +118,7 @@ def build_env(
     if "xml_file" in kwargs:
         raise DynshiftError("xml_file is set by the shift; pass shift=... instead")
     env_class = gymnasium.envs.registration.load_env_creator(base.entry_point)
-    env: gymnasium.Env = env_class(xml_file=xml_path or xml_file(base, spec), **kwargs)
+    env = cast(gymnasium.Env, env_class(xml_file=xml_path or xml_file(base, spec), **kwargs))
     if spec.action_noise:
         env = ActionNoise(env, {op.action_index: op.values[0] for op in spec.action_noise})
     return env

@@ -81,7 +81,7 @@ def parse_mjcf(text: str | bytes, source: str = "XML") -> etree._Element:
         raise DynshiftError(f"{source} is not an MJCF model: root is <{root.tag}>, not <mujoco>")
     if root.find("worldbody") is None:
         raise DynshiftError(f"{source} has no <worldbody>")
-    for el in root.iter(*_FILE_ELEMENTS):  # type: ignore[arg-type]
+    for el in root.iter(*_FILE_ELEMENTS):
         if el.tag == "include" or el.get("file"):
             raise DynshiftError(
                 f"{source} references external files (<{el.tag}>); flatten it into one file first"
@@ -101,7 +101,7 @@ def read_mjcf(path: str | Path) -> etree._Element:
 
 def to_text(root: etree._Element) -> str:
     """The whole document of `root`, each leading comment on its own line."""
-    prolog = []
+    prolog: list[str] = []
     for node in root.itersiblings(preceding=True):
         prolog.insert(0, etree.tostring(node, encoding="unicode", with_tail=False))
     body = etree.tostring(root, encoding="unicode", with_tail=False)
@@ -191,7 +191,7 @@ def scale_body_mass(root: etree._Element, body: etree._Element, factor: float) -
             new = format_number(float(mass) * factor)
             changes.append(set_attr(geom, "mass", new, mass, label(geom)))
         else:
-            density = effective(root, geom, "density")
+            density = effective(root, geom, "density") or BUILTIN[("geom", "density")]
             new = format_number(float(density) * factor)
             changes.append(set_attr(geom, "density", new, density, label(geom)))
     inertial = body.find("inertial")

@@ -9,11 +9,13 @@ scale under the floor's value, a mass undone by ``settotalmass``) shows up as a 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, cast
 
 import gymnasium
 import mujoco
 import numpy as np
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+from gymnasium.spaces import Box
 
 from dynshift.envs.base import BaseEnv
 from dynshift.envs.build import build_env
@@ -69,13 +71,14 @@ def target_states(
     Each uniform random action is held for `hold` steps: white-noise actions barely move the
     joints, so they never reach the joint limits that kinematic shifts change.
     """
-    raw = env.unwrapped
+    raw = cast(MujocoEnv, env.unwrapped)
+    space = cast(Box, env.action_space)
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     qpos, qvel, actions = [], [], []
     for i in range(n):
         if i % hold == 0:
-            action = rng.uniform(env.action_space.low, env.action_space.high)
+            action = rng.uniform(space.low, space.high)
         qpos.append(raw.data.qpos.copy())
         qvel.append(raw.data.qvel.copy())
         actions.append(action)
@@ -85,9 +88,9 @@ def target_states(
     return np.array(qpos), np.array(qvel), np.array(actions)
 
 
-def _step_from(env: gymnasium.Env, qpos: np.ndarray, qvel: np.ndarray, a: np.ndarray) -> Any:
-    env.unwrapped.set_state(qpos, qvel)
-    return env.step(a)[0]
+def _step_from(env: gymnasium.Env, qpos: np.ndarray, qvel: np.ndarray, a: np.ndarray) -> np.ndarray:
+    cast(MujocoEnv, env.unwrapped).set_state(qpos, qvel)
+    return np.asarray(env.step(a)[0])
 
 
 def verify_envs(
@@ -98,17 +101,17 @@ def verify_envs(
     Both envs must be raw (`build_env`), so stepping after `set_state` is not counted by a
     TimeLimit. The source is stepped through its own wrappers, so action noise is included.
     """
-    if target.unwrapped.model.nq != source.unwrapped.model.nq:
+    raw_target, raw_source = cast(MujocoEnv, target.unwrapped), cast(MujocoEnv, source.unwrapped)
+    if raw_target.model.nq != raw_source.model.nq:
         raise ValueError("source and target models have different numbers of joints")
     qpos, qvel, actions = target_states(target, n_states, seed)
     source.reset(seed=seed + 1)
-    s, s_tgt, s_src = [], [], []
+    rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     for q, v, a in zip(qpos, qvel, actions, strict=True):
-        target.unwrapped.set_state(q, v)
-        s.append(target.unwrapped._get_obs())
-        s_tgt.append(_step_from(target, q, v, a))
-        s_src.append(_step_from(source, q, v, a))
-    s, s_tgt, s_src = np.array(s), np.array(s_tgt), np.array(s_src)
+        raw_target.set_state(q, v)
+        obs = raw_target._get_obs()  # type: ignore[attr-defined]
+        rows.append((obs, _step_from(target, q, v, a), _step_from(source, q, v, a)))
+    s, s_tgt, s_src = (np.array(column) for column in zip(*rows, strict=True))
     std = np.maximum(s_tgt.std(axis=0), 1e-8)
     diff = np.abs(s_src - s_tgt) / std
     per_state = diff.mean(axis=1)

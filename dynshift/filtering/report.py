@@ -28,11 +28,11 @@ def _plots(outcome: FilterOutcome, folder: Path, fractions: np.ndarray) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    bins = np.linspace(
+    bins: list[float] = np.linspace(
         min(outcome.scores.min(), outcome.target_scores.min()),
         max(outcome.scores.max(), outcome.target_scores.max()),
         60,
-    )
+    ).tolist()
     ax.hist(outcome.scores, bins=bins, density=True, alpha=0.6, label="source")
     ax.hist(
         outcome.target_scores,
