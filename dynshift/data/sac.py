@@ -76,6 +76,7 @@ class SACConfig:
                 raise DynshiftError(f"SAC setting {name} must be >= 1, got {getattr(self, name)}")
 
     def sb3_kwargs(self) -> dict[str, Any]:
+        """SB3's `SAC` keyword arguments; the buffer holds the whole run (no wrap-around)."""
         return {
             "learning_starts": self.learning_starts,
             "learning_rate": self.learning_rate,
@@ -293,6 +294,7 @@ class NumpyActor:
 
     @classmethod
     def from_sac(cls, model: SAC) -> NumpyActor:
+        """Copies the actor's weights out of an SB3 SAC model."""
         import torch
 
         actor = model.policy.actor

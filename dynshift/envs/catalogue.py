@@ -26,6 +26,7 @@ class Entry:
     compiled: tuple[str, ...]
 
     def to_dict(self) -> dict[str, Any]:
+        """The JSON form `dynshift envs --json` prints."""
         p = self.preset
         return {
             "name": p.name,

@@ -59,6 +59,7 @@ class Arrays:
         return len(self.s)
 
     def rows(self, index: torch.Tensor) -> Batch:
+        """The rows at `index`, keyed as IQL's update reads them."""
         return {
             "s": self.s[index],
             "a": self.a[index],

@@ -53,6 +53,7 @@ class Scorer(Protocol):
         ...
 
     def save(self, path: Path) -> None:
+        """config.json (settings, sizes, metrics) and every network's tensors by name."""
         """Writes config.json and the weights as tensors (never pickled code)."""
         ...
 

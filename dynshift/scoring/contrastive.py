@@ -127,6 +127,7 @@ class ContrastiveScorer(TorchScorer):
         }
 
     def loss(self, data: dict[str, Any], gen: torch.Generator) -> torch.Tensor:
+        """One batch of positives against shared source negatives, by the objective."""
         cfg = self.config
         rows = torch.randint(len(data["s"]), (cfg.batch,), generator=gen)
         neg = torch.randint(len(data["negatives"]), (cfg.negatives,), generator=gen)
