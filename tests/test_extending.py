@@ -1,4 +1,4 @@
-"""The recipes of docs/extending.md: a scorer, a method and a shift kind added from outside.
+"""The recipes of docs/extending.md: every kind of registry entry added from outside.
 
 Each is registered from this test module only (the one-file change the page describes) and
 then used through the real CLI on real files, so the registries are the only place the CLI,
@@ -21,8 +21,11 @@ from click.testing import CliRunner
 from dynshift.cli import main
 from dynshift.core.text import format_number
 from dynshift.core.transitions import Transitions
+from dynshift.data.qualities import QUALITIES, Collected, Quality
+from dynshift.data.rollouts import rollout
 from dynshift.envs.kinds import KINDS, ShiftKind
 from dynshift.envs.mjcf import Change, effective, find_named, set_attr
+from dynshift.filtering.layouts import LAYOUTS, Curated, Layout
 from dynshift.offline.methods import METHODS, Batch, Method, Sampler
 from dynshift.scoring import SCORERS, FitReport, ScorerEntry
 from dynshift.scoring.base import check_data, read_config, write_model
@@ -86,6 +89,19 @@ def _armature(root: Any, op: Any) -> list[Change]:
     return [set_attr(joint, "armature", format_number(float(old) * op.values[0]), old, op.target)]
 
 
+def _zero_actions(config: Any, run: Any, progress: Any) -> Collected:
+    env = run.make_env()
+    zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    return Collected(rollout(env, lambda _obs: zero, config.size, seed=config.seed), {}, "zeros")
+
+
+def _kept_only(source: Transitions, scores: np.ndarray, keep: np.ndarray, xi: float) -> Curated:
+    index = np.flatnonzero(keep)
+    data = source.take(index)
+    data.timeouts[:] = ~data.terminals  # every kept transition an episode of its own
+    return Curated(data, {"igdf_score": scores[index]}, "single-step episodes")
+
+
 @pytest.fixture
 def registered() -> Iterator[None]:
     SCORERS.add(
@@ -103,9 +119,13 @@ def registered() -> Iterator[None]:
         "test-armature",
         ShiftKind("test-armature", "joint", True, (), True, "joint armature", _armature),
     )
+    QUALITIES.add("test-zeros", Quality("test-zeros", _zero_actions, lambda c: "zero actions"))
+    LAYOUTS.add("test-single", Layout("test-single", _kept_only))
     try:
         yield
     finally:
+        QUALITIES.remove("test-zeros")
+        LAYOUTS.remove("test-single")
         SCORERS.remove("test-linear")
         METHODS.remove("test-source-only")
         KINDS.remove("test-armature")
@@ -186,3 +206,30 @@ def test_a_registered_shift_kind_patches_and_verifies(registered: None, tmp_path
     assert "armature" in result.stdout  # the diff and the compiled consequences show it
     bad = CliRunner().invoke(main, ["make-env", "hopper", "--shift", "test-armature:foot_joint=2"])
     assert bad.exit_code == 2 and "only takes a multiplier" in bad.stderr
+
+
+def test_a_registered_quality_is_collected(registered: None, minari_root: Path, tmp_path: Path):
+    args = ["collect", "--env", "hopper-mass", "--quality", "test-zeros", "--size", "50"]
+    result = CliRunner().invoke(
+        main, [*args, "--dataset-id", "test/zeros-v0", "--workdir", str(tmp_path / "w")]
+    )
+    assert result.exit_code == 0, result.output
+    dataset = minari.load_dataset("test/zeros-v0")
+    assert dataset.total_steps == 50 and "zero actions" in dataset.storage.metadata["description"]
+    assert all((ep.actions == 0).all() for ep in dataset.iterate_episodes())
+
+
+def test_a_registered_layout_writes_the_curated_dataset(registered: None, files: Path) -> None:
+    args = [
+        "filter",
+        "--source",
+        "test/hopper-morph/random-v0",
+        "--target",
+        "test/hopper/random-v0",
+    ]
+    result = CliRunner().invoke(
+        main, [*args, "--scorer", "random", "--mode", "test-single", "--output", "test/single-v0"]
+    )
+    assert result.exit_code == 0, result.output
+    curated = minari.load_dataset("test/single-v0")
+    assert curated.total_steps == curated.total_episodes == 300
