@@ -203,3 +203,27 @@ def test_a_scorer_of_the_wrong_kind_is_refused(data_root: Path) -> None:
         ],
     )
     assert result.exit_code == 2 and "holds a igdf scorer" in result.stderr
+
+
+def test_igdf_binary_td_weights_are_exp_alpha_cosine_never_negative(data_root: Path) -> None:
+    from dynshift.offline.train import TrainConfig, prepare, read_data
+
+    scorer = make_scorer("igdf-binary", overrides={"updates": "30"})
+    scorer.fit(hopper_data(400), hopper_data(800, "hopper-morph"))
+    scorer.save(data_root / "binary")
+    config = TrainConfig(
+        target="test/hopper/random-v0",
+        source="test/hopper-morph/random-v0",
+        method="igdf",
+        scorer_model=data_root / "binary",
+        alpha=2.0,
+        iql=IQLConfig(steps=1, batch=64),
+    )
+    sampler = prepare(config, read_data(config), data_root / "unused").sampler
+    cosine = scorer.score(hopper_data(800, "hopper-morph"))
+    assert cosine.min() < 0  # the old weight alpha * cosine would have been negative here
+    for _ in range(20):
+        batch = sampler.sample()
+        kept = sampler.scores[batch["source_index"]]
+        np.testing.assert_allclose(batch["weight"][32:], torch.exp(2.0 * kept), rtol=1e-6)
+        assert (batch["weight"] > 0).all()

@@ -8,7 +8,7 @@ from typing import Any
 
 import click
 
-from dynshift.cli.options import config_from, config_options
+from dynshift.cli.options import config_from, config_options, settings_options
 from dynshift.cli.progress import ProgressBar
 from dynshift.core.overrides import read_settings
 from dynshift.data.collect import CollectConfig
@@ -132,19 +132,14 @@ def subset(
     show_default=True,
     help="Where SAC runs (checkpoints, buffers, logs) live.",
 )
-@click.option("--sac", "sac_settings", multiple=True, help="SAC setting key=value (repeatable).")
-@click.option(
-    "--sac-config",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="JSON file of SAC settings.",
-)
+@settings_options("--sac", "--sac-config", "SAC", "learning_starts=1000")
 @click.option("--force", is_flag=True, help="Replace an existing dataset.")
 def collect(
     dataset_id: str,
     total_steps: int,
     workdir: Path,
-    sac_settings: tuple[str, ...],
-    sac_config: Path | None,
+    settings: tuple[str, ...],
+    settings_file: Path | None,
     force: bool,
     **params: Any,
 ) -> None:
@@ -152,10 +147,10 @@ def collect(
     from dynshift.data.collect import collect as collect_dataset
     from dynshift.data.minari_io import check_new_dataset
 
-    settings = read_settings(sac_settings, "--sac", sac_config)
-    if "total_steps" not in settings or _given("total_steps"):  # an explicit flag wins
-        settings["total_steps"] = str(total_steps)
-    config = config_from(CollectConfig, params, sac=SACConfig().with_overrides(settings))
+    sac = read_settings(settings, "--sac", settings_file)
+    if "total_steps" not in sac or _given("total_steps"):  # an explicit flag wins
+        sac["total_steps"] = str(total_steps)
+    config = config_from(CollectConfig, params, sac=SACConfig().with_overrides(sac))
     check_new_dataset(dataset_id, force)
     progress = ProgressBar()
     try:

@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from dynshift.cli.options import config_from, config_options
+from dynshift.cli.options import config_from, config_options, settings_options
 from dynshift.cli.progress import ProgressBar
 from dynshift.core.files import check_new_path
 from dynshift.core.overrides import read_settings
@@ -23,22 +23,12 @@ from dynshift.filtering.filter import FilterConfig, FilterOutcome
     type=click.Path(file_okay=False, path_type=Path),
     help="Write plots and a markdown summary here.",
 )
-@click.option(
-    "--set",
-    "settings",
-    multiple=True,
-    help="Scorer setting key=value, e.g. updates=2000 (repeatable).",
-)
-@click.option(
-    "--scorer-config",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="JSON file of scorer settings (--set wins).",
-)
+@settings_options("--set", "--scorer-config", "Scorer", "updates=2000")
 @click.option("--force", is_flag=True, help="Replace an existing output (dataset or model).")
 def filter_(
     report_dir: Path | None,
     settings: tuple[str, ...],
-    scorer_config: Path | None,
+    settings_file: Path | None,
     force: bool,
     **params: Any,
 ) -> None:
@@ -47,7 +37,7 @@ def filter_(
     from dynshift.filtering.report import write_report
 
     config = config_from(
-        FilterConfig, params, settings=read_settings(settings, "--set", scorer_config)
+        FilterConfig, params, settings=read_settings(settings, "--set", settings_file)
     )
     if report_dir is not None:
         check_new_path(report_dir, force)

@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from dynshift.cli.options import config_from, config_options
+from dynshift.cli.options import config_from, config_options, settings_options
 from dynshift.cli.progress import ProgressBar
 from dynshift.core.files import check_new_path
 from dynshift.core.overrides import read_settings, with_settings
@@ -18,19 +18,19 @@ from dynshift.offline.train import TrainConfig
 @click.command()
 @config_options(TrainConfig, exclude=("iql",))
 @config_options(IQLConfig, only=("steps", "seed"), required=("steps",))
-@click.option("--iql", "iql_settings", multiple=True, help="IQL setting key=value (repeatable).")
+@settings_options("--iql", "--iql-config", "IQL", "batch=512")
 @click.option(
-    "--iql-config",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="JSON file of IQL settings (--iql wins; --steps and --seed are set by their flags).",
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="The run folder to write (built aside, renamed into place at the end).",
 )
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
 @click.option("--force", is_flag=True, help="Replace an existing run folder.")
 def train(
     steps: int,
     seed: int,
-    iql_settings: tuple[str, ...],
-    iql_config: Path | None,
+    settings: tuple[str, ...],
+    settings_file: Path | None,
     out: Path,
     force: bool,
     **params: Any,
@@ -40,7 +40,7 @@ def train(
 
     iql = with_settings(
         IQLConfig(steps=steps, seed=seed),
-        read_settings(iql_settings, "--iql", iql_config),
+        read_settings(settings, "--iql", settings_file),
         "IQL",
         fixed=("steps", "seed"),
     )

@@ -134,6 +134,30 @@ def _option(
     return click.option(name, f.name, **kwargs)
 
 
+def settings_options(flag: str, file_flag: str, what: str, example: str) -> Callable[[F], F]:
+    """A repeatable ``flag key=value`` option and ``file_flag FILE`` (a JSON object of them).
+
+    The command receives them as `settings` (a tuple of strings) and `settings_file` (a path or
+    None); `dynshift.core.overrides.read_settings` merges them, the flag winning.
+    """
+
+    def decorate(command: F) -> F:
+        command = click.option(
+            file_flag,
+            "settings_file",
+            type=click.Path(exists=True, dir_okay=False, path_type=Path),
+            help=f"JSON file of {what} settings ({flag} wins).",
+        )(command)
+        return click.option(
+            flag,
+            "settings",
+            multiple=True,
+            help=f"{what} setting key=value, e.g. {example} (repeatable).",
+        )(command)
+
+    return decorate
+
+
 def _shown(default: Any) -> bool | str:
     """How --help shows a default: floats short, nothing for None or an empty string."""
     if default is None or default == "":

@@ -121,6 +121,7 @@ class Sampler:
         scores: np.ndarray | None = None,
         xi: float = 0.25,
         alpha: float = 1.0,
+        td_weight: Callable[[torch.Tensor, float], torch.Tensor] | None = None,
     ) -> None:
         self.method = METHODS.get(method)
         if self.method.needs_source and source is None:
@@ -131,6 +132,7 @@ class Sampler:
             raise DynshiftError(f"xi must be in (0, 1], got {xi}")
         self.target, self.source, self.batch = target, source, batch
         self.xi, self.alpha = xi, alpha
+        self.td_weight = td_weight or (lambda h, a: a * h)  # Eq. 10: alpha * h
         self.scores = None if scores is None else torch.as_tensor(scores, dtype=torch.float32)
         self.gen = torch.Generator().manual_seed(seed)
 
@@ -163,7 +165,8 @@ def _uniform_union(sampler: Sampler) -> Batch:
 
 
 def _igdf(sampler: Sampler) -> Batch:
-    """Algorithm 1: B/2 target rows; the top xi of B/(2 xi) source rows, weighted alpha * h."""
+    """Algorithm 1: B/2 target rows; the top xi of B/(2 xi) source rows by score, weighted by
+    the scorer's TD weight (alpha * h for the paper's scorer)."""
     assert sampler.scores is not None
     source = _source(sampler)
     n_source = round(sampler.batch / (2 * sampler.xi))
@@ -173,7 +176,7 @@ def _igdf(sampler: Sampler) -> Batch:
     h = sampler.scores[candidates]
     # The top xi by h; stable order, so ties keep the earlier draw.
     top = torch.argsort(h, descending=True, stable=True)[:n_keep]
-    weight = torch.cat([torch.ones(sampler.batch // 2), sampler.alpha * h[top]])
+    weight = torch.cat([torch.ones(sampler.batch // 2), sampler.td_weight(h[top], sampler.alpha)])
     return {
         **cat([target, source.rows(candidates[top])]),
         "weight": weight,

@@ -40,7 +40,7 @@ from dynshift.data.minari_io import (
 from dynshift.data.rollouts import episode_returns
 from dynshift.offline.iql import IQL, GaussianPolicy, IQLConfig
 from dynshift.offline.methods import METHODS, Arrays, Method, Sampler
-from dynshift.scoring import load_scorer, make_scorer, scorer_entry
+from dynshift.scoring import ScorerEntry, load_scorer, make_scorer, scorer_entry
 from dynshift.scoring.base import check_data
 
 ProgressHook = Callable[[int, int, float | None], None]  # (step, total, last normalised score)
@@ -123,7 +123,9 @@ def read_data(config: TrainConfig) -> RunData:
     return RunData(target_ds, source_ds, target, source, spec, ref_min, ref_max)
 
 
-def source_scores(config: TrainConfig, data: RunData, folder: Path) -> np.ndarray | None:
+def source_scores(
+    config: TrainConfig, data: RunData, folder: Path
+) -> tuple[np.ndarray, ScorerEntry] | None:
     """The scorer estimate the method needs per source row: from a saved scorer or one trained
     (and saved) here, seeded by the run's seed (Algorithm 2: one scorer per run)."""
     method = METHODS.get(config.method)
@@ -142,13 +144,14 @@ def source_scores(config: TrainConfig, data: RunData, folder: Path) -> np.ndarra
         scorer = make_scorer(method.default_scorer, seed=config.iql.seed)
         scorer.fit(data.target, data.source)
         scorer.save(folder / "scorer")
-    return scorer.score(data.source)
+    return scorer.score(data.source), scorer_entry(scorer)
 
 
 def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
     """Scores, the normaliser over target + source states, relabelled rewards, the sampler."""
     method: Method = METHODS.get(config.method)
-    scores = source_scores(config, data, folder)
+    scored = source_scores(config, data, folder)
+    scores, entry = scored if scored is not None else (None, None)
     states = [data.target.observations]
     if data.source is not None:
         states.append(data.source.observations)
@@ -168,6 +171,7 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
         scores=scores,
         xi=config.xi,
         alpha=config.alpha,
+        td_weight=entry.td_weight if entry is not None else None,
     )
     return Prepared(norm, sampler)
 

@@ -200,5 +200,6 @@ SCORERS.add(
         ContrastiveScorer.load,
         "similarity",
         "the authors' code: binary NCE on unnormalised phi, psi; cosine similarity",
+        td_weight=lambda cosine, alpha: torch.exp(alpha * cosine),  # the authors' weighting
     ),
 )

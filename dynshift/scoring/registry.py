@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
+import torch
+
 from dynshift.core.overrides import with_settings
 from dynshift.core.registry import Registry
 from dynshift.scoring.base import Scorer, read_config
@@ -32,6 +34,9 @@ class ScorerEntry:
             usable as the igdf weight) or "delta" (a log density-ratio, DARA's reward
             correction).
         summary: One line for docs and help.
+        td_weight: The Q-loss weight of a kept source row from its score and alpha (igdf):
+            alpha * h for the paper's h = exp(phi^T psi) (Eq. 10); a scorer whose score is a raw
+            similarity maps it through exp first, so no weight is ever negative.
     """
 
     name: str
@@ -39,6 +44,7 @@ class ScorerEntry:
     load: Callable[[Path], Scorer]
     estimates: str
     summary: str
+    td_weight: Callable[[torch.Tensor, float], torch.Tensor] = lambda h, alpha: alpha * h
 
 
 SCORERS: Registry[ScorerEntry] = Registry("scorer")
