@@ -10,6 +10,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from dynshift import DynshiftError
 from dynshift import data as D
 from dynshift.cli import main
 from dynshift.offline.iql import IQL, IQLConfig
@@ -105,7 +106,7 @@ ARGS = [
 ]
 
 
-@pytest.mark.parametrize("method", ["target-only", "mix", "igdf", "dara"])
+@pytest.mark.parametrize("method", ["target-only", "mix", "balanced", "igdf", "dara"])
 def test_train_writes_a_run_scored_in_the_target_env(data_root: Path, method: str) -> None:
     out = data_root / f"run-{method}"
     source = [] if method == "target-only" else ["--source", "test/hopper-morph/random-v0"]
@@ -227,3 +228,21 @@ def test_igdf_binary_td_weights_are_exp_alpha_cosine_never_negative(data_root: P
         kept = sampler.scores[batch["source_index"]]
         np.testing.assert_allclose(batch["weight"][32:], torch.exp(2.0 * kept), rtol=1e-6)
         assert (batch["weight"] > 0).all()
+
+
+def test_balanced_draws_half_target_half_uniform_source() -> None:
+    target, source = arrays(hopper_data(300)), arrays(hopper_data(900, "hopper-morph", 1))
+    sampler = Sampler("balanced", target, source, batch=256, seed=0)
+    counts = torch.zeros(len(source))
+    for _ in range(200):
+        batch = sampler.sample()
+        assert len(batch["weight"]) == 256 and (batch["weight"] == 1).all()
+        torch.testing.assert_close(batch["s"][128:], source.s[batch["source_index"]])
+        first = batch["s"][:128]
+        exact = "donot_use_mm_for_euclid_dist"
+        assert torch.cdist(first, target.s, compute_mode=exact).min(dim=1).values.max() == 0
+        counts += torch.bincount(batch["source_index"], minlength=len(source))
+    # uniform over the source: every row drawn about 200 * 128 / 900 = 28 times
+    assert counts.min() > 5 and counts.max() < 60
+    with pytest.raises(DynshiftError, match="needs a source"):
+        Sampler("balanced", target, None, batch=256, seed=0)

@@ -4,6 +4,8 @@
 * ``mix`` (the paper's "w/o Aug"): B transitions uniformly from target and all source data.
 * ``igdf-static``: ``mix`` with a source curated beforehand by `dynshift filter`.
 * ``dara``: ``mix`` with source rewards relabelled r + eta * clip(delta, -10, 10).
+* ``balanced``: B/2 target and B/2 uniformly drawn source transitions, weight 1 (the control
+  with igdf's target share and no filter).
 * ``igdf`` (Algorithm 1): B/2 target transitions and B/(2 xi) source transitions, of which the
   top xi by the frozen scorer's h are kept and weighted alpha * h in the Q loss.
 
@@ -164,6 +166,19 @@ def _uniform_union(sampler: Sampler) -> Batch:
     return {**cat(parts), "weight": torch.ones(sampler.batch)}
 
 
+def _balanced(sampler: Sampler) -> Batch:
+    """B/2 target rows and B/2 uniformly drawn source rows, weight 1: igdf's target share
+    without its filter, the control that credits the filter alone."""
+    source = _source(sampler)
+    target = sampler.target.rows(sampler.draw(sampler.target, sampler.batch // 2))
+    index = sampler.draw(source, sampler.batch - sampler.batch // 2)
+    return {
+        **cat([target, source.rows(index)]),
+        "weight": torch.ones(sampler.batch),
+        "source_index": index,
+    }
+
+
 def _igdf(sampler: Sampler) -> Batch:
     """Algorithm 1: B/2 target rows; the top xi of B/(2 xi) source rows by score, weighted by
     the scorer's TD weight (alpha * h for the paper's scorer)."""
@@ -188,6 +203,10 @@ METHODS.add("target-only", Method("target-only", "B target transitions", False, 
 METHODS.add(
     "mix",
     Method("mix", "B transitions uniformly from target and all source data", True, _uniform_union),
+)
+METHODS.add(
+    "balanced",
+    Method("balanced", "B/2 target rows and B/2 uniform source rows, weight 1", True, _balanced),
 )
 METHODS.add(
     "igdf",
