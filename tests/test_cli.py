@@ -132,7 +132,7 @@ def test_cli_choices_match_the_library() -> None:
     from dynshift.scoring import SCORERS
 
     def choices(command: str, option: str) -> tuple[str, ...]:
-        params = {p.name: p for p in main.commands[command].params}
+        params = {p.name: p for p in main.get_command(None, command).params}
         return tuple(params[option].type.choices)
 
     assert choices("collect", "quality") == QUALITIES.names()

@@ -8,6 +8,7 @@ stage: `envs`, `data`, `filtering`, `offline`.
 
 from __future__ import annotations
 
+import importlib
 import sys
 from typing import Any
 
@@ -15,9 +16,35 @@ import click
 
 from dynshift.core.errors import DynshiftError
 
+# Command -> where it lives. A command's module is imported only when the command is used (or
+# listed by `dynshift --help`), so `dynshift envs` never pays for importing torch.
+COMMANDS = {
+    "envs": "envs:envs",
+    "make-env": "envs:make_env",
+    "collect": "data:collect",
+    "subset": "data:subset",
+    "import": "data:import_",
+    "export": "data:export",
+    "info": "data:info",
+    "filter": "filtering:filter_",
+    "demo": "filtering:demo",
+    "train": "offline:train",
+    "compare": "offline:compare",
+}
+
 
 class _Group(click.Group):
-    """Turns bad input into ``error: <one line>`` and exit code 2, never a traceback."""
+    """Loads commands on demand; turns bad input into ``error: <one line>`` and exit code 2."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context | None, name: str) -> click.Command | None:
+        if name not in COMMANDS:
+            return None
+        module, attr = COMMANDS[name].split(":")
+        command: click.Command = getattr(importlib.import_module(f"{__name__}.{module}"), attr)
+        return command
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
@@ -48,16 +75,6 @@ def main() -> None:
     """Cross-domain offline RL data: shifted MuJoCo envs, datasets, IGDF filtering."""
     _quiet_settotalmass_warning()
 
-
-def _add_commands() -> None:
-    from dynshift.cli import data, envs, filtering, offline
-
-    for module in (envs, data, filtering, offline):
-        for command in module.COMMANDS:
-            main.add_command(command)
-
-
-_add_commands()
 
 if __name__ == "__main__":
     main()

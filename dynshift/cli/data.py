@@ -167,6 +167,3 @@ def _given(param: str) -> bool:
     """Whether the user typed the option, rather than click filling in its default."""
     source = click.get_current_context().get_parameter_source(param)
     return source is click.core.ParameterSource.COMMANDLINE
-
-
-COMMANDS = [collect, subset, import_, export, info]

@@ -140,6 +140,3 @@ def _report(variant: Variant, base_path: Path, out: Path) -> None:
         )
     click.echo("verification: " + variant.verification.summary())
     click.echo(f"wrote {out / 'model.xml'} and {out / 'shift.json'}")
-
-
-COMMANDS = [envs, make_env]

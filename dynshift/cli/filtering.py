@@ -90,6 +90,3 @@ def demo(**params: Any) -> None:
         click.echo(f"  {label:15s} {dataset_id} ({root / dataset_id})")
     click.echo(f"  scorer          {workdir / 'scorer'}")
     click.echo(f"  report          {workdir / 'report' / 'summary.md'}")
-
-
-COMMANDS = [filter_, demo]

@@ -71,6 +71,3 @@ def compare(run_dirs: tuple[Path, ...], baseline: str | None) -> None:
     from dynshift.offline.compare import compare as table
 
     click.echo(table(list(run_dirs), baseline), nl=False)
-
-
-COMMANDS = [train, compare]
