@@ -29,10 +29,8 @@ def import_(file: Path, env: str, shift_text: str | None, dataset_id: str, force
     import gymnasium
 
     from dynshift.data.d4rl import import_dataset
-    from dynshift.data.minari_io import check_new_dataset
     from dynshift.envs.build import make_env, resolve
 
-    check_new_dataset(dataset_id, force)
     base, _ = resolve(env, shift_text)
     dataset, dropped = import_dataset(
         file,
@@ -145,13 +143,11 @@ def collect(
 ) -> None:
     """Train SAC (once per env and seed) and record a dataset of the given quality."""
     from dynshift.data.collect import collect as collect_dataset
-    from dynshift.data.minari_io import check_new_dataset
 
     sac = read_settings(settings, "--sac", settings_file)
     if "total_steps" not in sac or _given("total_steps"):  # an explicit flag wins
         sac["total_steps"] = str(total_steps)
     config = config_from(CollectConfig, params, sac=SACConfig().with_overrides(sac))
-    check_new_dataset(dataset_id, force)
     progress = ProgressBar()
     try:
         dataset = collect_dataset(config, dataset_id, workdir, force=force, progress=progress)

@@ -9,7 +9,6 @@ import click
 
 from dynshift.cli.options import config_from, config_options, settings_options
 from dynshift.cli.progress import ProgressBar
-from dynshift.core.files import check_new_path
 from dynshift.core.overrides import read_settings, with_settings
 from dynshift.offline.iql import IQLConfig
 from dynshift.offline.train import TrainConfig
@@ -45,7 +44,6 @@ def train(
         fixed=("steps", "seed"),
     )
     config = config_from(TrainConfig, params, iql=iql)
-    check_new_path(out, force)
     progress = ProgressBar(label="IQL", score_name="score")
     try:
         record = run_training(config, out, force=force, progress=progress)

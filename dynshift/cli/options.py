@@ -57,12 +57,11 @@ def field_docs(cls: type) -> dict[str, str]:
     return {k: v.replace("``", "").replace("`", "") for k, v in docs.items()}
 
 
-def _base_type(hint: Any) -> tuple[Any, bool]:
-    """(the type without None, whether None is allowed)."""
+def _base_type(hint: Any) -> Any:
+    """The type without None (``Path | None`` -> ``Path``)."""
     if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
-        args = [a for a in typing.get_args(hint) if a is not type(None)]
-        return args[0], len(args) < len(typing.get_args(hint))
-    return hint, False
+        return next(a for a in typing.get_args(hint) if a is not type(None))
+    return hint
 
 
 def _default(f: dataclasses.Field[Any]) -> Any:
@@ -112,7 +111,7 @@ def config_options(
 def _option(
     f: dataclasses.Field[Any], hint: Any, doc: str, required: bool, flags: Mapping[str, str]
 ) -> Callable[[F], F]:
-    base, _ = _base_type(hint)
+    base = _base_type(hint)
     default = _default(f)
     name = flags.get(f.name, "--" + f.name.replace("_", "-"))
     kwargs: dict[str, Any] = {"help": doc}
