@@ -22,6 +22,7 @@ COMMANDS = {
     "envs": "envs:envs",
     "make-env": "envs:make_env",
     "collect": "data:collect",
+    "label": "data:label",
     "subset": "data:subset",
     "import": "data:import_",
     "export": "data:export",

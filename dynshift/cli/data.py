@@ -1,4 +1,4 @@
-"""Dataset commands: `collect`, `subset`, `import`, `export`, `info`."""
+"""Dataset commands: `collect`, `label`, `subset`, `import`, `export`, `info`."""
 
 from __future__ import annotations
 
@@ -156,6 +156,30 @@ def collect(
     click.echo(
         f"wrote {dataset_id}: {dataset.total_steps} transitions, "
         f"{dataset.total_episodes} episodes (SAC run in {workdir})"
+    )
+
+
+@click.command()
+@click.argument("dataset_id")
+@click.option("--target-env", required=True, help="Label target: a preset or a stock env.")
+@click.option("--target-shift", default=None, help="Shift spec of a stock --target-env.")
+@click.option("--output", default=None, help="Write a labelled copy under this id instead.")
+@click.option("--force", is_flag=True, help="With --output: replace an existing dataset.")
+def label(
+    dataset_id: str, target_env: str, target_shift: str | None, output: str | None, force: bool
+) -> None:
+    """Add ground-truth dynamics-gap labels against a target env to a collected dataset.
+
+    Every transition is replayed in the target from its recorded simulator state; the infos
+    get the target's next observation and the gap (docs/collect.md).
+    """
+    from dynshift.data.labels import label_dataset
+
+    dataset = label_dataset(dataset_id, target_env, target_shift, output=output, force=force)
+    meta = json.loads(dataset.storage.metadata["dynshift"])["labels"]
+    click.echo(
+        f"labelled {dataset.spec.dataset_id} against {meta['target_id']}: mean gap "
+        f"{meta['mean_gap']:.4g}, {meta['zero_gap_fraction']:.1%} of transitions exact"
     )
 
 

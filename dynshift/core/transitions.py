@@ -24,6 +24,8 @@ class Transitions:
         terminals: (N,) True where the MDP ended (never set by a time limit).
         timeouts: (N,) True where the episode was cut without ending: a time limit or the end
             of the recorded data.
+        gaps: (N,) ground-truth dynamics gap of each transition to a target env, when the data
+            carries labels (`dynshift.data.labels`); not part of `content_hash`.
     """
 
     observations: np.ndarray
@@ -32,11 +34,12 @@ class Transitions:
     next_observations: np.ndarray
     terminals: np.ndarray
     timeouts: np.ndarray
+    gaps: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.observations)
-        for name in FIELDS[1:]:
-            if len(getattr(self, name)) != n:
+        for name in (*FIELDS[1:], "gaps"):
+            if getattr(self, name) is not None and len(getattr(self, name)) != n:
                 raise DynshiftError(
                     f"{name} has {len(getattr(self, name))} rows, observations has {n}"
                 )
@@ -53,7 +56,11 @@ class Transitions:
         return list(zip(starts.tolist(), ends.tolist(), strict=True))
 
     def take(self, index: np.ndarray | slice) -> Transitions:
-        return Transitions(*(np.asarray(getattr(self, f))[index].copy() for f in FIELDS))
+        gaps = None if self.gaps is None else self.gaps[index].copy()
+        return Transitions(*(np.asarray(getattr(self, f))[index].copy() for f in FIELDS), gaps)
+
+    def with_gaps(self, gaps: np.ndarray | None) -> Transitions:
+        return Transitions(*(getattr(self, f) for f in FIELDS), gaps)
 
     def content_hash(self) -> str:
         """sha256 of the arrays, so a dataset's use elsewhere can name exactly what it read."""
@@ -64,4 +71,7 @@ class Transitions:
 
 
 def concatenate(parts: list[Transitions]) -> Transitions:
-    return Transitions(*(np.concatenate([getattr(p, f) for p in parts]) for f in FIELDS))
+    """The parts one after another; gap labels survive only if every part has them."""
+    gaps = [p.gaps for p in parts]
+    joined = None if any(g is None for g in gaps) else np.concatenate(gaps)  # type: ignore[arg-type]
+    return Transitions(*(np.concatenate([getattr(p, f) for p in parts]) for f in FIELDS), joined)

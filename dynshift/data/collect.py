@@ -15,10 +15,13 @@ import minari
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
+from dynshift.data.fast_writer import StepInfos
+from dynshift.data.labels import check_compatible, label, label_provenance, target_env
 from dynshift.data.minari_io import DatasetInfo, check_new_dataset, versions, write_dataset
-from dynshift.data.qualities import QUALITIES
+from dynshift.data.qualities import QUALITIES, Collected
 from dynshift.data.rollouts import episode_returns, random_policy
 from dynshift.data.sac import ProgressHook, SACConfig, SACRun
+from dynshift.data.sim_state import STATE_KEY, state_provenance
 from dynshift.envs.base import BaseEnv
 from dynshift.envs.build import resolve
 from dynshift.envs.presets import PRESETS
@@ -38,6 +41,9 @@ class CollectConfig:
             evaluation return (D4RL: about 1/3).
         seed: Seeds SAC, the envs and the rollouts.
         device: Torch device for SAC.
+        label_target: Also label every transition with the dynamics gap to this env (a preset
+            or a stock env, ``hopper`` for a shifted Hopper's data); empty: no labels.
+        label_shift: A shift spec for `label_target` when it is a stock env.
         sac: SAC settings.
     """
 
@@ -48,6 +54,8 @@ class CollectConfig:
     medium_fraction: float = 1 / 3
     seed: int = 0
     device: str = field(default="auto", metadata={"choices": ("auto", "cpu", "cuda")})
+    label_target: str = ""
+    label_shift: str = ""
     sac: SACConfig = field(default_factory=SACConfig)
 
     def __post_init__(self) -> None:
@@ -57,6 +65,10 @@ class CollectConfig:
         if not 0 < self.medium_fraction <= 1:
             raise DynshiftError(f"--medium-fraction must be in (0, 1], got {self.medium_fraction}")
         resolve(self.env, self.shift or None)  # unknown env or preset fails here, before work
+        if self.label_shift and not self.label_target:
+            raise DynshiftError("--label-shift needs --label-target (the env it shifts)")
+        if self.label_target:
+            resolve(self.label_target, self.label_shift or None)
 
 
 def reference_scores(base: BaseEnv, run: SACRun, workdir: Path, seed: int) -> dict[str, Any]:
@@ -96,7 +108,9 @@ def collect(
     """Collects a quality and writes it as a Minari dataset; returns the `MinariDataset`."""
     check_new_dataset(dataset_id, force)  # before any training
     run = SACRun(workdir, config.env, config.shift, config.seed, config.sac, config.device)
+    label_env = _label_target(config, run)
     collected = QUALITIES.get(config.quality).record(config, run, progress)
+    step_infos, label_info = _step_infos(config, collected, run, label_env)
     refs = reference_scores(run.base, run, Path(workdir), config.seed)
     env_spec = run.make_env().spec
     provenance = {
@@ -108,6 +122,8 @@ def collect(
         "seed": config.seed,
         **collected.provenance,
         **refs,
+        "sim_state": state_provenance(run.make_env()) if collected.states else None,
+        "labels": label_info,
         "versions": versions(),
     }
     info = DatasetInfo(
@@ -119,7 +135,37 @@ def collect(
         provenance=provenance,
         algorithm_name=collected.algorithm,
     )
-    return write_dataset(dataset_id, collected.data, info, force=force)
+    return write_dataset(dataset_id, collected.data, info, force=force, step_infos=step_infos)
+
+
+def _label_target(config: CollectConfig, run: SACRun) -> gymnasium.Env | None:
+    """The label target, checked against the source env before any training."""
+    if not config.label_target:
+        return None
+    target = target_env(config.label_target, config.label_shift or None)
+    check_compatible(run.make_env(), target)
+    if QUALITIES.get(config.quality).replay and not run.has_states():
+        raise DynshiftError(
+            f"SAC run {run.folder} was recorded without simulator states, so its replay "
+            "buffer cannot be labelled; move the run folder away to train it again"
+        )
+    return target
+
+
+def _step_infos(
+    config: CollectConfig, collected: Collected, run: SACRun, label_env: gymnasium.Env | None
+) -> tuple[StepInfos, dict[str, Any] | None]:
+    """The per-step infos to store: simulator states, and labels when asked for."""
+    states = collected.states
+    if states is None:
+        if label_env is not None:
+            raise DynshiftError(f"quality {config.quality!r} recorded no simulator states")
+        return {}, None
+    infos: StepInfos = {STATE_KEY: (states.before, states.after)}
+    if label_env is None:
+        return infos, None
+    labels = label(collected.data, states, run.make_env(), label_env)
+    return {**infos, **labels.step_infos()}, label_provenance(labels, label_env)
 
 
 def _description(config: CollectConfig, run: SACRun) -> str:

@@ -18,6 +18,10 @@ from minari.data_collector import EpisodeBuffer
 
 from dynshift.core.transitions import Transitions
 
+# Per-step infos: an (N, ...) array per transition, or a (before, after) pair of them for a
+# value that belongs to observations (the simulator state), written like observations are.
+StepInfos = dict[str, np.ndarray | tuple[np.ndarray, np.ndarray]]
+
 # HDF5 caches the metadata of every object a file handle touched until it is closed (about
 # 18 KB per episode group: 235 MB for 13k episodes); reopening bounds that.
 EPISODES_PER_OPEN = 1000
@@ -29,14 +33,23 @@ def _reset_value(values: np.ndarray) -> np.ndarray:
     return np.full((1, *values.shape[1:]), fill, dtype=values.dtype)
 
 
+def _episode_info(
+    values: np.ndarray | tuple[np.ndarray, np.ndarray], start: int, end: int
+) -> np.ndarray:
+    if isinstance(values, tuple):
+        before, after = values
+        return np.concatenate([before[start:end], after[end - 1 : end]])
+    return np.concatenate([_reset_value(values), values[start:end]])
+
+
 def episode_arrays(
-    data: Transitions, start: int, end: int, infos: dict[str, np.ndarray] | None = None
+    data: Transitions, start: int, end: int, infos: StepInfos | None = None
 ) -> dict[str, Any]:
     """One episode in Minari's layout: T+1 observations, T of everything else.
 
-    `infos` are per-transition arrays; Minari keeps infos per observation (T+1 of them), so
-    index k >= 1 holds the value of the transition that produced observation k, and index 0
-    (the reset) holds NaN (or 0 for integers and booleans).
+    Minari keeps infos per observation (T+1 of them). A per-transition array puts the value of
+    the transition that produced observation k at index k >= 1 and NaN (or 0 for integers and
+    booleans) at index 0, the reset; a (before, after) pair gives every observation its own.
     """
     truncations = ~data.terminals[start:end]
     truncations[:-1] = False
@@ -48,14 +61,12 @@ def episode_arrays(
         "rewards": np.asarray(data.rewards[start:end], dtype=np.float64),
         "terminations": data.terminals[start:end].copy(),
         "truncations": truncations,
-        "infos": {
-            k: np.concatenate([_reset_value(v), v[start:end]]) for k, v in (infos or {}).items()
-        },
+        "infos": {k: _episode_info(v, start, end) for k, v in (infos or {}).items()},
     }
 
 
 def to_buffers(
-    data: Transitions, infos: dict[str, np.ndarray] | None = None, limit: int | None = None
+    data: Transitions, infos: StepInfos | None = None, limit: int | None = None
 ) -> list[EpisodeBuffer]:
     """`EpisodeBuffer`s of the first `limit` episodes (all by default), see `episode_arrays`."""
     buffers = []
@@ -88,7 +99,7 @@ def append_episodes(
     data: Transitions,
     bounds: list[tuple[int, int]],
     first_id: int,
-    infos: dict[str, np.ndarray] | None = None,
+    infos: StepInfos | None = None,
 ) -> None:
     """Appends episodes to a Minari HDF5 file in the layout Minari wrote for episode 0."""
     with h5py.File(path, "r") as f:

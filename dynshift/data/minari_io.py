@@ -31,7 +31,8 @@ from minari.storage import get_dataset_path
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import swap_dir
 from dynshift.core.transitions import Transitions
-from dynshift.data.fast_writer import EPISODES_PER_OPEN, append_episodes, to_buffers
+from dynshift.data.fast_writer import EPISODES_PER_OPEN, StepInfos, append_episodes, to_buffers
+from dynshift.data.sim_state import STATE_KEY, SimStates
 
 _ID_RE = re.compile(r"^(?:[A-Za-z0-9_-]+/)*[A-Za-z0-9_-]+-v\d+$")
 PROVENANCE_KEY = "dynshift"
@@ -165,7 +166,7 @@ def write_dataset(
     data: Transitions,
     info: DatasetInfo,
     force: bool = False,
-    step_infos: dict[str, np.ndarray] | None = None,
+    step_infos: StepInfos | None = None,
 ) -> minari.MinariDataset:
     """Writes `data` as a Minari dataset, atomically (see module doc).
 
@@ -230,9 +231,15 @@ def _remove_stale_temp_dirs(root: Path) -> None:
 # --- reading ------------------------------------------------------------------------------
 
 
-def _episodes(dataset: minari.MinariDataset) -> Iterator[dict[str, Any]]:
+GAP_KEY = "dynamics_gap"  # the ground-truth label `Transitions.gaps` is read from
+
+
+def _episodes(
+    dataset: minari.MinariDataset, info_keys: tuple[str, ...] | None = None
+) -> Iterator[dict[str, Any]]:
     """Episodes as dicts of arrays; straight from the HDF5 file when there is one (Minari's
-    `iterate_episodes` costs about 10 ms per episode in decoding)."""
+    `iterate_episodes` costs about 10 ms per episode in decoding). `info_keys` limits the
+    infos read (None: all)."""
     path = Path(dataset.storage.data_path) / "main_data.hdf5"
     if not path.exists():
         for ep in dataset.iterate_episodes():
@@ -242,7 +249,11 @@ def _episodes(dataset: minari.MinariDataset) -> Iterator[dict[str, Any]]:
                 "rewards": ep.rewards,
                 "terminations": ep.terminations,
                 "truncations": ep.truncations,
-                "infos": ep.infos,
+                "infos": {
+                    k: np.asarray(v)
+                    for k, v in (ep.infos or {}).items()
+                    if info_keys is None or k in info_keys
+                },
             }
         return
     indices = dataset.episode_indices
@@ -252,7 +263,11 @@ def _episodes(dataset: minari.MinariDataset) -> Iterator[dict[str, Any]]:
                 group = f[f"episode_{i}"]
                 ep = {k: v[()] for k, v in group.items() if isinstance(v, h5py.Dataset)}
                 infos = group.get("infos")
-                ep["infos"] = {k: v[()] for k, v in infos.items()} if infos is not None else {}
+                ep["infos"] = {
+                    k: v[()]
+                    for k, v in (infos.items() if infos is not None else [])
+                    if info_keys is None or k in info_keys
+                }
                 yield ep
 
 
@@ -268,7 +283,8 @@ def read_transitions(dataset: minari.MinariDataset) -> Transitions:
     obs_shape = dataset.observation_space.shape
     out: Transitions | None = None
     at = 0
-    for ep in _episodes(dataset):
+    gaps: list[np.ndarray] = []
+    for ep in _episodes(dataset, info_keys=(GAP_KEY,)):
         obs, actions = np.asarray(ep["observations"]), np.asarray(ep["actions"])
         if out is None:
             out = Transitions(
@@ -286,9 +302,41 @@ def read_transitions(dataset: minari.MinariDataset) -> Transitions:
         out.terminals[rows] = ep["terminations"]
         out.timeouts[rows] = ep["truncations"]
         out.timeouts[at + k - 1] = not out.terminals[at + k - 1]  # every episode ends somehow
+        if GAP_KEY in ep["infos"]:
+            gaps.append(ep["infos"][GAP_KEY][1:])
         at += k
     assert out is not None and at == n, f"metadata says {n} steps, episodes hold {at}"
-    return out
+    labelled = len(gaps) == len(dataset.episode_indices)
+    return out.with_gaps(np.concatenate(gaps).astype(np.float64) if labelled else None)
+
+
+def read_step_infos(dataset: minari.MinariDataset, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Per-transition arrays of the given infos (the value stored with each s'), in row order.
+
+    A key missing from any episode is left out of the result.
+    """
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+    episodes = 0
+    for ep in _episodes(dataset, info_keys=keys):
+        episodes += 1
+        for key, values in ep["infos"].items():
+            parts[key].append(values[1:])
+    return {k: np.concatenate(v) for k, v in parts.items() if v and len(v) == episodes}
+
+
+def read_sim_states(dataset: minari.MinariDataset) -> SimStates:
+    """The MuJoCo state before and after every transition (`dynshift.data.sim_state`)."""
+    before, after = [], []
+    for ep in _episodes(dataset, info_keys=(STATE_KEY,)):
+        if STATE_KEY not in ep["infos"]:
+            raise DynshiftError(
+                f"dataset {dataset.spec.dataset_id!r} has no recorded simulator state "
+                f"(infos/{STATE_KEY}); collect it again with this dynshift to label it"
+            )
+        states = ep["infos"][STATE_KEY]
+        before.append(states[:-1])
+        after.append(states[1:])
+    return SimStates(np.concatenate(before), np.concatenate(after))
 
 
 def eval_env_spec(dataset: minari.MinariDataset) -> EnvSpec | None:

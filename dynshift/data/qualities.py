@@ -14,8 +14,9 @@ from typing import TYPE_CHECKING, Any
 
 from dynshift.core.registry import Registry
 from dynshift.core.transitions import Transitions, concatenate
-from dynshift.data.rollouts import random_policy, rollout
+from dynshift.data.rollouts import random_policy, recorded_rollout
 from dynshift.data.sac import ProgressHook, RunState, SACRun, sampling
+from dynshift.data.sim_state import SimStates, concatenate_states
 
 if TYPE_CHECKING:
     from dynshift.data.collect import CollectConfig
@@ -23,11 +24,16 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class Collected:
-    """The transitions of a quality and what produced them."""
+    """The transitions of a quality, what produced them and their simulator states.
+
+    `states` is None where the quality cannot have them (a SAC run begun before dynshift
+    recorded states, a quality that does not record them).
+    """
 
     data: Transitions
     provenance: dict[str, Any]
     algorithm: str
+    states: SimStates | None = None
 
 
 @dataclass(frozen=True)
@@ -38,11 +44,14 @@ class Quality:
         name: The `--quality` spelling.
         record: Trains or reuses the SAC run as needed and returns the transitions.
         describe: What the data is, for the dataset's description (given the config).
+        replay: Whether the data is the SAC run's own replay buffer (its simulator states
+            exist only if the run recorded them).
     """
 
     name: str
     record: Callable[[CollectConfig, SACRun, ProgressHook | None], Collected]
     describe: Callable[[CollectConfig], str]
+    replay: bool = False
 
 
 QUALITIES: Registry[Quality] = Registry("quality")
@@ -72,8 +81,8 @@ def _trained(
 
 def _random(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
     env = run.make_env()
-    data = rollout(env, random_policy(env, config.seed), config.size, seed=config.seed)
-    return Collected(data, {"rollout_seed": config.seed}, "random")
+    data, states = recorded_rollout(env, random_policy(env, config.seed), config.size, config.seed)
+    return Collected(data, {"rollout_seed": config.seed}, "random", states)
 
 
 def _replay(
@@ -84,7 +93,8 @@ def _replay(
     def record(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
         state, info = _trained(config, run, progress)
         end = int(info["medium_checkpoint"]["step"]) if until_medium else state.steps
-        return Collected(run.replay(end), info, "sb3/SAC (replay buffer)")
+        states = run.replay_states(end)
+        return Collected(run.replay(end), info, "sb3/SAC (replay buffer)", states)
 
     return record
 
@@ -97,13 +107,16 @@ def _rollouts(
     def record(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
         _, info = _trained(config, run, progress)
         env = run.make_env()
-        parts = []
+        parts, states = [], []
         for offset, (which, n) in enumerate(plan(config.size), start=1):
             step = int(info[f"{which}_checkpoint"]["step"])
             seed = config.seed + 1000 * offset
-            parts.append(rollout(env, sampling(run.load_policy(step), seed), n, seed=seed))
+            policy = sampling(run.load_policy(step), seed)
+            data, recorded = recorded_rollout(env, policy, n, seed=seed)
+            parts.append(data)
+            states.append(recorded)
         info["action_sampling"] = "stochastic (the SAC policy's squashed Gaussian)"
-        return Collected(concatenate(parts), info, "sb3/SAC")
+        return Collected(concatenate(parts), info, "sb3/SAC", concatenate_states(states))
 
     return record
 
@@ -126,6 +139,7 @@ QUALITIES.add(
         "medium-replay",
         _replay(until_medium=True),
         lambda c: "the SAC replay buffer up to the medium checkpoint",
+        replay=True,
     ),
 )
 QUALITIES.add(
@@ -150,5 +164,6 @@ QUALITIES.add(
         "replay",
         _replay(until_medium=False),
         lambda c: f"the whole SAC replay buffer ({c.sac.total_steps} steps)",
+        replay=True,
     ),
 )

@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium.spaces import Box
 
 from dynshift.core.transitions import Transitions
+from dynshift.data.sim_state import SimStates, get_state, state_size
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -28,6 +29,21 @@ def rollout(env: gymnasium.Env, policy: Policy, n_steps: int, seed: int) -> Tran
     the end of the budget also ends as a timeout. Actions are recorded as the policy chose them,
     so an action-noise env's perturbation is not in the data.
     """
+    return _rollout(env, policy, n_steps, seed, record_states=False)[0]
+
+
+def recorded_rollout(
+    env: gymnasium.Env, policy: Policy, n_steps: int, seed: int
+) -> tuple[Transitions, SimStates]:
+    """`rollout`, plus the MuJoCo state before and after every step (`dynshift.data.sim_state`)."""
+    data, states = _rollout(env, policy, n_steps, seed, record_states=True)
+    assert states is not None
+    return data, states
+
+
+def _rollout(
+    env: gymnasium.Env, policy: Policy, n_steps: int, seed: int, record_states: bool
+) -> tuple[Transitions, SimStates | None]:
     obs_dim = cast(Box, env.observation_space).shape[0]
     act_dim = cast(Box, env.action_space).shape[0]
     observations = np.empty((n_steps, obs_dim))
@@ -36,10 +52,16 @@ def rollout(env: gymnasium.Env, policy: Policy, n_steps: int, seed: int) -> Tran
     rewards = np.empty(n_steps)
     terminals = np.zeros(n_steps, dtype=bool)
     timeouts = np.zeros(n_steps, dtype=bool)
+    size = state_size(env) if record_states else 0
+    before, after = np.empty((n_steps, size)), np.empty((n_steps, size))
     obs, _ = env.reset(seed=seed)
     for t in range(n_steps):
         action = policy(obs)
+        if record_states:
+            before[t] = get_state(env)
         next_obs, reward, terminated, truncated, _ = env.step(action)
+        if record_states:
+            after[t] = get_state(env)
         observations[t], actions[t], rewards[t], next_observations[t] = (
             obs,
             action,
@@ -49,7 +71,8 @@ def rollout(env: gymnasium.Env, policy: Policy, n_steps: int, seed: int) -> Tran
         terminals[t], timeouts[t] = terminated, truncated and not terminated
         obs = env.reset()[0] if terminated or truncated else next_obs
     timeouts[-1] |= not terminals[-1]
-    return Transitions(observations, actions, rewards, next_observations, terminals, timeouts)
+    data = Transitions(observations, actions, rewards, next_observations, terminals, timeouts)
+    return data, SimStates(before, after) if record_states else None
 
 
 def episode_returns(env: gymnasium.Env, policy: Policy, episodes: int, seed: int) -> list[float]:

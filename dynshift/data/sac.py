@@ -29,6 +29,7 @@ from dynshift.core.files import atomic_file, atomic_write_text
 from dynshift.core.overrides import with_settings
 from dynshift.core.transitions import Transitions
 from dynshift.data.rollouts import Policy, episode_returns
+from dynshift.data.sim_state import SimStates, StateRecorder
 from dynshift.envs.build import make_env, resolve
 from dynshift.envs.presets import PRESETS
 
@@ -131,6 +132,10 @@ class SACRun:
     def buffer(self, step: int) -> Path:
         return self.folder / f"replay_{step}.pkl"
 
+    def states_file(self, step: int) -> Path:
+        """The simulator states of the buffer's transitions: (steps, 2, state_size) float64."""
+        return self.folder / f"states_{step}.npy"
+
     def load_state(self) -> RunState:
         """What the last committed chunk recorded (nothing yet: a fresh state)."""
         path = self.folder / "run.json"
@@ -158,7 +163,7 @@ class SACRun:
             log.info("resuming from step %d", state.steps)
         while state.steps < self.sac.total_steps:
             chunk = len(state.evals)
-            env = self.make_env()
+            env = StateRecorder(self.make_env())
             if state.steps == 0:
                 model = SAC(
                     "MlpPolicy",
@@ -182,11 +187,13 @@ class SACRun:
             mean, std = self.evaluate(model, chunk)
             step = int(model.num_timesteps)
             self._save(model, step)
+            self._save_states(env.states(), state.steps, step)
             previous = state.steps
             state = RunState(step, [*state.evals, {"step": step, "return": mean, "std": std}])
             self._commit(state)
             if previous:
                 self.buffer(previous).unlink(missing_ok=True)
+                self.states_file(previous).unlink(missing_ok=True)
             log.info("step %d eval %.2f +- %.2f, %.1f steps/s", step, mean, std, steps / elapsed)
             if progress:
                 progress(step, self.sac.total_steps, mean)
@@ -209,6 +216,36 @@ class SACRun:
         """Writes the chunk's checkpoint and buffer atomically (committed later by run.json)."""
         atomic_file(self.checkpoint(step), model.save)
         atomic_file(self.buffer(step), model.save_replay_buffer)
+
+    def _save_states(self, new: SimStates, previous: int, step: int) -> None:
+        """Appends a chunk's states to the run's; a run begun before states were recorded
+        (no file for `previous`) stays without them."""
+        chunk = np.stack([new.before, new.after], axis=1)
+        if len(chunk) != step - previous:
+            return  # not one state per buffered step: record nothing rather than misalign
+        if previous:
+            if not self.states_file(previous).exists():
+                return
+            chunk = np.concatenate([np.load(self.states_file(previous)), chunk])
+
+        def write(path: Path) -> None:
+            with path.open("wb") as f:  # a file object: np.save would append ".npy" to a name
+                np.save(f, chunk)
+
+        atomic_file(self.states_file(step), write)
+
+    def has_states(self) -> bool:
+        """Whether every committed step has its simulator state (true for a fresh run)."""
+        steps = self.load_state().steps
+        return steps == 0 or self.states_file(steps).exists()
+
+    def replay_states(self, end: int) -> SimStates | None:
+        """The states of the first `end` buffered transitions; None for a run without them."""
+        path = self.states_file(self.load_state().steps)
+        if not path.exists():
+            return None
+        states = np.load(path, mmap_mode="r")[:end]
+        return SimStates(np.array(states[:, 0]), np.array(states[:, 1]))
 
     def load_policy(self, step: int) -> NumpyActor:
         """The actor of the checkpoint at `step`, in NumPy."""

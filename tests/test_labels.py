@@ -1,0 +1,124 @@
+"""Ground-truth dynamics-gap labels on real MuJoCo data: exact, stored, and refused when wrong."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium
+import minari
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import dynshift
+from dynshift import DynshiftError
+from dynshift import data as D
+from dynshift.cli import main
+from dynshift.data.collect import CollectConfig, collect
+from dynshift.data.labels import TARGET_NEXT_KEY, label_dataset
+from dynshift.data.minari_io import GAP_KEY, read_sim_states
+from dynshift.data.sac import SACConfig
+from dynshift.data.sim_state import STATE_KEY, set_state
+from tests.helpers import step_info, write_random
+
+TINY = SACConfig(
+    total_steps=400,
+    learning_starts=100,
+    batch_size=64,
+    eval_every=200,
+    eval_episodes=1,
+    net_arch=(32, 32),
+)
+
+
+def _collect(dataset_id: str, env: str, work: Path, **kwargs: str) -> minari.MinariDataset:
+    quality = kwargs.pop("quality", "random")
+    config = CollectConfig(env=env, quality=quality, size=300, sac=TINY, **kwargs)
+    return collect(config, dataset_id, work)
+
+
+def test_a_no_op_shift_has_every_gap_exactly_zero(minari_root: Path, tmp_path: Path) -> None:
+    dataset = _collect("test/lab/hopper-v0", "hopper", tmp_path, label_target="hopper")
+    data = D.read_transitions(dataset)
+    assert data.gaps is not None and np.all(data.gaps == 0.0)
+    np.testing.assert_array_equal(step_info(dataset, TARGET_NEXT_KEY), data.next_observations)
+    labels = D.provenance(dataset)["labels"]
+    assert labels["target_id"] == "dynshift/Hopper-v0" and labels["zero_gap_fraction"] == 1.0
+
+
+def test_a_label_is_what_a_fresh_target_env_does_from_the_recorded_state(
+    minari_root: Path, tmp_path: Path
+) -> None:
+    dataset = _collect("test/lab/morph-v0", "hopper-morph", tmp_path, label_target="hopper")
+    data = D.read_transitions(dataset)
+    states = read_sim_states(dataset)
+    target_next = step_info(dataset, TARGET_NEXT_KEY)
+    assert data.gaps is not None and data.gaps.min() > 0  # the morphology changes every step
+    fresh = gymnasium.make("Hopper-v5")
+    fresh.reset(seed=123)
+    for t in (0, 57, 299):
+        set_state(fresh, states.before[t])
+        obs, *_ = fresh.step(data.actions[t])
+        np.testing.assert_array_equal(obs, target_next[t])
+    # and the recorded state is the state of the recorded observation
+    source = dynshift.make_env("hopper-morph")
+    source.reset(seed=0)
+    for t in (0, 150):
+        set_state(source, states.before[t])
+        np.testing.assert_array_equal(source.unwrapped._get_obs(), data.observations[t])
+
+
+def test_replay_data_carries_the_states_of_every_sac_step(
+    minari_root: Path, tmp_path: Path
+) -> None:
+    """Two SAC chunks: the states saved per chunk line up with the replay buffer's rows."""
+    dataset = _collect("test/lab/replay-v0", "hopper-mass", tmp_path, quality="replay")
+    data = D.read_transitions(dataset)
+    states = read_sim_states(dataset)
+    assert len(states) == len(data) == 400 and data.gaps is None
+    env = dynshift.make_env("hopper-mass")
+    env.reset(seed=0)
+    for t in (0, 199, 200, 399):  # both sides of the chunk boundary
+        set_state(env, states.after[t])
+        np.testing.assert_array_equal(env.unwrapped._get_obs(), data.next_observations[t])
+    (run,) = tmp_path.glob("hopper-mass-seed0-*")
+    assert [p.name for p in run.glob("states_*.npy")] == ["states_400.npy"]
+    labelled = label_dataset("test/lab/replay-v0", "hopper")
+    gaps = D.read_transitions(labelled).gaps
+    assert gaps is not None and gaps.min() > 0
+    assert D.provenance(labelled)["content_sha256"] == D.provenance(dataset)["content_sha256"]
+
+
+def test_dynshift_label_gives_the_labels_collect_gives(minari_root: Path, tmp_path: Path) -> None:
+    _collect("test/lab/plain-v0", "hopper-morph", tmp_path)
+    _collect("test/lab/labelled-v0", "hopper-morph", tmp_path, label_target="hopper")
+    assert D.read_transitions(minari.load_dataset("test/lab/plain-v0")).gaps is None
+    result = CliRunner().invoke(main, ["label", "test/lab/plain-v0", "--target-env", "hopper"])
+    assert result.exit_code == 0, result.output
+    assert "labelled test/lab/plain-v0 against dynshift/Hopper-v0" in result.output
+    after = minari.load_dataset("test/lab/plain-v0")
+    expected = step_info(minari.load_dataset("test/lab/labelled-v0"), GAP_KEY)
+    np.testing.assert_array_equal(step_info(after, GAP_KEY), expected)
+    assert STATE_KEY in after[0].infos
+
+
+def test_a_target_with_other_joints_or_spaces_is_refused_and_nothing_written(
+    minari_root: Path, tmp_path: Path
+) -> None:
+    with pytest.raises(DynshiftError, match="observation_space"):
+        _collect("test/lab/x-v0", "hopper-morph", tmp_path, label_target="walker2d")
+    assert not D.dataset_exists("test/lab/x-v0") and not list(tmp_path.glob("hopper*"))
+    _collect("test/lab/y-v0", "hopper-morph", tmp_path)
+    before = D.provenance(minari.load_dataset("test/lab/y-v0"))
+    result = CliRunner().invoke(main, ["label", "test/lab/y-v0", "--target-env", "halfcheetah"])
+    assert result.exit_code == 2 and result.output.count("\n") == 1, result.output
+    assert "label target" in result.output
+    assert D.provenance(minari.load_dataset("test/lab/y-v0")) == before
+
+
+def test_a_dataset_without_simulator_states_cannot_be_labelled(minari_root: Path) -> None:
+    write_random("test/lab/foreign-v0", "hopper-morph", n=200)
+    result = CliRunner().invoke(main, ["label", "test/lab/foreign-v0", "--target-env", "hopper"])
+    assert result.exit_code == 2 and "no recorded simulator state" in result.output
+    with pytest.raises(DynshiftError, match="--label-shift needs --label-target"):
+        CollectConfig(env="hopper", quality="random", label_shift="mass:foot=2x")
