@@ -57,10 +57,10 @@ class Transitions:
 
     def take(self, index: np.ndarray | slice) -> Transitions:
         gaps = None if self.gaps is None else self.gaps[index].copy()
-        return Transitions(*(np.asarray(getattr(self, f))[index].copy() for f in FIELDS), gaps)
+        return _build([np.asarray(getattr(self, f))[index].copy() for f in FIELDS], gaps)
 
     def with_gaps(self, gaps: np.ndarray | None) -> Transitions:
-        return Transitions(*(getattr(self, f) for f in FIELDS), gaps)
+        return _build([getattr(self, f) for f in FIELDS], gaps)
 
     def content_hash(self) -> str:
         """sha256 of the arrays, so a dataset's use elsewhere can name exactly what it read."""
@@ -72,6 +72,10 @@ class Transitions:
 
 def concatenate(parts: list[Transitions]) -> Transitions:
     """The parts one after another; gap labels survive only if every part has them."""
-    gaps = [p.gaps for p in parts]
-    joined = None if any(g is None for g in gaps) else np.concatenate(gaps)  # type: ignore[arg-type]
-    return Transitions(*(np.concatenate([getattr(p, f) for p in parts]) for f in FIELDS), joined)
+    gaps = [p.gaps for p in parts if p.gaps is not None]
+    joined = np.concatenate(gaps) if len(gaps) == len(parts) else None
+    return _build([np.concatenate([getattr(p, f) for p in parts]) for f in FIELDS], joined)
+
+
+def _build(arrays: list[np.ndarray], gaps: np.ndarray | None) -> Transitions:
+    return Transitions(**dict(zip(FIELDS, arrays, strict=True)), gaps=gaps)

@@ -9,6 +9,7 @@ Minari's own reader.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,7 @@ from dynshift.core.transitions import Transitions
 
 # Per-step infos: an (N, ...) array per transition, or a (before, after) pair of them for a
 # value that belongs to observations (the simulator state), written like observations are.
-StepInfos = dict[str, np.ndarray | tuple[np.ndarray, np.ndarray]]
+StepInfos = Mapping[str, np.ndarray | tuple[np.ndarray, np.ndarray]]
 
 # HDF5 caches the metadata of every object a file handle touched until it is closed (about
 # 18 KB per episode group: 235 MB for 13k episodes); reopening bounds that.

@@ -29,6 +29,7 @@ from gymnasium.spaces import Box
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.transitions import Transitions
+from dynshift.data.fast_writer import StepInfos
 from dynshift.data.minari_io import (
     GAP_KEY,
     check_new_dataset,
@@ -211,5 +212,5 @@ def label_dataset(
     if output:
         record["labelled_from"] = dataset_id
     info = derived_info(dataset, dataset.storage.metadata.get("description", ""), record)
-    infos = {STATE_KEY: (states.before, states.after), **labels.step_infos()}
+    infos: StepInfos = {STATE_KEY: (states.before, states.after), **labels.step_infos()}
     return write_dataset(output or dataset_id, data, info, force=True, step_infos=infos)
