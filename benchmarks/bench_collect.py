@@ -5,8 +5,12 @@
    against `rollout` + `write_dataset` (Minari file included) with the same policy and steps.
 2. Training: `SACRun.train` (chunks, checkpoints, buffers, evaluation) against plain
    `SAC.learn` with SB3's `EvalCallback` at the same period and episodes.
+3. Labels: recording a shifted env with simulator states (what `collect` writes) against the
+   same plus dynamics-gap labels against the stock env (`collect --label-target`), and
+   against recording without states (dynshift before labels).
 
-    python benchmarks/bench_collect.py [--record-steps 50000] [--sac-steps 12000] [--write FILE]
+    python benchmarks/bench_collect.py [--record-steps 50000] [--sac-steps 12000]
+        [--only recording|training|labels] [--write FILE]
 """
 
 from __future__ import annotations
@@ -27,8 +31,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_envs import write_section
 
 from dynshift import data as datasets
-from dynshift.data.rollouts import rollout
+from dynshift.data.labels import Labeller, target_env
+from dynshift.data.rollouts import recorded_rollout, rollout
 from dynshift.data.sac import NumpyActor, SACConfig, SACRun, sampling
+from dynshift.data.sim_state import STATE_KEY
 
 SECTION = "## Collection (bench_collect.py)"
 
@@ -72,6 +78,82 @@ def bench_recording(env_id: str, steps: int) -> dict[str, float]:
         "ratio": ratios[1],
         "episodes": episodes,
     }
+
+
+def _record_variant(env: gymnasium.Env, policy, steps: int, variant: str, i: int) -> float:
+    """Seconds to record and write `steps` transitions: plain, +states, or +states+labels."""
+    start = time.perf_counter()
+    infos: dict = {}
+    if variant == "plain":
+        data = rollout(env, policy, steps, seed=0)
+    else:
+        stock = env.spec.kwargs["base_env"] if env.spec else "hopper"
+        labeller = Labeller(env, target_env(stock)) if variant == "labelled" else None
+        data, states = recorded_rollout(env, policy, steps, 0, labeller)
+        infos[STATE_KEY] = (states.before, states.after)
+        if labeller:
+            infos.update(labeller.labels(data.next_observations).step_infos())
+    info = datasets.DatasetInfo(env.spec, env.spec, 0.0, 1.0, "benchmark", {}, "bench")
+    datasets.write_dataset(f"bench/{variant}{i}-v0", data, info, step_infos=infos)
+    return time.perf_counter() - start
+
+
+def bench_labels(preset: str, steps: int, rounds: int = 3) -> dict[str, float]:
+    """Medians over alternating rounds of the three recording variants."""
+    from stable_baselines3 import SAC
+
+    import dynshift
+
+    env = dynshift.make_env(preset)
+    actor = NumpyActor.from_sac(SAC("MlpPolicy", env, seed=0, device="cpu"))
+    times: dict[str, list[float]] = {"plain": [], "states": [], "labelled": []}
+    with tempfile.TemporaryDirectory() as root:
+        os.environ["MINARI_DATASETS_PATH"] = root
+        for i in range(rounds):
+            for variant in times:
+                times[variant].append(_record_variant(env, sampling(actor, 0), steps, variant, i))
+    med = {k: statistics.median(v) for k, v in times.items()}
+    labelled_ratio = statistics.median(
+        [lab / st for lab, st in zip(times["labelled"], times["states"], strict=True)]
+    )
+    states_ratio = statistics.median(
+        [st / pl for st, pl in zip(times["states"], times["plain"], strict=True)]
+    )
+    return {"preset": preset, **med, "labelled_ratio": labelled_ratio, "states_ratio": states_ratio}
+
+
+def render_labels(rows: list[dict], steps: int) -> str:
+    lines = [
+        "## Labels (bench_collect.py --only labels)",
+        "",
+        f"{date.today()}, {platform.machine()}, Python {platform.python_version()}, "
+        f"{os.cpu_count()} cores. Command: `python benchmarks/bench_collect.py --only labels`.",
+        "",
+        f"Recording {steps} steps of a fixed policy (an untrained SAC actor) in a shifted env "
+        "and writing the Minari dataset; seconds, medians of 3 alternating rounds; ratios are "
+        "medians of per-round ratios.",
+        "",
+        "| source -> label target | no states (s) | with states (s) | labelled (s) "
+        "| labelled / with states | goal | with states / no states |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['preset']} -> stock | {r['plain']:.2f} | {r['states']:.2f} | "
+            f"{r['labelled']:.2f} | {r['labelled_ratio']:.2f}x | <= 1.3x | "
+            f"{r['states_ratio']:.2f}x |"
+        )
+    lines += [
+        "",
+        "Labelled = what `collect --label-target` does: every 2048 recorded steps go to a "
+        "background worker that replays them in the target model from their recorded states "
+        "with MuJoCo's threaded `rollout` (GIL released, the cores the recording leaves), "
+        "while the one-thread recording goes on. HalfCheetah's episodes are the full 1000 "
+        "steps (little writing: the worst case for the ratio), the untrained Hopper falls "
+        "after about 20 steps.",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 def bench_training(steps: int, rounds: int = 2) -> dict[str, float]:
@@ -157,14 +239,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--record-steps", type=int, default=50_000)
     parser.add_argument("--sac-steps", type=int, default=12000)
+    parser.add_argument("--only", choices=("recording", "training", "labels"), default=None)
     parser.add_argument("--write", type=Path, default=None)
     args = parser.parse_args()
-    recs = [bench_recording(env, args.record_steps) for env in ("HalfCheetah-v5", "Hopper-v5")]
-    train = bench_training(args.sac_steps)
-    text = render(recs, train, args.record_steps, args.sac_steps)
-    print(text)
-    if args.write:
-        write_section(args.write, text)
+    texts = []
+    if args.only in (None, "recording", "training"):
+        recs = [bench_recording(env, args.record_steps) for env in ("HalfCheetah-v5", "Hopper-v5")]
+        train = bench_training(args.sac_steps)
+        texts.append(render(recs, train, args.record_steps, args.sac_steps))
+    if args.only in (None, "labels"):
+        steps = args.record_steps // 2
+        rows = [bench_labels(p, steps) for p in ("halfcheetah-broken", "hopper-morph")]
+        texts.append(render_labels(rows, steps))
+    for text in texts:
+        print(text)
+        if args.write:
+            write_section(args.write, text)
 
 
 if __name__ == "__main__":

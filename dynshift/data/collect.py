@@ -16,9 +16,9 @@ import numpy as np
 
 from dynshift.core.errors import DynshiftError
 from dynshift.data.fast_writer import StepInfos
-from dynshift.data.labels import check_compatible, label, label_provenance, target_env
+from dynshift.data.labels import check_compatible, label_provenance
 from dynshift.data.minari_io import DatasetInfo, check_new_dataset, versions, write_dataset
-from dynshift.data.qualities import QUALITIES, Collected
+from dynshift.data.qualities import QUALITIES, Collected, label_target
 from dynshift.data.rollouts import episode_returns, random_policy
 from dynshift.data.sac import ProgressHook, SACConfig, SACRun
 from dynshift.data.sim_state import STATE_KEY, state_provenance
@@ -108,9 +108,9 @@ def collect(
     """Collects a quality and writes it as a Minari dataset; returns the `MinariDataset`."""
     check_new_dataset(dataset_id, force)  # before any training
     run = SACRun(workdir, config.env, config.shift, config.seed, config.sac, config.device)
-    label_env = _label_target(config, run)
+    _check_label_target(config, run)
     collected = QUALITIES.get(config.quality).record(config, run, progress)
-    step_infos, label_info = _step_infos(config, collected, run, label_env)
+    step_infos, label_info = _step_infos(config, collected)
     refs = reference_scores(run.base, run, Path(workdir), config.seed)
     env_spec = run.make_env().spec
     provenance = {
@@ -138,34 +138,32 @@ def collect(
     return write_dataset(dataset_id, collected.data, info, force=force, step_infos=step_infos)
 
 
-def _label_target(config: CollectConfig, run: SACRun) -> gymnasium.Env | None:
-    """The label target, checked against the source env before any training."""
-    if not config.label_target:
-        return None
-    target = target_env(config.label_target, config.label_shift or None)
+def _check_label_target(config: CollectConfig, run: SACRun) -> None:
+    """Refuses a label target that cannot work, before any training."""
+    target = label_target(config)
+    if target is None:
+        return
     check_compatible(run.make_env(), target)
     if QUALITIES.get(config.quality).replay and not run.has_states():
         raise DynshiftError(
             f"SAC run {run.folder} was recorded without simulator states, so its replay "
             "buffer cannot be labelled; move the run folder away to train it again"
         )
-    return target
 
 
 def _step_infos(
-    config: CollectConfig, collected: Collected, run: SACRun, label_env: gymnasium.Env | None
+    config: CollectConfig, collected: Collected
 ) -> tuple[StepInfos, dict[str, Any] | None]:
     """The per-step infos to store: simulator states, and labels when asked for."""
-    states = collected.states
-    if states is None:
-        if label_env is not None:
-            raise DynshiftError(f"quality {config.quality!r} recorded no simulator states")
-        return {}, None
-    infos: StepInfos = {STATE_KEY: (states.before, states.after)}
-    if label_env is None:
+    states, labels = collected.states, collected.labels
+    if config.label_target and labels is None:
+        raise DynshiftError(f"quality {config.quality!r} recorded no simulator states to label")
+    infos: StepInfos = {STATE_KEY: (states.before, states.after)} if states else {}
+    if labels is None:
         return infos, None
-    labels = label(collected.data, states, run.make_env(), label_env)
-    return {**infos, **labels.step_infos()}, label_provenance(labels, label_env)
+    target = label_target(config)
+    assert target is not None
+    return {**infos, **labels.step_infos()}, label_provenance(labels, target)
 
 
 def _description(config: CollectConfig, run: SACRun) -> str:

@@ -18,6 +18,7 @@ labels are deterministic.
 from __future__ import annotations
 
 import os
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -112,7 +113,11 @@ def _split_state(model: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def target_next_observations(
-    target: gymnasium.Env, states: np.ndarray, actions: np.ndarray, chunk: int = 8192
+    target: gymnasium.Env,
+    states: np.ndarray,
+    actions: np.ndarray,
+    chunk: int = 8192,
+    threads: int | None = None,
 ) -> np.ndarray:
     """s'_T of every (state, action): the target's own step from a restored state.
 
@@ -125,7 +130,7 @@ def target_next_observations(
     raw: Any = mujoco_env(target)
     model, frame_skip = raw.model, raw.frame_skip
     physics_at, warmstart_at = _split_state(model)
-    threads = max(1, min(8, os.cpu_count() or 1))
+    threads = threads or max(1, min(8, os.cpu_count() or 1))
     datas = [mujoco.MjData(model) for _ in range(threads)]
     out = np.empty((len(states), cast(Box, target.observation_space).shape[0]))
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -152,21 +157,58 @@ def gap(next_observations: np.ndarray, target_next: np.ndarray, std: np.ndarray)
     return np.sqrt(np.mean(((next_observations - target_next) / scale) ** 2, axis=1))
 
 
+class Labeller:
+    """Labels transitions against a target while they are still being recorded.
+
+    A recording loop is one Python thread; `submit` hands each finished chunk of (state,
+    action) rows to a background worker whose MuJoCo `rollout` runs without the GIL on the
+    other cores, so most of the labelling cost hides behind the recording. `labels` waits for
+    the worker and measures the gaps once every s' is known.
+    """
+
+    def __init__(
+        self, source: gymnasium.Env, target: gymnasium.Env, threads: int | None = None
+    ) -> None:
+        """`threads`: MuJoCo threads of the worker; default one core less than the machine's
+        (the recording keeps one)."""
+        check_compatible(source, target)
+        self.target = target
+        self._pool = ThreadPoolExecutor(max_workers=1)
+        self._parts: list[Future[np.ndarray]] = []
+        self._threads = threads or max(1, min(8, (os.cpu_count() or 2) - 1))
+
+    def submit(self, states: np.ndarray, actions: np.ndarray) -> None:
+        if states.shape[1] != state_size(self.target):
+            raise DynshiftError(
+                f"the recorded {STATE_KEY} has {states.shape[1]} values, "
+                f"the label target's state {state_size(self.target)}"
+            )
+        job = (self.target, states.copy(), actions.copy(), 8192, self._threads)
+        self._parts.append(self._pool.submit(target_next_observations, *job))
+
+    def labels(self, next_observations: np.ndarray) -> Labels:
+        """The labels of every submitted row, in order; `next_observations` are the recorded s'."""
+        parts = [p.result() for p in self._parts]
+        self._pool.shutdown()
+        if sum(len(p) for p in parts) != len(next_observations):
+            raise DynshiftError(
+                f"{sum(len(p) for p in parts)} labelled rows for {len(next_observations)} "
+                "transitions"
+            )
+        target_next = np.concatenate(parts)
+        std = target_next.std(axis=0)
+        return Labels(target_next, gap(next_observations, target_next, std), std)
+
+
 def label(
     data: Transitions, states: SimStates, source: gymnasium.Env, target: gymnasium.Env
 ) -> Labels:
     """Labels every transition of `data` (recorded in `source`) against `target`."""
-    check_compatible(source, target)
     if len(states) != len(data):
         raise DynshiftError(f"{len(states)} recorded states for {len(data)} transitions")
-    if states.before.shape[1] != state_size(target):
-        raise DynshiftError(
-            f"the recorded {STATE_KEY} has {states.before.shape[1]} values, "
-            f"the label target's state {state_size(target)}"
-        )
-    target_next = target_next_observations(target, states.before, data.actions)
-    std = target_next.std(axis=0)
-    return Labels(target_next, gap(data.next_observations, target_next, std), std)
+    labeller = Labeller(source, target, threads=max(1, min(8, os.cpu_count() or 1)))
+    labeller.submit(states.before, data.actions)
+    return labeller.labels(data.next_observations)
 
 
 def label_provenance(labels: Labels, target: gymnasium.Env) -> dict[str, Any]:

@@ -12,8 +12,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import gymnasium
+
 from dynshift.core.registry import Registry
 from dynshift.core.transitions import Transitions, concatenate
+from dynshift.data.labels import Labeller, Labels, label, target_env
 from dynshift.data.rollouts import random_policy, recorded_rollout
 from dynshift.data.sac import ProgressHook, RunState, SACRun, sampling
 from dynshift.data.sim_state import SimStates, concatenate_states
@@ -27,13 +30,15 @@ class Collected:
     """The transitions of a quality, what produced them and their simulator states.
 
     `states` is None where the quality cannot have them (a SAC run begun before dynshift
-    recorded states, a quality that does not record them).
+    recorded states, a quality that does not record them); `labels` are there when the config
+    asks for a label target.
     """
 
     data: Transitions
     provenance: dict[str, Any]
     algorithm: str
     states: SimStates | None = None
+    labels: Labels | None = None
 
 
 @dataclass(frozen=True)
@@ -79,10 +84,25 @@ def _trained(
     return state, info
 
 
+def label_target(config: CollectConfig) -> gymnasium.Env | None:
+    """The env the config labels against, if any."""
+    if not config.label_target:
+        return None
+    return target_env(config.label_target, config.label_shift or None)
+
+
+def _labeller(config: CollectConfig, env: gymnasium.Env) -> Labeller | None:
+    target = label_target(config)
+    return Labeller(env, target) if target is not None else None
+
+
 def _random(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
     env = run.make_env()
-    data, states = recorded_rollout(env, random_policy(env, config.seed), config.size, config.seed)
-    return Collected(data, {"rollout_seed": config.seed}, "random", states)
+    labeller = _labeller(config, env)
+    policy = random_policy(env, config.seed)
+    data, states = recorded_rollout(env, policy, config.size, config.seed, labeller)
+    labels = labeller.labels(data.next_observations) if labeller else None
+    return Collected(data, {"rollout_seed": config.seed}, "random", states, labels)
 
 
 def _replay(
@@ -93,8 +113,12 @@ def _replay(
     def record(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
         state, info = _trained(config, run, progress)
         end = int(info["medium_checkpoint"]["step"]) if until_medium else state.steps
-        states = run.replay_states(end)
-        return Collected(run.replay(end), info, "sb3/SAC (replay buffer)", states)
+        data, states = run.replay(end), run.replay_states(end)
+        target = label_target(config)
+        labels = None
+        if target is not None and states is not None:
+            labels = label(data, states, run.make_env(), target)
+        return Collected(data, info, "sb3/SAC (replay buffer)", states, labels)
 
     return record
 
@@ -107,16 +131,19 @@ def _rollouts(
     def record(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
         _, info = _trained(config, run, progress)
         env = run.make_env()
+        labeller = _labeller(config, env)
         parts, states = [], []
         for offset, (which, n) in enumerate(plan(config.size), start=1):
             step = int(info[f"{which}_checkpoint"]["step"])
             seed = config.seed + 1000 * offset
             policy = sampling(run.load_policy(step), seed)
-            data, recorded = recorded_rollout(env, policy, n, seed=seed)
+            data, recorded = recorded_rollout(env, policy, n, seed, labeller)
             parts.append(data)
             states.append(recorded)
         info["action_sampling"] = "stochastic (the SAC policy's squashed Gaussian)"
-        return Collected(concatenate(parts), info, "sb3/SAC", concatenate_states(states))
+        data = concatenate(parts)
+        labels = labeller.labels(data.next_observations) if labeller else None
+        return Collected(data, info, "sb3/SAC", concatenate_states(states), labels)
 
     return record
 

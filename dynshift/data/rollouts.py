@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 import gymnasium
 import numpy as np
@@ -11,6 +11,9 @@ from gymnasium.spaces import Box
 
 from dynshift.core.transitions import Transitions
 from dynshift.data.sim_state import SimStates, get_state, state_size
+
+if TYPE_CHECKING:
+    from dynshift.data.labels import Labeller
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -29,20 +32,35 @@ def rollout(env: gymnasium.Env, policy: Policy, n_steps: int, seed: int) -> Tran
     the end of the budget also ends as a timeout. Actions are recorded as the policy chose them,
     so an action-noise env's perturbation is not in the data.
     """
-    return _rollout(env, policy, n_steps, seed, record_states=False)[0]
+    return _rollout(env, policy, n_steps, seed, False)[0]
 
 
 def recorded_rollout(
-    env: gymnasium.Env, policy: Policy, n_steps: int, seed: int
+    env: gymnasium.Env,
+    policy: Policy,
+    n_steps: int,
+    seed: int,
+    labeller: Labeller | None = None,
 ) -> tuple[Transitions, SimStates]:
-    """`rollout`, plus the MuJoCo state before and after every step (`dynshift.data.sim_state`)."""
-    data, states = _rollout(env, policy, n_steps, seed, record_states=True)
+    """`rollout`, plus the MuJoCo state before and after every step (`dynshift.data.sim_state`).
+
+    With a `labeller`, every `LABEL_CHUNK` finished steps go to it as they are recorded.
+    """
+    data, states = _rollout(env, policy, n_steps, seed, True, labeller)
     assert states is not None
     return data, states
 
 
+LABEL_CHUNK = 2048
+
+
 def _rollout(
-    env: gymnasium.Env, policy: Policy, n_steps: int, seed: int, record_states: bool
+    env: gymnasium.Env,
+    policy: Policy,
+    n_steps: int,
+    seed: int,
+    record_states: bool,
+    labeller: Labeller | None = None,
 ) -> tuple[Transitions, SimStates | None]:
     obs_dim = cast(Box, env.observation_space).shape[0]
     act_dim = cast(Box, env.action_space).shape[0]
@@ -70,6 +88,9 @@ def _rollout(
         )
         terminals[t], timeouts[t] = terminated, truncated and not terminated
         obs = env.reset()[0] if terminated or truncated else next_obs
+        if labeller and ((t + 1) % LABEL_CHUNK == 0 or t + 1 == n_steps):
+            lo = t - (t % LABEL_CHUNK)
+            labeller.submit(before[lo : t + 1], actions[lo : t + 1])
     timeouts[-1] |= not terminals[-1]
     data = Transitions(observations, actions, rewards, next_observations, terminals, timeouts)
     return data, SimStates(before, after) if record_states else None
