@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import gymnasium
 import minari
@@ -31,9 +32,10 @@ TINY = SACConfig(
 )
 
 
-def _collect(dataset_id: str, env: str, work: Path, **kwargs: str) -> minari.MinariDataset:
+def _collect(dataset_id: str, env: str, work: Path, **kwargs: Any) -> minari.MinariDataset:
     quality = kwargs.pop("quality", "random")
-    config = CollectConfig(env=env, quality=quality, size=300, sac=TINY, **kwargs)
+    seed = int(kwargs.pop("seed", 0))
+    config = CollectConfig(env=env, quality=quality, size=300, sac=TINY, seed=seed, **kwargs)
     return collect(config, dataset_id, work)
 
 
@@ -122,3 +124,67 @@ def test_a_dataset_without_simulator_states_cannot_be_labelled(minari_root: Path
     assert result.exit_code == 2 and "no recorded simulator state" in result.output
     with pytest.raises(DynshiftError, match="--label-shift needs --label-target"):
         CollectConfig(env="hopper", quality="random", label_shift="mass:foot=2x")
+
+
+def _mixed_source(tmp_path: Path) -> None:
+    """A labelled source: half stock Hopper (gap 0), half hopper-morph, scored in Hopper."""
+    same = _collect("test/lab/same-v0", "hopper", tmp_path, label_target="hopper")
+    other = _collect("test/lab/other-v0", "hopper-morph", tmp_path, label_target="hopper")
+    _collect("test/lab/target-v0", "hopper", tmp_path, seed=5)
+    parts = [D.read_transitions(same), D.read_transitions(other)]
+    info = D.derived_info(
+        other, "half stock, half morph", {"labels": D.provenance(other)["labels"]}
+    )
+    D.write_dataset(
+        "test/lab/mixed-v0",
+        D.concatenate(parts),
+        info,
+        step_infos={GAP_KEY: np.concatenate([p.gaps for p in parts])},
+    )
+
+
+def test_the_filter_is_judged_against_the_labels_and_oracle_is_the_ceiling(
+    minari_root: Path, tmp_path: Path
+) -> None:
+    _mixed_source(tmp_path)
+    args = ["filter", "--source", "test/lab/mixed-v0", "--target", "test/lab/target-v0"]
+    result = CliRunner().invoke(
+        main, [*args, "--output", "test/lab/oracle-v0", "--scorer", "oracle", "--xi", "0.5"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "precision 1.000 (random 0.500, oracle 1)" in result.output
+    oracle = D.provenance(minari.load_dataset("test/lab/oracle-v0"))["filter"]["labels"]
+    assert oracle["kept_mean_gap"] == 0.0 and oracle["source_mean_gap"] > 0
+    assert oracle["label_target_is_target_env"] and oracle["spearman_score_vs_negative_gap"] > 0.8
+    result = CliRunner().invoke(
+        main, [*args, "--output", "test/lab/random-v0", "--scorer", "random", "--xi", "0.5"]
+    )
+    chance = D.provenance(minari.load_dataset("test/lab/random-v0"))["filter"]["labels"]
+    assert 0.4 < chance["precision"] < 0.6 and abs(chance["spearman_score_vs_negative_gap"]) < 0.15
+
+
+def test_oracle_needs_labels_and_trains_as_a_method(minari_root: Path, tmp_path: Path) -> None:
+    from dynshift.offline.iql import IQLConfig
+    from dynshift.offline.train import TrainConfig, train
+
+    _mixed_source(tmp_path)
+    result = CliRunner().invoke(
+        main,
+        [
+            *("filter", "--source", "test/lab/target-v0", "--target", "test/lab/same-v0"),
+            *("--output", "test/lab/no-v0", "--scorer", "oracle"),
+        ],
+    )
+    assert result.exit_code == 2 and "needs a source with dynamics-gap labels" in result.output
+    assert not D.dataset_exists("test/lab/no-v0")
+    config = TrainConfig(
+        target="test/lab/target-v0",
+        source="test/lab/mixed-v0",
+        method="oracle",
+        xi=0.5,
+        eval_every=20,
+        eval_episodes=1,
+        iql=IQLConfig(steps=20, batch=64),
+    )
+    record = train(config, tmp_path / "run")
+    assert record["method"] == "oracle" and record["scorer"] == "oracle"

@@ -49,6 +49,8 @@ def filter_(
 
 
 def _print_filter(outcome: FilterOutcome) -> None:
+    from dynshift.filtering.report import notes
+
     m = outcome.metadata
     click.echo(
         f"{m['scorer']['scorer']}: kept {m['kept']} of {m['source_transitions']} source "
@@ -56,6 +58,8 @@ def _print_filter(outcome: FilterOutcome) -> None:
         f"separation AUC {m['separation_auc']:.3f}"
         + (f", I_NCE {m['fit']['I_NCE']:.4f}" if "I_NCE" in m["fit"] else "")
     )
+    for note in notes(m):
+        click.echo(note.removeprefix("- ").replace("**", ""))
     click.echo(
         f"wrote {outcome.dataset.spec.dataset_id}: {outcome.dataset.total_steps} "
         f"transitions in {outcome.dataset.total_episodes} episodes"

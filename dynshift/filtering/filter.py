@@ -28,7 +28,13 @@ from dynshift.data.minari_io import (
     write_dataset,
 )
 from dynshift.filtering.layouts import LAYOUTS
-from dynshift.filtering.select import check_xi, roc_auc, score_summary, select_top
+from dynshift.filtering.select import (
+    check_xi,
+    label_agreement,
+    roc_auc,
+    score_summary,
+    select_top,
+)
 from dynshift.scoring import DEFAULT_SCORER, SCORERS, Scorer, load_scorer, make_scorer
 from dynshift.scoring.base import check_data
 
@@ -143,11 +149,29 @@ def _metadata(
         "target_scores": score_summary(target_scores),
         "target_scores_on": "held-out target" if scorer.held_out is not None else "all target data",
         "separation_auc": roc_auc(target_scores, scores),
+        "labels": _label_metrics(inputs, scores, keep),
         "fit": fit_info,
         "source": {"id": config.source, "content_sha256": inputs.source.content_hash()},
         "target": {"id": config.target, "content_sha256": inputs.target.content_hash()},
         "model": str(model) if model else None,
         "seed": config.seed,
+    }
+
+
+def _label_metrics(inputs: Inputs, scores: np.ndarray, keep: np.ndarray) -> dict[str, Any] | None:
+    """The selection judged against the source's ground-truth gap labels, if it has them."""
+    gaps = inputs.source.gaps
+    if gaps is None:
+        return None
+    labels = provenance(inputs.source_ds).get("labels") or {}
+    env = inputs.target_ds.spec.env_spec
+    target = (env.id, (env.kwargs or {}).get("shift", "")) if env else None
+    return {
+        "label_target_id": labels.get("target_id"),
+        "label_target_shift": labels.get("target_shift"),
+        "label_target_is_target_env": target
+        == (labels.get("target_id"), labels.get("target_shift")),
+        **label_agreement(scores, gaps, keep),
     }
 
 

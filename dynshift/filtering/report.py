@@ -85,6 +85,50 @@ def saturation_note(metadata: dict[str, Any]) -> str | None:
     )
 
 
+def separation_note(metadata: dict[str, Any]) -> str | None:
+    """A warning when single transitions separate the datasets almost perfectly, else None.
+
+    A dynamics shift alone rarely makes every transition tell its domain (many states move
+    the same way under both models); near-perfect separation usually means the two datasets
+    also differ in what the behaviour policies did, and a scorer can then rank by behaviour.
+    """
+    auc = metadata["separation_auc"]
+    if auc < 0.99:
+        return None
+    return (
+        f"- **near-perfect separation** (AUC {auc:.3f}): the likely cause is a behaviour gap "
+        "(different policies made target and source), which a scorer can learn instead of the "
+        "dynamics. Remedy: a behaviour-matched source (`dynshift collect --behaviour-from "
+        "TARGET_ID`), or source labels (`--label-target`) to check what was kept."
+    )
+
+
+def label_lines(metadata: dict[str, Any]) -> list[str]:
+    """The selection against the source's ground-truth labels (none without labels)."""
+    labels = metadata.get("labels")
+    if not labels:
+        return []
+    lines = [
+        f"- against the ground-truth gap labels ({labels['label_target_id']}): precision "
+        f"{labels['precision']:.3f} (random {labels['random_precision']:.3f}, oracle 1), "
+        f"Spearman(score, -gap) {labels['spearman_score_vs_negative_gap']:.3f}, kept mean gap "
+        f"{labels['kept_mean_gap']:.4g} vs source {labels['source_mean_gap']:.4g} "
+        f"({labels['kept_over_source_gap']:.2f}x)"
+    ]
+    if not labels["label_target_is_target_env"]:
+        lines.append(
+            "- the labels were made against another env than the target dataset's: the "
+            "precision above measures closeness to that env"
+        )
+    return lines
+
+
+def notes(metadata: dict[str, Any]) -> list[str]:
+    """Every warning and label line a filter run deserves, for the CLI and the report."""
+    found = [saturation_note(metadata), separation_note(metadata)]
+    return [n for n in found if n] + label_lines(metadata)
+
+
 def _summary(outcome: FilterOutcome, fractions: np.ndarray) -> str:
     m = outcome.metadata
     fit = m["fit"]
@@ -101,9 +145,7 @@ def _summary(outcome: FilterOutcome, fractions: np.ndarray) -> str:
         "0.5 means the scorer cannot tell the domains apart from single transitions: either "
         "the shift is small there or the scorer did not learn it; 1.0 means fully separated.",
     ]
-    note = saturation_note(m)
-    if note:
-        lines.append(note)
+    lines += notes(m)
     if "I_NCE" in fit:
         lines.append(
             f"- I_NCE = log(K-1) - L_NCE on held-out target data: {fit['I_NCE']:.4f} "

@@ -56,10 +56,42 @@ def score_summary(scores: np.ndarray) -> dict[str, float]:
 
 def roc_auc(positive: np.ndarray, negative: np.ndarray) -> float:
     """P(a random positive scores above a random negative), ties counting half."""
-    _, inverse, counts = np.unique(
-        np.concatenate([positive, negative]), return_inverse=True, return_counts=True
-    )
-    ends = np.cumsum(counts)
-    ranks = ((ends - counts + 1 + ends) / 2)[inverse]  # average rank of tied values
+    ranks = average_ranks(np.concatenate([positive, negative]))
     n_pos, n_neg = len(positive), len(negative)
     return float((ranks[:n_pos].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def average_ranks(values: np.ndarray) -> np.ndarray:
+    """1-based ranks, tied values sharing their average rank."""
+    _, inverse, counts = np.unique(values, return_inverse=True, return_counts=True)
+    ends = np.cumsum(counts)
+    return ((ends - counts + 1 + ends) / 2)[inverse]
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation (Pearson's on average ranks); NaN if either is constant."""
+    ra, rb = average_ranks(a), average_ranks(b)
+    if ra.std() == 0 or rb.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def label_agreement(scores: np.ndarray, gaps: np.ndarray, keep: np.ndarray) -> dict[str, float]:
+    """How well a selection follows the ground-truth dynamics gap (`dynshift.data.labels`).
+
+    Precision is the share of kept rows that belong to the best possible selection of the same
+    size: rows whose gap is at most the k-th smallest gap (ties there all count, so a source
+    half of which has gap 0 is judged against that half). A uniform random selection scores
+    about k/n on it, the `oracle` scorer 1.
+    """
+    k = int(keep.sum())
+    kth = np.partition(gaps, k - 1)[k - 1]
+    best = gaps <= kth
+    return {
+        "spearman_score_vs_negative_gap": spearman(scores, -gaps),
+        "precision": float(np.mean(best[keep])),
+        "random_precision": float(best.mean()),
+        "kept_mean_gap": float(gaps[keep].mean()),
+        "source_mean_gap": float(gaps.mean()),
+        "kept_over_source_gap": float(gaps[keep].mean() / gaps.mean()) if gaps.mean() else 1.0,
+    }

@@ -220,6 +220,17 @@ METHODS.add(
     ),
 )
 METHODS.add(
+    "oracle",
+    Method(
+        "oracle",
+        "igdf's sampler ranking by the ground-truth gap label (the ceiling; labelled source)",
+        True,
+        _igdf,
+        scores="similarity",
+        default_scorer="oracle",
+    ),
+)
+METHODS.add(
     "igdf-static",
     Method(
         "igdf-static",

@@ -104,6 +104,7 @@ class Prepared:
 
     norm: Normaliser
     sampler: Sampler
+    scorer: str | None = None  # the scorer behind the source scores, if the method uses one
 
 
 def read_data(config: TrainConfig) -> RunData:
@@ -173,7 +174,7 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
         alpha=config.alpha,
         td_weight=entry.td_weight if entry is not None else None,
     )
-    return Prepared(norm, sampler)
+    return Prepared(norm, sampler, entry.name if entry is not None else None)
 
 
 def evaluate(
@@ -257,13 +258,18 @@ def task_source(config: TrainConfig, source_ds: minari.MinariDataset | None) -> 
 
 
 def run_record(
-    config: TrainConfig, data: RunData, rows: list[dict[str, float]], seconds: float
+    config: TrainConfig,
+    data: RunData,
+    prepared: Prepared,
+    rows: list[dict[str, float]],
+    seconds: float,
 ) -> dict[str, Any]:
     """The content of run.json."""
     return {
         "config": {**asdict(config), "scorer_model": str(config.scorer_model or "")},
         "task": f"{task_source(config, data.source_ds) or '-'} -> {config.target}",
         "method": config.method,
+        "scorer": prepared.scorer,
         "seed": config.iql.seed,
         "eval_env": data.eval_spec.id,
         "final_normalised_score": rows[-1]["normalised_score"],
@@ -294,7 +300,7 @@ def train(
         rows = train_loop(config, data, prepared, model, progress)
         seconds = time.perf_counter() - start
         write_outputs(folder, rows, model, prepared.norm)
-        record.update(run_record(config, data, rows, seconds))
+        record.update(run_record(config, data, prepared, rows, seconds))
         (folder / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
 
     atomic_dir(Path(out), fill, replace=True)
