@@ -77,8 +77,13 @@ def run_demo(
     )
     echo(f"[2/4] target: SAC {sac.total_steps} steps in Hopper-v5, then medium data")
     collect(target, TARGET_ID, work / "sac", force=True, progress=progress)
-    source = CollectConfig(env="hopper-morph", quality="replay", seed=config.seed, sac=sac)
-    echo(f"[3/4] source: SAC {sac.total_steps} steps in {preset.gym_id}, its replay buffer")
+    source = CollectConfig(
+        env="hopper-morph", quality="replay", seed=config.seed, sac=sac, label_target="hopper"
+    )
+    echo(
+        f"[3/4] source: SAC {sac.total_steps} steps in {preset.gym_id}, its replay buffer, "
+        "labelled with the true gap to Hopper-v5's dynamics"
+    )
     collect(source, SOURCE_ID, work / "sac", force=True, progress=progress)
     echo(f"[4/4] IGDF filter, xi = {config.xi:g}")
     request = FilterConfig(

@@ -63,6 +63,9 @@ def _plots(outcome: FilterOutcome, folder: Path, fractions: np.ndarray) -> None:
     plt.close(fig)
 
 
+SATURATED = 0.01  # `dynshift.filtering.select.saturation` below this: the note is given
+
+
 def saturation_note(metadata: dict[str, Any]) -> str | None:
     """A warning when the source scores are nearly all equal, else None.
 
@@ -75,7 +78,7 @@ def saturation_note(metadata: dict[str, Any]) -> str | None:
     src, tgt = metadata["scores"], metadata["target_scores"]
     gap = abs(tgt["median"] - src["median"])
     spread = src["q95"] - src["q05"]
-    if gap == 0 or spread >= 0.01 * gap:
+    if gap == 0 or spread >= SATURATED * gap:
         return None
     return (
         f"- **saturated**: the middle 90% of source scores spans {spread:.3g}, "

@@ -54,6 +54,18 @@ def score_summary(scores: np.ndarray) -> dict[str, float]:
     }
 
 
+def saturation(source_scores: np.ndarray, target_scores: np.ndarray) -> float:
+    """The spread of the middle 90% of source scores over the target-source median gap.
+
+    Near 0 the top-xi cut inside the source is decided by differences far smaller than what
+    tells the domains apart: the scorer is saturated (`dynshift.filtering.report`). Infinite
+    when the medians coincide.
+    """
+    q05, q95 = np.quantile(source_scores, [0.05, 0.95])
+    gap = abs(float(np.median(target_scores)) - float(np.median(source_scores)))
+    return float((q95 - q05) / gap) if gap else float("inf")
+
+
 def roc_auc(positive: np.ndarray, negative: np.ndarray) -> float:
     """P(a random positive scores above a random negative), ties counting half."""
     ranks = average_ranks(np.concatenate([positive, negative]))

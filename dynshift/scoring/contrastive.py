@@ -8,6 +8,13 @@ s'_A drawn from the source data. Two objectives are offered:
 * ``binary`` (the authors' public code): an elementwise sigmoid loss on the B x K logit matrix
   (column 0 the true next state), unnormalised representations, cosine similarity as the score.
 
+Two changes to the InfoNCE objective address its saturation when target and source next states
+are separable on their own (different behaviour policies): a learned temperature (logits
+phi^T psi / tau, tau in [0.01, 1]; the score stays exp(phi^T psi)), and the other target rows'
+next states of the batch as extra negatives (``negative_from = "source+target"``: psi(s') alone
+can then no longer solve the loss, phi(s, a) has to predict which s' follows). Each
+combination is a registered scorer (`VARIANTS`).
+
 I_NCE = log(K-1) - L_NCE on held-out target transitions is a lower bound on the MI gap.
 """
 
@@ -29,6 +36,23 @@ from dynshift.scoring.base import TorchScorer
 from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
 
 OBJECTIVES = ("infonce", "binary")
+TEMPERATURES = ("fixed", "learned")
+NEGATIVE_POOLS = ("source", "source+target")
+TAU_RANGE = (0.01, 1.0)
+TAU_START = 0.1
+
+# registered name -> the settings that make it (every other setting as in ContrastiveConfig)
+VARIANTS: dict[str, dict[str, str]] = {
+    "igdf": {"objective": "infonce"},
+    "igdf-binary": {"objective": "binary"},
+    "igdf-tau": {"objective": "infonce", "temperature": "learned"},
+    "igdf-both": {"objective": "infonce", "negative_from": "source+target"},
+    "igdf-tau-both": {
+        "objective": "infonce",
+        "temperature": "learned",
+        "negative_from": "source+target",
+    },
+}
 
 
 @dataclass(frozen=True)
@@ -37,6 +61,9 @@ class ContrastiveConfig:
 
     Attributes:
         objective: "infonce" (the paper's Eq. 9) or "binary" (the authors' code).
+        temperature: "fixed" (tau = 1, the paper) or "learned" (tau in [0.01, 1], InfoNCE).
+        negative_from: "source" (the paper's Eq. 9) or "source+target" (also the batch's
+            other target next states, InfoNCE).
         dim: Size of the representations phi(s, a) and psi(s').
         hidden: Hidden layers of both encoders.
         updates: Adam updates.
@@ -51,6 +78,8 @@ class ContrastiveConfig:
     """
 
     objective: str = "infonce"
+    temperature: str = "fixed"
+    negative_from: str = "source"
     dim: int = 16
     hidden: tuple[int, ...] = (256, 256)
     updates: int = 7000
@@ -64,12 +93,31 @@ class ContrastiveConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
-        if self.objective not in OBJECTIVES:
-            raise DynshiftError(f"unknown objective {self.objective!r}; valid: infonce, binary")
+        for name, valid in (
+            ("objective", OBJECTIVES),
+            ("temperature", TEMPERATURES),
+            ("negative_from", NEGATIVE_POOLS),
+        ):
+            if getattr(self, name) not in valid:
+                raise DynshiftError(
+                    f"unknown {name} {getattr(self, name)!r}; valid: {', '.join(valid)}"
+                )
+        if self.objective == "binary" and self.name == "":
+            raise DynshiftError("the binary objective takes no temperature or target negatives")
 
     @property
     def name(self) -> str:
-        return "igdf" if self.objective == "infonce" else "igdf-binary"
+        """The registered variant these settings make ("" if none)."""
+        settings = {
+            "objective": self.objective,
+            "temperature": self.temperature,
+            "negative_from": self.negative_from,
+        }
+        defaults = {"temperature": "fixed", "negative_from": "source"}
+        for name, variant in VARIANTS.items():
+            if {**defaults, **variant} == settings:
+                return name
+        return ""
 
     @property
     def unit_norm(self) -> bool:
@@ -89,7 +137,13 @@ class ContrastiveScorer(TorchScorer):
 
     def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
         hidden, dim = self.config.hidden, self.config.dim
-        return {"phi": mlp(obs_dim + act_dim, hidden, dim), "psi": mlp(obs_dim, hidden, dim)}
+        nets: dict[str, torch.nn.Module] = {
+            "phi": mlp(obs_dim + act_dim, hidden, dim),
+            "psi": mlp(obs_dim, hidden, dim),
+        }
+        if self.config.temperature == "learned":
+            nets["temperature"] = Temperature()
+        return nets
 
     # representations ---------------------------------------------------------------------
 
@@ -131,11 +185,19 @@ class ContrastiveScorer(TorchScorer):
         cfg = self.config
         rows = torch.randint(len(data["s"]), (cfg.batch,), generator=gen)
         neg = torch.randint(len(data["negatives"]), (cfg.negatives,), generator=gen)
-        logits = self._logits(
-            data["s"][rows], data["a"][rows], data["s_next"][rows], data["negatives"][neg]
-        )
+        s, a, s_next = data["s"][rows], data["a"][rows], data["s_next"][rows]
+        logits = self._logits(s, a, s_next, data["negatives"][neg])
         if cfg.objective == "infonce":
-            return F.cross_entropy(logits, torch.zeros(len(logits), dtype=torch.long))
+            if cfg.negative_from == "source+target":
+                # B x B: row i against every batch row's true next state, its own on the diagonal
+                in_batch = self._encode_sa(s, a) @ self._encode_s(s_next).T
+                logits = torch.cat([in_batch, logits[:, 1:]], dim=1)
+                labels = torch.arange(len(logits))
+            else:
+                labels = torch.zeros(len(logits), dtype=torch.long)
+            if cfg.temperature == "learned":
+                logits = logits / self.nets["temperature"]()
+            return F.cross_entropy(logits, labels)
         labels = torch.zeros_like(logits)
         labels[:, 0] = 1.0
         return F.binary_cross_entropy_with_logits(logits, labels)
@@ -174,10 +236,30 @@ class ContrastiveScorer(TorchScorer):
         return F.cosine_similarity(phi, psi, dim=1)
 
 
-def _maker(objective: str) -> Callable[[int, Mapping[str, str]], ContrastiveScorer]:
+class Temperature(torch.nn.Module):
+    """A learned softmax temperature in `TAU_RANGE`, starting at `TAU_START`.
+
+    A sigmoid maps the parameter into the range, so the bound never stops its gradient (a
+    clamp at the start value would: the loss first asks for a softer softmax).
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        low, high = TAU_RANGE
+        start = (TAU_START - low) / (high - low)
+        self.raw = torch.nn.Parameter(torch.tensor(math.log(start / (1 - start))))
+
+    def forward(self) -> torch.Tensor:
+        low, high = TAU_RANGE
+        return low + (high - low) * torch.sigmoid(self.raw)
+
+
+def _maker(variant: str) -> Callable[[int, Mapping[str, str]], ContrastiveScorer]:
+    fixed = ("objective", "temperature", "negative_from", "seed")
+
     def make(seed: int, settings: Mapping[str, str]) -> ContrastiveScorer:
-        config = ContrastiveConfig(objective=objective, seed=seed)
-        return ContrastiveScorer(configured(config, settings, fixed=("objective", "seed")))
+        config = configured(ContrastiveConfig(seed=seed), VARIANTS[variant], fixed=("seed",))
+        return ContrastiveScorer(configured(config, settings, fixed=fixed))
 
     return make
 
@@ -186,17 +268,47 @@ SCORERS.add(
     "igdf",
     ScorerEntry(
         "igdf",
-        _maker("infonce"),
+        _maker("igdf"),
         ContrastiveScorer.load,
         "similarity",
         "the paper's InfoNCE (Eq. 9): unit-norm phi, psi; h = exp(phi^T psi)",
     ),
 )
 SCORERS.add(
+    "igdf-tau",
+    ScorerEntry(
+        "igdf-tau",
+        _maker("igdf-tau"),
+        ContrastiveScorer.load,
+        "similarity",
+        "igdf with a learned temperature tau in [0.01, 1]; h = exp(phi^T psi)",
+    ),
+)
+SCORERS.add(
+    "igdf-both",
+    ScorerEntry(
+        "igdf-both",
+        _maker("igdf-both"),
+        ContrastiveScorer.load,
+        "similarity",
+        "igdf with the batch's target next states as extra negatives; h = exp(phi^T psi)",
+    ),
+)
+SCORERS.add(
+    "igdf-tau-both",
+    ScorerEntry(
+        "igdf-tau-both",
+        _maker("igdf-tau-both"),
+        ContrastiveScorer.load,
+        "similarity",
+        "igdf with a learned temperature and target negatives; h = exp(phi^T psi)",
+    ),
+)
+SCORERS.add(
     "igdf-binary",
     ScorerEntry(
         "igdf-binary",
-        _maker("binary"),
+        _maker("igdf-binary"),
         ContrastiveScorer.load,
         "similarity",
         "the authors' code: binary NCE on unnormalised phi, psi; cosine similarity",

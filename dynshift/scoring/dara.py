@@ -3,6 +3,12 @@
 q(target | s, a, s') and q(target | s, a) are trained to tell target from source transitions.
 Their logit difference estimates log P_tar(s' | s, a) - log P_src(s' | s, a); the score is that
 difference clipped to [-clip, clip], so higher means closer to the target dynamics.
+
+As published (the appendix and the reference code): RMSprop, 5000 updates, classifier outputs
+bounded by a tanh, and the (s, a, s') classifier built on top of the (s, a) one: its logit is
+its own head plus the (s, a) logit with the gradient stopped, so the (s, a, s') head learns
+only what s' adds. delta is then that head alone. A binary logit of `logit_bound * tanh(x)`
+with the default bound 2 is the two-class softmax over two tanh outputs of the reference code.
 """
 
 from __future__ import annotations
@@ -24,8 +30,9 @@ class DaraConfig:
 
     Attributes:
         hidden: Hidden layers of both classifiers (DARA: 3 x 256).
-        updates: Adam updates.
-        lr: Adam step size.
+        updates: RMSprop updates (DARA: 5000).
+        lr: RMSprop step size.
+        logit_bound: Each head's logit is logit_bound * tanh(output).
         batch: Transitions per domain per update (balanced batches).
         clip: Bound of the reward correction delta.
         seed: Seeds initialisation and batches.
@@ -35,8 +42,9 @@ class DaraConfig:
     """
 
     hidden: tuple[int, ...] = (256, 256, 256)
-    updates: int = 7000
+    updates: int = 5000
     lr: float = 3e-4
+    logit_bound: float = 2.0
     batch: int = 128
     clip: float = 10.0
     seed: int = 0
@@ -48,7 +56,7 @@ class DaraConfig:
 
 
 class DaraScorer(TorchScorer):
-    """Two classifiers; the score is the clipped logit difference delta."""
+    """Two classifiers, (s, a, s') on top of (s, a); the score is the clipped delta."""
 
     name = "dara"
     config_class = DaraConfig
@@ -63,9 +71,16 @@ class DaraScorer(TorchScorer):
     def _logits(
         self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(logit of q(target | s, a, s'), logit of q(target | s, a))."""
+        bound = self.config.logit_bound
         s, s_next = self.normalise(s), self.normalise(s_next)
         sa = torch.cat([s, a], dim=1)
-        return self.nets["sas"](torch.cat([sa, s_next], dim=1))[:, 0], self.nets["sa"](sa)[:, 0]
+        logit_sa = bound * torch.tanh(self.nets["sa"](sa)[:, 0])
+        head = bound * torch.tanh(self.nets["sas"](torch.cat([sa, s_next], dim=1))[:, 0])
+        return head + logit_sa.detach(), logit_sa
+
+    def optimiser(self, params: list[torch.nn.Parameter]) -> torch.optim.Optimizer:
+        return torch.optim.RMSprop(params, lr=self.config.lr)
 
     def training_data(
         self, target: Transitions, source: Transitions, gen: torch.Generator
