@@ -17,8 +17,8 @@ from dynshift.cli import main
 from dynshift.data.rollouts import random_policy, rollout
 from dynshift.filtering.report import saturation_note
 from dynshift.filtering.select import roc_auc, segments, select_top
-from dynshift.scoring import load_scorer, make_scorer
-from dynshift.scoring.contrastive import ContrastiveConfig, ContrastiveScorer
+from dynshift.scoring import SCORERS, load_scorer, make_scorer
+from dynshift.scoring.contrastive import TAU_RANGE, TAU_START, ContrastiveConfig, ContrastiveScorer
 from tests.helpers import step_info, write_random
 
 
@@ -53,7 +53,7 @@ def precision(scores: np.ndarray, truth: np.ndarray, xi: float = 0.5) -> float:
 def test_trained_filters_keep_the_matching_dynamics(task) -> None:
     target, source, truth = task
     results = {}
-    for name in ("igdf", "igdf-binary", "dara"):
+    for name in ("igdf", "igdf-binary", "igdf-tau-both", "dara", "model"):
         scorer = make_scorer(name, overrides={"updates": "1500"})
         scorer.fit(target, source)
         results[name] = precision(scorer.score(source), truth)
@@ -77,7 +77,38 @@ def test_igdf_scores_lie_in_its_range_and_report_i_nce(task) -> None:
     assert report.losses[-1] < report.losses[0]
 
 
-@pytest.mark.parametrize("name", ["igdf", "igdf-binary", "dara", "random"])
+def test_a_learned_temperature_stays_in_range_and_the_score_in_the_papers(task) -> None:
+    target, source, _ = task
+    scorer = make_scorer("igdf-tau-both", overrides={"updates": "300"})
+    scorer.fit(target, source)
+    tau = float(scorer.nets["temperature"]().detach())
+    assert TAU_RANGE[0] < tau < TAU_RANGE[1] and tau != pytest.approx(TAU_START, abs=1e-3)
+    scores = scorer.score(source)  # h = exp(phi^T psi), the temperature only shapes training
+    assert scores.min() >= np.exp(-1) - 1e-6 and scores.max() <= np.e + 1e-6
+
+
+def test_dara_builds_the_sas_classifier_on_the_sa_one_with_the_gradient_stopped(task) -> None:
+    import torch
+    import torch.nn.functional as F
+
+    target, source, _ = task
+    scorer = make_scorer("dara", overrides={"updates": "5"})
+    scorer.fit(target, source)
+    assert isinstance(scorer.optimiser([torch.nn.Parameter(torch.zeros(1))]), torch.optim.RMSprop)
+    s, a, s_next = (
+        torch.as_tensor(x[:64], dtype=torch.float32)
+        for x in (source.observations, source.actions, source.next_observations)
+    )
+    for net in scorer.nets.values():
+        net.zero_grad(set_to_none=True)
+    logit_sas, _ = scorer._logits(s, a, s_next)
+    F.binary_cross_entropy_with_logits(logit_sas, torch.ones(64)).backward()
+    assert all(p.grad is None or not p.grad.any() for p in scorer.nets["sa"].parameters())
+    delta = scorer.score(source)
+    assert np.abs(delta).max() <= scorer.config.logit_bound
+
+
+@pytest.mark.parametrize("name", sorted(set(SCORERS) - {"oracle"}))
 def test_saved_scorers_reload_to_the_same_scores(task, name: str, tmp_path: Path) -> None:
     target, source, _ = task
     overrides = {} if name == "random" else {"updates": "20"}
