@@ -6,7 +6,7 @@ same env, seed and settings; the quality itself comes from `dynshift.data.qualit
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +15,7 @@ import minari
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
+from dynshift.data.behaviour import behaviour_run, mean_return
 from dynshift.data.fast_writer import StepInfos
 from dynshift.data.labels import check_compatible, label_provenance
 from dynshift.data.minari_io import DatasetInfo, check_new_dataset, versions, write_dataset
@@ -23,7 +24,7 @@ from dynshift.data.rollouts import episode_returns, random_policy
 from dynshift.data.sac import ProgressHook, SACConfig, SACRun
 from dynshift.data.sim_state import STATE_KEY, state_provenance
 from dynshift.envs.base import BaseEnv
-from dynshift.envs.build import resolve
+from dynshift.envs.build import make_env, resolve
 from dynshift.envs.presets import PRESETS
 
 
@@ -39,6 +40,13 @@ class CollectConfig:
             Replay qualities are the buffer itself.
         medium_fraction: Medium is the first checkpoint reaching this fraction of the expert's
             evaluation return (D4RL: about 1/3).
+        medium_return: Instead, medium is the checkpoint whose evaluation return is closest
+            to this (a return band shared across envs).
+        medium_return_from: Instead, medium is the checkpoint closest to this dataset's mean
+            episode return.
+        behaviour_from: Record with the policies of the SAC run that made this dataset (found
+            in the workdir through its provenance) instead of training in `env`: the source
+            then shares the target's behaviour policy, the paper's assumption.
         seed: Seeds SAC, the envs and the rollouts.
         device: Torch device for SAC.
         label_target: Also label every transition with the dynamics gap to this env (a preset
@@ -52,6 +60,9 @@ class CollectConfig:
     shift: str = ""
     size: int = 1_000_000
     medium_fraction: float = 1 / 3
+    medium_return: float | None = None
+    medium_return_from: str = ""
+    behaviour_from: str = ""
     seed: int = 0
     device: str = field(default="auto", metadata={"choices": ("auto", "cpu", "cuda")})
     label_target: str = ""
@@ -65,6 +76,15 @@ class CollectConfig:
         if not 0 < self.medium_fraction <= 1:
             raise DynshiftError(f"--medium-fraction must be in (0, 1], got {self.medium_fraction}")
         resolve(self.env, self.shift or None)  # unknown env or preset fails here, before work
+        if self.medium_return is not None and self.medium_return_from:
+            raise DynshiftError("give --medium-return or --medium-return-from, not both")
+        if self.behaviour_from and QUALITIES.get(self.quality).replay:
+            raise DynshiftError(
+                f"--behaviour-from records fixed policies; quality {self.quality} is a replay "
+                "buffer (choose random, medium, expert or medium-expert)"
+            )
+        if self.behaviour_from and (self.medium_return is not None or self.medium_return_from):
+            raise DynshiftError("--behaviour-from uses that dataset's medium checkpoint")
         if self.label_shift and not self.label_target:
             raise DynshiftError("--label-shift needs --label-target (the env it shifts)")
         if self.label_target:
@@ -107,35 +127,59 @@ def collect(
 ) -> minari.MinariDataset:
     """Collects a quality and writes it as a Minari dataset; returns the `MinariDataset`."""
     check_new_dataset(dataset_id, force)  # before any training
-    run = SACRun(workdir, config.env, config.shift, config.seed, config.sac, config.device)
+    base, spec = resolve(config.env, config.shift or None)
+    config, run, origin = _policy_source(config, Path(workdir))
     _check_label_target(config, run)
     collected = QUALITIES.get(config.quality).record(config, run, progress)
     step_infos, label_info = _step_infos(config, collected)
-    refs = reference_scores(run.base, run, Path(workdir), config.seed)
-    env_spec = run.make_env().spec
+    refs = reference_scores(base, run, Path(workdir), config.seed)
+    env = make_env(config.env, shift=config.shift or None)
     provenance = {
         "quality": config.quality,
-        "env": run.base.name,
+        "env": base.name,
         "preset": config.env if config.env in PRESETS else None,
-        "shift": str(run.spec),
+        "shift": str(spec),
         "collect_config": asdict(config),
         "seed": config.seed,
+        **origin,
         **collected.provenance,
         **refs,
-        "sim_state": state_provenance(run.make_env()) if collected.states else None,
+        "sim_state": state_provenance(env) if collected.states else None,
         "labels": label_info,
         "versions": versions(),
     }
     info = DatasetInfo(
-        env_spec=env_spec,
-        eval_env_spec=gymnasium.make(run.base.gym_id).spec,
+        env_spec=env.spec,
+        eval_env_spec=gymnasium.make(base.gym_id).spec,
         ref_min_score=refs["ref_min_score"],
         ref_max_score=refs["ref_max_score"],
-        description=_description(config, run),
+        description=_description(config, str(spec), base.gym_id),
         provenance=provenance,
         algorithm_name=collected.algorithm,
     )
     return write_dataset(dataset_id, collected.data, info, force=force, step_infos=step_infos)
+
+
+def _policy_source(
+    config: CollectConfig, workdir: Path
+) -> tuple[CollectConfig, SACRun, dict[str, Any]]:
+    """The SAC run whose policies record the data (trained here, or another dataset's), the
+    config with its medium rule resolved to numbers, and where those came from (provenance)."""
+    if config.behaviour_from:
+        found = behaviour_run(
+            config.behaviour_from, workdir, config.env, config.shift, config.device
+        )
+        resolved = replace(
+            config, medium_fraction=found.medium_fraction, medium_return=found.medium_return
+        )
+        return resolved, found.run, {"behaviour_from": found.record}
+    origin: dict[str, Any] = {"behaviour_from": None}
+    if config.medium_return_from:
+        value = mean_return(config.medium_return_from)
+        origin["medium_return_from"] = {"dataset_id": config.medium_return_from, "mean": value}
+        config = replace(config, medium_return=value, medium_return_from="")
+    run = SACRun(workdir, config.env, config.shift, config.seed, config.sac, config.device)
+    return config, run, origin
 
 
 def _check_label_target(config: CollectConfig, run: SACRun) -> None:
@@ -143,7 +187,7 @@ def _check_label_target(config: CollectConfig, run: SACRun) -> None:
     target = label_target(config)
     if target is None:
         return
-    check_compatible(run.make_env(), target)
+    check_compatible(make_env(config.env, shift=config.shift or None), target)
     if QUALITIES.get(config.quality).replay and not run.has_states():
         raise DynshiftError(
             f"SAC run {run.folder} was recorded without simulator states, so its replay "
@@ -166,10 +210,11 @@ def _step_infos(
     return {**infos, **labels.step_infos()}, label_provenance(labels, target)
 
 
-def _description(config: CollectConfig, run: SACRun) -> str:
+def _description(config: CollectConfig, spec: str, gym_id: str) -> str:
     what = QUALITIES.get(config.quality).describe(config)
-    shift = str(run.spec) or "none (stock dynamics)"
+    if config.behaviour_from:
+        what += f", the policies of the SAC run that made {config.behaviour_from}"
     return (
-        f"{config.quality} data of {run.base.gym_id} with shift {shift}: {what}. "
-        f"Scored on the stock {run.base.gym_id} (eval_env). Made by dynshift collect."
+        f"{config.quality} data of {gym_id} with shift {spec or 'none (stock dynamics)'}: "
+        f"{what}. Scored on the stock {gym_id} (eval_env). Made by dynshift collect."
     )

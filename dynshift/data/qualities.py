@@ -20,6 +20,7 @@ from dynshift.data.labels import Labeller, Labels, label, target_env
 from dynshift.data.rollouts import random_policy, recorded_rollout
 from dynshift.data.sac import ProgressHook, RunState, SACRun, sampling
 from dynshift.data.sim_state import SimStates, concatenate_states
+from dynshift.envs.build import make_env
 
 if TYPE_CHECKING:
     from dynshift.data.collect import CollectConfig
@@ -62,8 +63,13 @@ class Quality:
 QUALITIES: Registry[Quality] = Registry("quality")
 
 
-def medium_checkpoint(state: RunState, fraction: float) -> dict[str, float]:
-    """The first checkpoint whose evaluation reaches `fraction` of the final (expert) one."""
+def medium_checkpoint(
+    state: RunState, fraction: float, target_return: float | None = None
+) -> dict[str, float]:
+    """The first checkpoint whose evaluation reaches `fraction` of the final (expert) one, or
+    with `target_return` the checkpoint whose evaluation is closest to it (earliest on ties)."""
+    if target_return is not None:
+        return min(state.evals, key=lambda e: abs(e["return"] - target_return))
     expert = state.evals[-1]["return"]
     threshold = fraction * expert
     return next(e for e in state.evals if e["return"] >= threshold)
@@ -75,9 +81,16 @@ def _trained(
     """The finished run and the checkpoints that every SAC quality records in provenance."""
     state = run.train(progress)
     expert = state.evals[-1]
+    medium = medium_checkpoint(state, config.medium_fraction, config.medium_return)
+    rule = (
+        f"the evaluation closest to return {config.medium_return:.6g}"
+        if config.medium_return is not None
+        else f"the first evaluation >= {config.medium_fraction:.6g} x the expert's"
+    )
     info: dict[str, Any] = {
         "expert_checkpoint": expert,
-        "medium_checkpoint": medium_checkpoint(state, config.medium_fraction),
+        "medium_checkpoint": medium,
+        "medium_rule": rule,
         "medium_threshold": config.medium_fraction * expert["return"],
         "sac_run": run.folder.name,
     }
@@ -96,8 +109,13 @@ def _labeller(config: CollectConfig, env: gymnasium.Env) -> Labeller | None:
     return Labeller(env, target) if target is not None else None
 
 
+def _env(config: CollectConfig) -> gymnasium.Env:
+    """The env the data is recorded in (the run's own, or another: `--behaviour-from`)."""
+    return make_env(config.env, shift=config.shift or None)
+
+
 def _random(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
-    env = run.make_env()
+    env = _env(config)
     labeller = _labeller(config, env)
     policy = random_policy(env, config.seed)
     data, states = recorded_rollout(env, policy, config.size, config.seed, labeller)
@@ -130,7 +148,7 @@ def _rollouts(
 
     def record(config: CollectConfig, run: SACRun, progress: ProgressHook | None) -> Collected:
         _, info = _trained(config, run, progress)
-        env = run.make_env()
+        env = _env(config)
         labeller = _labeller(config, env)
         parts, states = [], []
         for offset, (which, n) in enumerate(plan(config.size), start=1):
