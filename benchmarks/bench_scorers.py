@@ -25,6 +25,7 @@ Results are appended to the JSON file row by row, so a killed run resumes where 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -32,6 +33,8 @@ import sys
 import time
 from datetime import date
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_envs import write_section
@@ -126,6 +129,8 @@ def measure(name: str, target: Transitions, source: Transitions, xi: float, seed
         "auc": roc_auc(target_scores, scores),
         "saturation": saturation(scores, target_scores),
         "kept_over_source_gap": agreement["kept_over_source_gap"],
+        "mean_source_score": float(scores.mean()),
+        "seed": seed,
         "seconds": time.perf_counter() - start,
     }
 
@@ -154,6 +159,33 @@ def render(rows: list[dict], args: argparse.Namespace) -> str:
     return "\n".join(lines) + "\n"
 
 
+def render_seeds(rows: list[dict]) -> str:
+    """Scorers measured over several seeds: the spread, and the sign of DARA's correction."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["data"], r["scorer"]), []).append(r)
+    multi = {k: v for k, v in groups.items() if len(v) > 1}
+    if not multi:
+        return ""
+    lines = [
+        "",
+        "Over seeds (one scorer per seed; for `dara` the mean source score is its mean reward "
+        "correction delta):",
+        "",
+        "| data | scorer | seeds | precision | Spearman | mean source score per seed |",
+        "|---|---|---|---|---|---|",
+    ]
+    for (data, name), group in multi.items():
+        prec = [g["precision"] for g in group]
+        rho = [g["spearman"] for g in group]
+        means = ", ".join(f"{g['mean_source_score']:+.3g}" for g in group)
+        lines.append(
+            f"| {data} | {name} | {len(group)} | {np.mean(prec):.3f} +- {np.std(prec):.3f} | "
+            f"{np.mean(rho):.3f} +- {np.std(rho):.3f} | {means} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--demo-minari", type=Path, default=Path("bench-work/minari"))
@@ -162,6 +194,7 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=20000, help="transitions per part")
     parser.add_argument("--only", default="", help="comma list of data names")
     parser.add_argument("--scorers", default=",".join(SCORERS))
+    parser.add_argument("--seeds", type=int, default=1, help="seeds per scorer (0, 1, ...)")
     parser.add_argument("--results", type=Path, default=Path("bench-work/scorers.json"))
     parser.add_argument("--write", type=Path, default=None)
     parser.add_argument("--render-only", action="store_true")
@@ -169,17 +202,20 @@ def main() -> None:
     done = json.loads(args.results.read_text()) if args.results.exists() else []
     if not args.render_only:
         for data_name, (target, source, xi) in datasets(args).items():
-            for name in args.scorers.split(","):
-                if any(r["data"] == data_name and r["scorer"] == name for r in done):
+            for name, seed in itertools.product(args.scorers.split(","), range(args.seeds)):
+                if any(
+                    (r["data"], r["scorer"], r.get("seed", 0)) == (data_name, name, seed)
+                    for r in done
+                ):
                     continue
-                row = {"data": data_name, "xi": xi, **measure(name, target, source, xi, 0)}
+                row = {"data": data_name, "xi": xi, **measure(name, target, source, xi, seed)}
                 print(row, file=sys.stderr)
                 done = json.loads(args.results.read_text()) if args.results.exists() else []
                 done.append(row)
                 args.results.write_text(json.dumps(done, indent=1))
     order = ["demo", *SAME, "different-broken"]
-    done.sort(key=lambda r: (order.index(r["data"]), SCORERS.index(r["scorer"])))
-    text = render(done, args)
+    done.sort(key=lambda r: (order.index(r["data"]), SCORERS.index(r["scorer"]), r.get("seed", 0)))
+    text = render([r for r in done if r.get("seed", 0) == 0], args) + render_seeds(done)
     print(text)
     if args.write:
         write_section(args.write, text)

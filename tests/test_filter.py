@@ -15,8 +15,8 @@ from dynshift import DynshiftError
 from dynshift import data as D
 from dynshift.cli import main
 from dynshift.data.rollouts import random_policy, rollout
-from dynshift.filtering.report import saturation_note
-from dynshift.filtering.select import roc_auc, segments, select_top
+from dynshift.filtering.report import saturation_note, separation_note
+from dynshift.filtering.select import label_agreement, roc_auc, segments, select_top
 from dynshift.scoring import SCORERS, load_scorer, make_scorer
 from dynshift.scoring.contrastive import TAU_RANGE, TAU_START, ContrastiveConfig, ContrastiveScorer
 from tests.helpers import step_info, write_random
@@ -298,3 +298,13 @@ def test_the_report_flags_source_scores_piled_at_one_value() -> None:
     }
     assert "saturated" in saturation_note(saturated)
     assert saturation_note(graded) is None
+
+
+def test_near_perfect_separation_names_the_behaviour_gap_and_its_remedy() -> None:
+    assert "behaviour gap" in separation_note({"separation_auc": 0.998})
+    assert "--behaviour-from" in separation_note({"separation_auc": 0.998})
+    assert separation_note({"separation_auc": 0.97}) is None
+    scores = np.array([0.9, 0.1, 0.5, 0.2])
+    measured = label_agreement(scores, gaps=np.array([0.0, 0.3, 0.0, 0.2]), keep=scores > 0.4)
+    assert measured["precision"] == 1.0 and measured["kept_mean_gap"] == 0.0
+    assert measured["spearman_score_vs_negative_gap"] == pytest.approx(0.9486832980505138)
