@@ -136,5 +136,5 @@ def test_cli_choices_match_the_library() -> None:
         return tuple(params[option].type.choices)
 
     assert choices("collect", "quality") == QUALITIES.names()
-    assert choices("train", "method") == METHODS.names()
+    assert choices("train", "methods") == METHODS.names()
     assert choices("filter", "scorer") == SCORERS.names()

@@ -165,7 +165,8 @@ def test_the_filter_is_judged_against_the_labels_and_oracle_is_the_ceiling(
 
 def test_oracle_needs_labels_and_trains_as_a_method(minari_root: Path, tmp_path: Path) -> None:
     from dynshift.offline.iql import IQLConfig
-    from dynshift.offline.train import TrainConfig, train
+    from dynshift.offline.runner import train
+    from dynshift.offline.train import TrainConfig
 
     _mixed_source(tmp_path)
     result = CliRunner().invoke(

@@ -8,7 +8,7 @@ from typing import Any
 
 import click
 
-from dynshift.cli.options import config_from, config_options, settings_options
+from dynshift.cli.options import config_from, config_options, given, settings_options
 from dynshift.cli.progress import ProgressBar
 from dynshift.core.overrides import read_settings
 from dynshift.data.collect import CollectConfig
@@ -145,7 +145,7 @@ def collect(
     from dynshift.data.collect import collect as collect_dataset
 
     sac = read_settings(settings, "--sac", settings_file)
-    if "total_steps" not in sac or _given("total_steps"):  # an explicit flag wins
+    if "total_steps" not in sac or given("total_steps"):  # an explicit flag wins
         sac["total_steps"] = str(total_steps)
     config = config_from(CollectConfig, params, sac=SACConfig().with_overrides(sac))
     progress = ProgressBar()
@@ -181,9 +181,3 @@ def label(
         f"labelled {dataset.spec.dataset_id} against {meta['target_id']}: mean gap "
         f"{meta['mean_gap']:.4g}, {meta['zero_gap_fraction']:.1%} of transitions exact"
     )
-
-
-def _given(param: str) -> bool:
-    """Whether the user typed the option, rather than click filling in its default."""
-    source = click.get_current_context().get_parameter_source(param)
-    return source is click.core.ParameterSource.COMMANDLINE

@@ -2,58 +2,101 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 from typing import Any
 
 import click
 
-from dynshift.cli.options import config_from, config_options, settings_options
+from dynshift.cli.options import NamesChoice, config_from, config_options, given, settings_options
 from dynshift.cli.progress import ProgressBar
+from dynshift.core.errors import DynshiftError
 from dynshift.core.overrides import read_settings, with_settings
 from dynshift.offline.iql import IQLConfig
+from dynshift.offline.methods import METHODS
 from dynshift.offline.train import TrainConfig
 
 
 @click.command()
-@config_options(TrainConfig, exclude=("iql",))
+@config_options(TrainConfig, exclude=("iql", "method"))
+@click.option(
+    "--method",
+    "methods",
+    multiple=True,
+    required=True,
+    type=NamesChoice(METHODS),
+    help="How each step's batch is drawn; repeat it to train several methods as one stack.",
+)
 @config_options(IQLConfig, only=("steps", "seed"), required=("steps",))
+@click.option(
+    "--seeds", default=None, help="Several seeds as one stack, e.g. 0,1,2 (not with --seed)."
+)
 @settings_options("--iql", "--iql-config", "IQL", "batch=512")
 @click.option(
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
     required=True,
-    help="The run folder to write (built aside, renamed into place at the end).",
+    help="The run folder; with several runs, the folder of their METHOD-sSEED folders.",
 )
-@click.option("--force", is_flag=True, help="Replace an existing run folder.")
+@click.option("--force", is_flag=True, help="Replace existing run folders (and stale checkpoints).")
 def train(
+    methods: tuple[str, ...],
     steps: int,
     seed: int,
+    seeds: str | None,
     settings: tuple[str, ...],
     settings_file: Path | None,
     out: Path,
     force: bool,
     **params: Any,
 ) -> None:
-    """IQL on target (+ source) data, scored in the target dataset's eval env."""
-    from dynshift.offline.train import train as run_training
+    """IQL on target (+ source) data, scored in the target dataset's eval env.
 
-    iql = with_settings(
-        IQLConfig(steps=steps, seed=seed),
-        read_settings(settings, "--iql", settings_file),
-        "IQL",
-        fixed=("steps", "seed"),
-    )
-    config = config_from(TrainConfig, params, iql=iql)
-    progress = ProgressBar(label="IQL", score_name="score")
+    Several --method and --seeds train together in one process (stacked networks, one batched
+    update per step); every run writes its own folder. A killed run resumes from its last
+    evaluation when the same command is given again.
+    """
+    from dynshift.offline.runner import train_runs
+
+    seed_list = _seeds(seeds, seed)
+    settings_map = read_settings(settings, "--iql", settings_file)
+    configs = []
+    for method, s in itertools.product(methods, seed_list):
+        iql = with_settings(
+            IQLConfig(steps=steps, seed=s), settings_map, "IQL", fixed=("steps", "seed")
+        )
+        configs.append(config_from(TrainConfig, params, method=method, iql=iql))
+    single = len(configs) == 1
+    outs = [out if single else out / f"{c.method}-s{c.iql.seed}" for c in configs]
+    progress = ProgressBar(label="IQL" if single else f"IQL x{len(configs)}", score_name="score")
     try:
-        record = run_training(config, out, force=force, progress=progress)
+        records = train_runs(configs, outs, force=force, progress=progress)
     finally:
         progress.stop()
-    click.echo(
-        f"{config.method}: normalised score {record['final_normalised_score']:.1f} in "
-        f"{record['eval_env']} after {steps} steps "
-        f"({record['steps_per_second']:.0f} steps/s); run in {out}"
-    )
+    for record, folder in zip(records, outs, strict=True):
+        click.echo(
+            f"{record['method']} seed {record['seed']}: normalised score "
+            f"{record['final_normalised_score']:.1f} in {record['eval_env']} after {steps} steps; "
+            f"run in {folder}"
+        )
+    rate = records[0]["steps_per_second"]
+    if rate:
+        click.echo(f"{rate:.0f} steps/s per run, {rate * len(records):.0f} in all")
+
+
+def _seeds(text: str | None, seed: int) -> list[int]:
+    """--seeds as a list (commas or spaces), or the one --seed."""
+    if text is None:
+        return [seed]
+    if given("seed"):
+        raise DynshiftError("give --seed or --seeds, not both")
+    try:
+        values = [int(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise DynshiftError(f"--seeds takes integers like 0,1,2; got {text!r}") from None
+    if not values or len(set(values)) != len(values):
+        raise DynshiftError(f"--seeds needs distinct integers, got {text!r}")
+    return values
 
 
 @click.command()

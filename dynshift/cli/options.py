@@ -171,3 +171,9 @@ def config_from(cls: type[C], params: Mapping[str, Any], **extra: Any) -> C:
     names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     values = {k: v for k, v in params.items() if k in names}
     return cls(**values, **extra)
+
+
+def given(param: str) -> bool:
+    """Whether the user typed the option, rather than click filling in its default."""
+    source = click.get_current_context().get_parameter_source(param)
+    return source is click.core.ParameterSource.COMMANDLINE

@@ -1,44 +1,39 @@
-"""`dynshift train`: an IQL run on target (+ source) data, scored in the target env.
+"""`dynshift train`: what an IQL run on target (+ source) data is, scored in the target env.
 
 A run folder holds ``run.json`` (config, datasets and their hashes, final score), ``metrics.csv``
 (step, normalised score, losses), ``policy.pt`` (actor state dict and state normaliser, tensors
 only), ``curve.png`` and, for methods that train a scorer without ``--scorer-model``, that
-scorer. It is built in a temp folder and renamed into place when training ends.
+scorer.
 
-The run is a sequence of named steps: read the data, prepare the method (scores, normaliser,
-sampler), train with periodic evaluation, write the outputs, and the record of it all.
+A run is a sequence of named steps: read the data, prepare the method (scores, normaliser,
+sampler), train with periodic evaluation, write the outputs, and the record of it all. This
+module holds the steps; `dynshift.offline.runner` trains one run or a stack of them, resumably.
 """
 
 from __future__ import annotations
 
 import csv
-import json
-import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium
 import minari
 import numpy as np
 import torch
 from gymnasium.envs.registration import EnvSpec
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import atomic_dir, check_new_path
 from dynshift.core.nets import Normaliser
 from dynshift.core.transitions import Transitions
 from dynshift.data.minari_io import (
     eval_env_spec,
     load,
-    normalised_score,
     provenance,
     read_transitions,
     versions,
 )
-from dynshift.data.rollouts import episode_returns
-from dynshift.offline.iql import IQL, GaussianPolicy, IQLConfig
+from dynshift.offline.iql import GaussianPolicy, IQLConfig
 from dynshift.offline.methods import METHODS, Arrays, Method, Sampler
 from dynshift.scoring import ScorerEntry, load_scorer, make_scorer, scorer_entry
 from dynshift.scoring.base import check_data
@@ -107,11 +102,16 @@ class Prepared:
     scorer: str | None = None  # the scorer behind the source scores, if the method uses one
 
 
-def read_data(config: TrainConfig) -> RunData:
-    """Both datasets (a given source id is checked even when the method ignores it)."""
+def read_data(config: TrainConfig, with_source: bool | None = None) -> RunData:
+    """Both datasets (a given source id is checked even when the method ignores it).
+
+    `with_source` reads the source's transitions even when this config's method does not use
+    them (a stack where another method does); by default the method decides.
+    """
     target_ds = load(config.target)
     source_ds = load(config.source) if config.source else None
-    uses_source = source_ds is not None and METHODS.get(config.method).needs_source
+    wanted = METHODS.get(config.method).needs_source if with_source is None else with_source
+    uses_source = source_ds is not None and wanted
     target = read_transitions(target_ds)
     source = read_transitions(source_ds) if uses_source and source_ds is not None else None
     check_data(target, source if source is not None else target)
@@ -140,6 +140,8 @@ def source_scores(
                 f"--scorer-model holds a {entry.name} scorer ({entry.estimates}); method "
                 f"{config.method} needs a {method.scores} scorer such as {method.default_scorer}"
             )
+    elif (folder / "scorer").exists():  # a resumed run: the scorer it trained before
+        scorer = load_scorer(folder / "scorer")
     else:
         assert method.default_scorer is not None
         scorer = make_scorer(method.default_scorer, seed=config.iql.seed)
@@ -158,7 +160,7 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
         states.append(data.source.observations)
     norm = Normaliser.fit(*states)
     source = None
-    if data.source is not None:
+    if data.source is not None and method.needs_source:
         rewards = None
         if method.relabel is not None and scores is not None:
             rewards = method.relabel(data.source.rewards, scores, config.eta)
@@ -177,58 +179,16 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
     return Prepared(norm, sampler, entry.name if entry is not None else None)
 
 
-def evaluate(
-    actor: GaussianPolicy, env: gymnasium.Env, norm: Normaliser, episodes: int, seed: int
-) -> list[float]:
-    """Returns of the deterministic (mean) action in `env`."""
-    mean, std = torch.from_numpy(norm.mean), torch.from_numpy(norm.std)
-
-    def policy(obs: np.ndarray) -> np.ndarray:
-        s = (torch.as_tensor(obs, dtype=torch.float32) - mean) / std
-        return actor.act(s[None])[0].numpy()
-
-    return episode_returns(env, policy, episodes, seed)
-
-
-def train_loop(
-    config: TrainConfig,
-    data: RunData,
-    prepared: Prepared,
-    model: IQL,
-    progress: ProgressHook | None,
-) -> list[dict[str, float]]:
-    """IQL updates with an evaluation every `eval_every` steps and at the end."""
-    env = gymnasium.make(data.eval_spec)
-    rows: list[dict[str, float]] = []
-    last = None
-    for step in range(1, config.iql.steps + 1):
-        losses = model.update(prepared.sampler.sample())
-        if step % config.eval_every == 0 or step == config.iql.steps:
-            returns = evaluate(model.actor, env, prepared.norm, config.eval_episodes, 10_000 + step)
-            score = normalised_score(np.array(returns), data.ref_min, data.ref_max)
-            last = float(score.mean())
-            rows.append(
-                {
-                    "step": step,
-                    "normalised_score": last,
-                    "normalised_std": float(score.std()),
-                    "return": float(np.mean(returns)),
-                    **losses,
-                }
-            )
-        if progress and (step % 100 == 0 or step == config.iql.steps):
-            progress(step, config.iql.steps, last)
-    return rows
-
-
-def write_outputs(folder: Path, rows: list[dict[str, float]], model: IQL, norm: Normaliser) -> None:
+def write_outputs(
+    folder: Path, rows: list[dict[str, float]], actor: GaussianPolicy, norm: Normaliser
+) -> None:
     """metrics.csv, policy.pt (tensors only) and curve.png."""
     with open(folder / "metrics.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
     torch.save(
-        {**{f"actor.{k}": v for k, v in model.actor.state_dict().items()}, **norm.tensors()},
+        {**{f"actor.{k}": v for k, v in actor.state_dict().items()}, **norm.tensors()},
         folder / "policy.pt",
     )
     import matplotlib
@@ -263,8 +223,9 @@ def run_record(
     prepared: Prepared,
     rows: list[dict[str, float]],
     seconds: float,
+    steps_timed: int,
 ) -> dict[str, Any]:
-    """The content of run.json."""
+    """The content of run.json; `steps_timed` steps took `seconds` (a resumed run: fewer)."""
     return {
         "config": {**asdict(config), "scorer_model": str(config.scorer_model or "")},
         "task": f"{task_source(config, data.source_ds) or '-'} -> {config.target}",
@@ -279,29 +240,6 @@ def run_record(
             "used": data.source is not None,
             "content_sha256": data.source.content_hash() if data.source is not None else None,
         },
-        "steps_per_second": config.iql.steps / seconds,
+        "steps_per_second": steps_timed / seconds if seconds > 0 else None,
         "versions": versions(),
     }
-
-
-def train(
-    config: TrainConfig, out: Path, force: bool = False, progress: ProgressHook | None = None
-) -> dict[str, Any]:
-    """Runs IQL for `config` and writes the run folder `out` (atomically)."""
-    check_new_path(out, force)
-    data = read_data(config)
-    record: dict[str, Any] = {}
-
-    def fill(folder: Path) -> None:
-        folder.mkdir(parents=True)
-        prepared = prepare(config, data, folder)
-        model = IQL(config.iql, data.target.observations.shape[1], data.target.actions.shape[1])
-        start = time.perf_counter()
-        rows = train_loop(config, data, prepared, model, progress)
-        seconds = time.perf_counter() - start
-        write_outputs(folder, rows, model, prepared.norm)
-        record.update(run_record(config, data, prepared, rows, seconds))
-        (folder / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
-
-    atomic_dir(Path(out), fill, replace=True)
-    return record

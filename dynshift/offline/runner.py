@@ -1,0 +1,262 @@
+"""Running IQL runs: one or many in one process (stacked), resumable from checkpoints.
+
+`train_runs` trains K runs over the same target and source together (`StackedIQL`): every run
+keeps its own networks, optimiser state, sampler stream, scorer and evaluation, and writes the
+same run folder a solo run writes (`dynshift.offline.train`). A run is built in a hidden
+``.<name>.partial`` folder beside its final one; at every evaluation each run commits
+``checkpoint.pt`` there atomically (its slice of the stack, its sampler's generator state and
+its metrics so far). The same command again resumes from it and ends with the results of an
+uninterrupted run; when training ends the folder is renamed into place.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+import torch
+
+from dynshift.core.errors import DynshiftError
+from dynshift.core.files import atomic_file, swap_dir
+from dynshift.data.minari_io import normalised_score
+from dynshift.offline.methods import METHODS
+from dynshift.offline.stacked import StackedIQL, check_stackable, load_members, member_state
+from dynshift.offline.train import (
+    Prepared,
+    ProgressHook,
+    RunData,
+    TrainConfig,
+    prepare,
+    read_data,
+    run_record,
+    write_outputs,
+)
+
+CHECKPOINT = "checkpoint.pt"
+
+
+@dataclass
+class Member:
+    """One run of a stack: its config, folders, prepared method and metrics so far."""
+
+    config: TrainConfig
+    out: Path
+    work: Path
+    prepared: Prepared | None = None
+    rows: list[dict[str, float]] | None = None
+
+
+def partial_folder(out: Path) -> Path:
+    """Where a run is built and checkpointed until it is renamed to `out`."""
+    return out.parent / f".{out.name}.partial"
+
+
+def _config_text(config: TrainConfig) -> str:
+    return json.dumps(asdict(config), sort_keys=True, default=str)
+
+
+def check_stack(configs: list[TrainConfig], outs: list[Path]) -> None:
+    """What makes a set of runs one stack: same data, same IQL settings but the seed."""
+    if len(configs) != len(outs) or not configs:
+        raise DynshiftError("give one output folder per run")
+    keys = [(c.method, c.iql.seed) for c in configs]
+    if len(set(keys)) != len(keys):
+        raise DynshiftError(f"the same method and seed twice in one stack: {keys}")
+    if len({Path(o).resolve() for o in outs}) != len(outs):
+        raise DynshiftError("two runs of the stack write the same folder")
+    first = configs[0]
+    for c in configs[1:]:
+        if c.target != first.target:
+            raise DynshiftError(f"stacked runs need one target; got {first.target} and {c.target}")
+        sources = {x.source for x in (first, c) if METHODS.get(x.method).needs_source}
+        if len(sources) > 1:
+            raise DynshiftError(
+                f"stacked runs need one source; methods {first.method} and {c.method} use "
+                f"{' and '.join(sorted(map(str, sources)))}"
+            )
+        if (c.eval_every, c.eval_episodes) != (first.eval_every, first.eval_episodes):
+            raise DynshiftError("stacked runs need the same --eval-every and --eval-episodes")
+    check_stackable([c.iql for c in configs])
+
+
+def _open(member: Member, force: bool) -> dict[str, Any] | None:
+    """The member's checkpoint to resume from, or None to start afresh (checks first)."""
+    if member.out.exists() and not force:
+        raise DynshiftError(f"{member.out} exists; pass --force to replace it")
+    path = member.work / CHECKPOINT
+    if not path.exists():
+        shutil.rmtree(member.work, ignore_errors=True)  # killed before its first checkpoint
+        return None
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    if state["config"] != _config_text(member.config):
+        if force:
+            shutil.rmtree(member.work)
+            return None
+        raise DynshiftError(
+            f"{member.work} holds a checkpoint of another config; rerun that config to "
+            "resume it, or pass --force to start this one afresh"
+        )
+    return state
+
+
+def _checkpoint(member: Member, model: StackedIQL, k: int, step: int) -> None:
+    assert member.prepared is not None
+    state = {
+        "config": _config_text(member.config),
+        "step": step,
+        "model": member_state(model, k),
+        "sampler": member.prepared.sampler.gen.get_state(),
+        "rows": member.rows,
+    }
+    atomic_file(member.work / CHECKPOINT, lambda path: torch.save(state, path))
+
+
+def evaluate_stack(
+    model: StackedIQL, envs: list[list[gymnasium.Env]], prepared: list[Prepared], seed: int
+) -> list[list[float]]:
+    """Returns of every member's deterministic policy, all episodes stepped together.
+
+    Member k's episode e starts from ``reset(seed=seed + e)``, as a solo evaluation; each step
+    is one batched forward of every member's policy over all running episodes.
+    """
+    k_runs, episodes = len(envs), len(envs[0])
+    obs_dim = prepared[0].norm.mean.shape[0]
+    mean = torch.stack([torch.as_tensor(p.norm.mean, dtype=torch.float32) for p in prepared])
+    std = torch.stack([torch.as_tensor(p.norm.std, dtype=torch.float32) for p in prepared])
+    obs = np.zeros((k_runs, episodes, obs_dim))
+    for k, e in np.ndindex(k_runs, episodes):
+        obs[k, e] = envs[k][e].reset(seed=seed + e)[0]
+    returns = np.zeros((k_runs, episodes))
+    running = np.ones((k_runs, episodes), dtype=bool)
+    while running.any():
+        s = (torch.as_tensor(obs, dtype=torch.float32) - mean[:, None]) / std[:, None]
+        actions = model.act(s).numpy()
+        for k, e in zip(*np.nonzero(running), strict=True):
+            o, r, terminated, truncated, _ = envs[k][e].step(actions[k, e])
+            obs[k, e], returns[k, e] = o, returns[k, e] + float(r)
+            running[k, e] = not (terminated or truncated)
+    return returns.tolist()
+
+
+def _train_stack(
+    members: list[Member],
+    data: RunData,
+    model: StackedIQL,
+    start: int,
+    progress: ProgressHook | None,
+) -> None:
+    """The steps from `start` on: a stacked update, evaluations and checkpoints."""
+    config = members[0].config
+    prepared = [m.prepared for m in members]
+    assert all(p is not None for p in prepared)
+    ready: list[Prepared] = [p for p in prepared if p is not None]
+    envs = [[gymnasium.make(data.eval_spec) for _ in range(config.eval_episodes)] for _ in members]
+    keys = ("s", "a", "r", "s_next", "done", "weight")
+    for step in range(start + 1, config.iql.steps + 1):
+        batches = [p.sampler.sample() for p in ready]
+        if len({len(b["s"]) for b in batches}) > 1:
+            raise DynshiftError(
+                f"stacked methods draw batches of different sizes {[len(b['s']) for b in batches]}"
+                " (igdf with this xi); run them separately"
+            )
+        losses = model.update({key: torch.stack([b[key] for b in batches]) for key in keys})
+        if step % config.eval_every == 0 or step == config.iql.steps:
+            returns = evaluate_stack(model, envs, ready, 10_000 + step)
+            for k, member in enumerate(members):
+                score = normalised_score(np.array(returns[k]), data.ref_min, data.ref_max)
+                assert member.rows is not None
+                member.rows.append(
+                    {
+                        "step": step,
+                        "normalised_score": float(score.mean()),
+                        "normalised_std": float(score.std()),
+                        "return": float(np.mean(returns[k])),
+                        **losses[k],
+                    }
+                )
+                _checkpoint(member, model, k, step)
+        if progress and (step % 100 == 0 or step == config.iql.steps):
+            last = [m.rows[-1]["normalised_score"] for m in members if m.rows]
+            progress(step, config.iql.steps, float(np.mean(last)) if last else None)
+
+
+def train_runs(
+    configs: list[TrainConfig],
+    outs: list[Path],
+    force: bool = False,
+    progress: ProgressHook | None = None,
+) -> list[dict[str, Any]]:
+    """Trains every run of `configs` as one stack and writes run folder `outs[k]` for each.
+
+    Every check that can fail runs before any training and leaves existing folders as they
+    are; a run with a checkpoint of the same config resumes from it.
+    """
+    check_stack(configs, outs)
+    members = [
+        Member(c, Path(o), partial_folder(Path(o))) for c, o in zip(configs, outs, strict=True)
+    ]
+    states = [_open(m, force) for m in members]
+    steps = {s["step"] if s else 0 for s in states}
+    if len(steps) > 1:
+        raise DynshiftError(
+            f"the runs of this stack stand at different steps {sorted(steps)}; resume them "
+            "one by one"
+        )
+    needs_source = any(METHODS.get(c.method).needs_source for c in configs)
+    data = read_data(configs[0], with_source=needs_source)
+    for m in members:
+        m.work.mkdir(parents=True, exist_ok=True)
+        m.prepared = prepare(m.config, data, m.work)
+        m.rows = []
+    model = StackedIQL([c.iql for c in configs], *_dims(data))
+    start = 0
+    if all(states):
+        load_members(model, [s["model"] for s in states if s])
+        for m, s in zip(members, states, strict=True):
+            assert m.prepared is not None and s is not None
+            m.prepared.sampler.gen.set_state(s["sampler"])
+            m.rows = list(s["rows"])
+        start = states[0]["step"] if states[0] else 0
+    began = time.perf_counter()
+    _train_stack(members, data, model, start, progress)
+    seconds = time.perf_counter() - began
+    return [_finish(m, k, model, data, seconds, start) for k, m in enumerate(members)]
+
+
+def _dims(data: RunData) -> tuple[int, int]:
+    return data.target.observations.shape[1], data.target.actions.shape[1]
+
+
+def _finish(
+    member: Member, k: int, model: StackedIQL, data: RunData, seconds: float, start: int
+) -> dict[str, Any]:
+    """Writes the member's outputs and record, then renames its folder into place."""
+    assert member.prepared is not None and member.rows is not None
+    actor = model.member_actor(
+        k,
+        *_dims(data),
+    )
+    write_outputs(member.work, member.rows, actor, member.prepared.norm)
+    steps_done = member.config.iql.steps - start
+    record = run_record(member.config, data, member.prepared, member.rows, seconds, steps_done)
+    record["stack"] = {"runs": model.k, "resumed_from_step": start}
+    (member.work / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
+    (member.work / CHECKPOINT).unlink()
+    trash = member.work.parent / f".{member.out.name}.replaced"
+    shutil.rmtree(trash, ignore_errors=True)
+    swap_dir(member.work, member.out, trash)
+    shutil.rmtree(trash, ignore_errors=True)
+    return record
+
+
+def train(
+    config: TrainConfig, out: Path, force: bool = False, progress: ProgressHook | None = None
+) -> dict[str, Any]:
+    """One run: a stack of one (see `train_runs`)."""
+    return train_runs([config], [out], force, progress)[0]

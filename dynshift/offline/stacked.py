@@ -1,0 +1,222 @@
+"""K IQL runs trained together: stacked weights, one batched matmul per layer for all runs.
+
+One IQL step at batch 256 with 2 x 256 networks is about 0.5 GFLOP spread over some 60 small
+kernels and three optimiser steps: on a CPU most of its time is per-kernel and Python
+overhead, not arithmetic. Stacking K runs' weights along a leading dimension ((K, in, out) per
+layer, `torch.baddbmm`) pays that overhead once for all of them.
+
+Each member is exactly a solo `dynshift.offline.iql.IQL`: its networks are initialised by the
+same code under the same seed and copied into the stack; its losses are means over its own
+batch, and the stacked loss is their sum, so every member's gradient is its solo gradient;
+Adam, the soft update and the cosine schedule are elementwise. The only difference from solo
+is the summation order inside a batched matmul (a test holds the two to float tolerance).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import torch
+
+from dynshift.core.errors import DynshiftError
+from dynshift.offline.iql import IQL, GaussianPolicy, IQLConfig
+
+
+class StackedMLP(torch.nn.Module):
+    """K MLPs of one shape: weights (K, in, out), ReLU between layers, none after the last."""
+
+    def __init__(self, members: list[torch.nn.Sequential]) -> None:
+        super().__init__()
+        layers = [[m for m in seq if isinstance(m, torch.nn.Linear)] for seq in members]
+        self.weights = torch.nn.ParameterList(
+            torch.nn.Parameter(torch.stack([run[i].weight.detach().T for run in layers]))
+            for i in range(len(layers[0]))
+        )
+        self.biases = torch.nn.ParameterList(
+            torch.nn.Parameter(torch.stack([run[i].bias.detach()[None] for run in layers]))
+            for i in range(len(layers[0]))
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(K, B, in) -> (K, B, out)."""
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = torch.relu(x)
+        return x
+
+    def member(self, k: int, into: torch.nn.Sequential) -> torch.nn.Sequential:
+        """Member k's weights copied into a solo MLP of the same shape."""
+        linear = [m for m in into if isinstance(m, torch.nn.Linear)]
+        with torch.no_grad():
+            for layer, w, b in zip(linear, self.weights, self.biases, strict=True):
+                layer.weight.copy_(w[k].T)
+                layer.bias.copy_(b[k, 0])
+        return into
+
+
+def check_stackable(configs: list[IQLConfig]) -> None:
+    """Members may differ only in their seed (one schedule, one set of hyper-parameters)."""
+    first = replace(configs[0], seed=0)
+    for config in configs[1:]:
+        if replace(config, seed=0) != first:
+            raise DynshiftError(
+                "stacked runs must share every IQL setting but the seed; "
+                f"got {first} and {replace(config, seed=0)}"
+            )
+
+
+class StackedIQL:
+    """K IQL runs in lockstep; `update` takes batches stacked to (K, B, ...)."""
+
+    def __init__(self, configs: list[IQLConfig], obs_dim: int, act_dim: int) -> None:
+        check_stackable(configs)
+        self.config, self.k = configs[0], len(configs)
+        solos = [IQL(c, obs_dim, act_dim) for c in configs]  # each seeded as a solo run
+        self.q1 = StackedMLP([s.q.q1 for s in solos])
+        self.q2 = StackedMLP([s.q.q2 for s in solos])
+        self.q1_target = StackedMLP([s.q_target.q1 for s in solos]).requires_grad_(False)
+        self.q2_target = StackedMLP([s.q_target.q2 for s in solos]).requires_grad_(False)
+        self.v = StackedMLP([s.v for s in solos])
+        self.actor = StackedMLP([s.actor.net for s in solos])
+        self.log_std = torch.nn.Parameter(torch.stack([s.actor.log_std.detach() for s in solos]))
+        lr = self.config.lr
+        self.q_opt = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=lr)
+        self.v_opt = torch.optim.Adam(self.v.parameters(), lr=lr)
+        self.actor_opt = torch.optim.Adam([*self.actor.parameters(), self.log_std], lr=lr)
+        self.actor_lr = torch.optim.lr_scheduler.CosineAnnealingLR(
+            self.actor_opt, self.config.steps
+        )
+
+    def _q(self, s: torch.Tensor, a: torch.Tensor, target: bool = False) -> tuple[Any, Any]:
+        sa = torch.cat([s, a], dim=2)
+        if target:
+            return self.q1_target(sa)[..., 0], self.q2_target(sa)[..., 0]
+        return self.q1(sa)[..., 0], self.q2(sa)[..., 0]
+
+    def update(self, batch: dict[str, torch.Tensor]) -> list[dict[str, float]]:
+        """One IQL step of every member (see `IQL.update`); returns each member's losses."""
+        cfg = self.config
+        s, a, s_next = batch["s"], batch["a"], batch["s_next"]
+        with torch.no_grad():
+            target_q = torch.minimum(*self._q(s, a, target=True))
+            next_v = self.v(s_next)[..., 0]
+            td_target = batch["r"] + cfg.gamma * (1.0 - batch["done"]) * next_v
+        adv = target_q - self.v(s)[..., 0]
+        v_weight = torch.where(adv > 0, cfg.expectile, 1.0 - cfg.expectile)
+        v_losses = (v_weight * adv**2).mean(dim=1)  # `expectile_loss` of each member
+        self.v_opt.zero_grad(set_to_none=True)
+        v_losses.sum().backward()
+        self.v_opt.step()
+        q1, q2 = self._q(s, a)
+        weight = batch["weight"]
+        q_losses = 0.5 * (
+            (weight * (q1 - td_target) ** 2).mean(dim=1)
+            + (weight * (q2 - td_target) ** 2).mean(dim=1)
+        )
+        self.q_opt.zero_grad(set_to_none=True)
+        q_losses.sum().backward()
+        self.q_opt.step()
+        with torch.no_grad():
+            for net, target in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
+                for p, p_target in zip(net.parameters(), target.parameters(), strict=True):
+                    p_target.lerp_(p, cfg.tau)
+        exp_adv = torch.exp(cfg.beta * adv.detach()).clamp(max=cfg.max_adv_weight)
+        std = torch.exp(self.log_std.clamp(-20.0, 2.0))[:, None, :]
+        dist = torch.distributions.Normal(torch.tanh(self.actor(s)), std)
+        actor_losses = (exp_adv * -dist.log_prob(a).sum(dim=2)).mean(dim=1)
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_losses.sum().backward()
+        self.actor_opt.step()
+        self.actor_lr.step()
+        rows = torch.stack([q_losses, v_losses, actor_losses]).detach().tolist()
+        return [
+            {"q_loss": q, "v_loss": v, "actor_loss": pi} for q, v, pi in zip(*rows, strict=True)
+        ]
+
+    @torch.inference_mode()
+    def act(self, s: torch.Tensor) -> torch.Tensor:
+        """The deterministic (mean) actions of every member: (K, B, obs) -> (K, B, act)."""
+        return torch.tanh(self.actor(s))
+
+    def member_actor(self, k: int, obs_dim: int, act_dim: int) -> GaussianPolicy:
+        """Member k's policy as a solo `GaussianPolicy` (what policy.pt stores)."""
+        actor = GaussianPolicy(obs_dim, act_dim, self.config.hidden)
+        self.actor.member(k, actor.net)
+        with torch.no_grad():
+            actor.log_std.copy_(self.log_std[k])
+        return actor
+
+
+# --- checkpoints: a member's slice of the stack, exactly what its solo run would hold ---
+
+
+def _member(value: Any, k: int) -> Any:
+    """Member k's part of a stacked tensor (scalars, such as Adam's step, are shared)."""
+    return value[k].clone() if isinstance(value, torch.Tensor) and value.dim() > 0 else value
+
+
+def _stacked(values: list[Any]) -> Any:
+    first = values[0]
+    if isinstance(first, torch.Tensor) and first.dim() > 0:
+        return torch.stack(values)
+    return first
+
+
+def _networks(model: StackedIQL) -> dict[str, torch.nn.Module]:
+    return {
+        "q1": model.q1,
+        "q2": model.q2,
+        "q1_target": model.q1_target,
+        "q2_target": model.q2_target,
+        "v": model.v,
+        "actor": model.actor,
+    }
+
+
+def _optimisers(model: StackedIQL) -> dict[str, torch.optim.Optimizer]:
+    return {"q_opt": model.q_opt, "v_opt": model.v_opt, "actor_opt": model.actor_opt}
+
+
+def member_state(model: StackedIQL, k: int) -> dict[str, Any]:
+    """Member k's networks, optimiser states and schedule, as plain tensors and numbers."""
+    nets = {
+        f"{name}.{i}": p.detach()[k].clone()
+        for name, net in _networks(model).items()
+        for i, p in enumerate(net.parameters())
+    }
+    nets["log_std"] = model.log_std.detach()[k].clone()
+    optimisers = {}
+    for name, opt in _optimisers(model).items():
+        state = opt.state_dict()
+        optimisers[name] = {
+            "state": {
+                i: {key: _member(v, k) for key, v in entry.items()}
+                for i, entry in state["state"].items()
+            },
+            "param_groups": state["param_groups"],
+        }
+    return {"nets": nets, "optimisers": optimisers, "schedule": model.actor_lr.state_dict()}
+
+
+def load_members(model: StackedIQL, states: list[dict[str, Any]]) -> None:
+    """Restores every member from its `member_state` (in stack order)."""
+    with torch.no_grad():
+        for name, net in _networks(model).items():
+            for i, p in enumerate(net.parameters()):
+                p.copy_(torch.stack([s["nets"][f"{name}.{i}"] for s in states]))
+        model.log_std.copy_(torch.stack([s["nets"]["log_std"] for s in states]))
+    for name, opt in _optimisers(model).items():
+        parts = [s["optimisers"][name] for s in states]
+        opt.load_state_dict(
+            {
+                "state": {
+                    i: {key: _stacked([p["state"][i][key] for p in parts]) for key in entry}
+                    for i, entry in parts[0]["state"].items()
+                },
+                "param_groups": parts[0]["param_groups"],
+            }
+        )
+    model.actor_lr.load_state_dict(states[0]["schedule"])

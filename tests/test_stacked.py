@@ -1,0 +1,160 @@
+"""Stacked IQL runs equal solo runs; killed runs resume to the uninterrupted result."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from dynshift import DynshiftError
+from dynshift.cli import main
+from dynshift.offline.iql import IQL, IQLConfig
+from dynshift.offline.runner import partial_folder, train_runs
+from dynshift.offline.stacked import StackedIQL
+from dynshift.offline.train import TrainConfig, prepare, read_data
+from dynshift.scoring import make_scorer
+from tests.helpers import random_data, write_random
+
+TINY = {"hidden": (32, 32), "batch": 32}
+
+
+@pytest.fixture
+def data_root(tmp_path: Path, minari_root: Path) -> Path:
+    write_random("test/hopper/random-v0", "hopper", 400, refs=(-20.0, 3000.0))
+    write_random("test/hopper-morph/random-v0", "hopper-morph", 800, refs=(-20.0, 3000.0))
+    scorer = make_scorer("igdf", overrides={"updates": "20"})
+    scorer.fit(random_data(400), random_data(800, "hopper-morph"))
+    scorer.save(tmp_path / "scorer")
+    return tmp_path
+
+
+def _config(root: Path, method: str, seed: int, steps: int = 100) -> TrainConfig:
+    return TrainConfig(
+        target="test/hopper/random-v0",
+        source="test/hopper-morph/random-v0",
+        method=method,
+        scorer_model=root / "scorer" if method == "igdf" else None,
+        eval_every=50,
+        eval_episodes=1,
+        iql=IQLConfig(steps=steps, seed=seed, **TINY),
+    )
+
+
+def test_a_stacked_run_draws_the_solo_batches_and_matches_its_losses(data_root: Path) -> None:
+    configs = [_config(data_root, m, s) for m, s in (("mix", 0), ("igdf", 0), ("balanced", 3))]
+    data = read_data(configs[0], with_source=True)
+    dims = data.target.observations.shape[1], data.target.actions.shape[1]
+    solo = [prepare(c, data, data_root / f"solo{k}") for k, c in enumerate(configs)]
+    stack = [prepare(c, data, data_root / f"stack{k}") for k, c in enumerate(configs)]
+    solo_models = [IQL(c.iql, *dims) for c in configs]
+    stacked = StackedIQL([c.iql for c in configs], *dims)
+    worst = 0.0
+    for _ in range(100):
+        batches = [p.sampler.sample() for p in stack]
+        losses = stacked.update(
+            {
+                k: torch.stack([b[k] for b in batches])
+                for k in ("s", "a", "r", "s_next", "done", "weight")
+            }
+        )
+        for model, prepared, batch, got in zip(solo_models, solo, batches, losses, strict=True):
+            expected_batch = prepared.sampler.sample()
+            for key, value in expected_batch.items():
+                torch.testing.assert_close(batch[key], value, rtol=0, atol=0)
+            expected = model.update(expected_batch)
+            for key in expected:
+                worst = max(worst, abs(got[key] - expected[key]) / max(abs(expected[key]), 1e-6))
+    assert worst < 1e-4, worst
+
+
+def test_the_cli_trains_methods_and_seeds_as_one_stack(data_root: Path) -> None:
+    out = data_root / "runs"
+    data = ["--target", "test/hopper/random-v0", "--source", "test/hopper-morph/random-v0"]
+    budget = ["--steps", "60", "--eval-every", "30", "--eval-episodes", "1"]
+    budget += ["--iql", "hidden=32,32", "--iql", "batch=32"]
+    stack = ["--method", "mix", "--method", "balanced", "--seeds", "0,1"]
+    result = CliRunner().invoke(main, ["train", *data, *stack, *budget, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == [
+        "balanced-s0",
+        "balanced-s1",
+        "mix-s0",
+        "mix-s1",
+    ]
+    record = json.loads((out / "mix-s1" / "run.json").read_text())
+    assert record["seed"] == 1 and record["stack"] == {"runs": 4, "resumed_from_step": 0}
+    solo_args = ["train", *data, "--method", "mix", "--seed", "1", *budget]
+    solo = CliRunner().invoke(main, [*solo_args, "--out", str(data_root / "solo")])
+    assert solo.exit_code == 0, solo.output
+    stacked_rows = _rows(out / "mix-s1")
+    solo_rows = _rows(data_root / "solo")
+    np.testing.assert_allclose(stacked_rows[:, 4:], solo_rows[:, 4:], rtol=1e-4)  # losses
+
+
+def _rows(folder: Path) -> np.ndarray:
+    lines = (folder / "metrics.csv").read_text().splitlines()[1:]
+    return np.array([[float(x) for x in line.split(",")] for line in lines])
+
+
+def test_a_killed_run_resumes_to_the_uninterrupted_result(data_root: Path) -> None:
+    cli = "from dynshift.cli import main; main()"
+    args = [sys.executable, "-c", cli, "train", "--target", "test/hopper/random-v0"]
+    args += ["--source", "test/hopper-morph/random-v0", "--method", "balanced", "--steps", "800"]
+    args += ["--eval-every", "100", "--eval-episodes", "1", "--iql", "hidden=32,32"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    whole = subprocess.run([*args, "--out", str(data_root / "whole")], env=env, capture_output=True)
+    assert whole.returncode == 0, whole.stderr
+    out = data_root / "killed"
+    proc = subprocess.Popen([*args, "--out", str(out)], env=env, stderr=subprocess.PIPE)
+    checkpoint = partial_folder(out) / "checkpoint.pt"
+    deadline = time.time() + 120
+    while time.time() < deadline and not _at_least(checkpoint, 300):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not out.exists() and checkpoint.exists()
+    resumed = subprocess.run([*args, "--out", str(out)], env=env, capture_output=True)
+    assert resumed.returncode == 0, resumed.stderr
+    record = json.loads((out / "run.json").read_text())
+    assert record["stack"]["resumed_from_step"] >= 300
+    assert (out / "metrics.csv").read_bytes() == (data_root / "whole" / "metrics.csv").read_bytes()
+    assert not partial_folder(out).exists()
+
+
+def _at_least(checkpoint: Path, step: int) -> bool:
+    if not checkpoint.exists():
+        return False
+    try:
+        return torch.load(checkpoint, weights_only=True)["step"] >= step
+    except Exception:  # being replaced this very moment
+        return False
+
+
+def test_bad_stacks_and_changed_resumes_are_refused(data_root: Path) -> None:
+    result = CliRunner().invoke(
+        main,
+        [
+            *("train", "--target", "test/hopper/random-v0", "--method", "target-only"),
+            *("--steps", "5", "--seeds", "0,0", "--out", str(data_root / "x")),
+        ],
+    )
+    assert result.exit_code == 2 and "distinct" in result.output
+    other = _config(data_root, "mix", 1)
+    other = TrainConfig(**{**other.__dict__, "source": "test/hopper/random-v0"})
+    with pytest.raises(DynshiftError, match="need one source"):
+        train_runs([_config(data_root, "mix", 0), other], [data_root / "a", data_root / "b"])
+    partial = partial_folder(data_root / "c")
+    partial.mkdir()
+    torch.save({"config": "{}", "step": 50}, partial / "checkpoint.pt")
+    with pytest.raises(DynshiftError, match="checkpoint of another config"):
+        train_runs([_config(data_root, "mix", 0)], [data_root / "c"])
+    assert (partial / "checkpoint.pt").exists() and not (data_root / "c").exists()
