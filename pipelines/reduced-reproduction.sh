@@ -51,24 +51,37 @@ have "$TARGET" || $D subset dynshift/hopper/medium-v0 \
 [ -d "$WORK/scorer-igdf" ] || $D filter --source "$SOURCE" --target "$TARGET" --xi 0.25 \
     --output "$CURATED" --save-model "$WORK/scorer-igdf" \
     --report "$WORK/filter-report" --force
+# IQL: per seed, the methods still missing train as one stack (one process, batched networks;
+# igdf-static reads another source, so it is a stack of its own). A killed stack resumes from
+# its runs' last evaluation when the script is run again.
+train_stack() {  # seed, source, methods...
+  local seed=$1 source=$2 args=() out
+  for method in "${@:3}"; do args+=(--method "$method"); done
+  out="$WORK/runs/stack-s$seed-$(basename "$source")"
+  [ $# -eq 3 ] && out="$WORK/runs/$3-s$seed"  # one run: --out is its folder
+  # target-only ignores --source but records it, so all methods share one task row
+  $D train --target "$TARGET" --source "$source" "${args[@]}" --seeds "$seed" \
+      --steps "$IQL_STEPS" --eval-every "$IQL_EVAL_EVERY" --eval-episodes 10 \
+      --out "$out" >"$out.log" 2>&1
+  if [ $# -gt 3 ]; then
+    for method in "${@:3}"; do mv "$out/$method-s$seed" "$WORK/runs/"; done
+    rmdir "$out"
+  fi
+}
 for seed in $SEEDS; do
+  plain=() static=()
   for method in $METHODS; do
-    out="$WORK/runs/$method-s$seed"
-    [ -f "$out/run.json" ] && continue
-    source=$SOURCE
-    [ "$method" = igdf-static ] && source=$CURATED
-    throttle
-    # target-only ignores --source but records it, so all methods share one task row
-    $D train --target "$TARGET" --source "$source" --method "$method" --steps "$IQL_STEPS" \
-        --seed "$seed" --eval-every "$IQL_EVAL_EVERY" --eval-episodes 10 --out "$out" \
-        >"$WORK/runs/$method-s$seed.log" 2>&1 &
+    [ -f "$WORK/runs/$method-s$seed/run.json" ] && continue
+    if [ "$method" = igdf-static ]; then static+=("$method"); else plain+=("$method"); fi
   done
+  [ ${#plain[@]} -gt 0 ] && { throttle; train_stack "$seed" "$SOURCE" "${plain[@]}" & }
+  [ ${#static[@]} -gt 0 ] && { throttle; train_stack "$seed" "$CURATED" "${static[@]}" & }
 done
 wait
 for seed in $SEEDS; do
   for method in $METHODS; do
     [ -f "$WORK/runs/$method-s$seed/run.json" ] || {
-      echo "run $method-s$seed did not finish: see $WORK/runs/$method-s$seed.log" >&2; exit 1; }
+      echo "run $method-s$seed did not finish: see the logs in $WORK/runs" >&2; exit 1; }
   done
 done
 $D compare "$WORK"/runs/*/ --baseline mix | tee "$WORK/results.md"

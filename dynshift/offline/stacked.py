@@ -14,6 +14,7 @@ is the summation order inside a batched matmul (a test holds the two to float to
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any
 
@@ -75,15 +76,15 @@ class StackedIQL:
         check_stackable(configs)
         self.config, self.k = configs[0], len(configs)
         solos = [IQL(c, obs_dim, act_dim) for c in configs]  # each seeded as a solo run
-        self.q1 = StackedMLP([s.q.q1 for s in solos])
-        self.q2 = StackedMLP([s.q.q2 for s in solos])
-        self.q1_target = StackedMLP([s.q_target.q1 for s in solos]).requires_grad_(False)
-        self.q2_target = StackedMLP([s.q_target.q2 for s in solos]).requires_grad_(False)
+        # Both twin Qs of every run in one stack of 2K: members 0..K-1 are q1, K..2K-1 q2.
+        self.q = StackedMLP([s.q.q1 for s in solos] + [s.q.q2 for s in solos])
+        twins = [s.q_target.q1 for s in solos] + [s.q_target.q2 for s in solos]
+        self.q_target = StackedMLP(twins).requires_grad_(False)
         self.v = StackedMLP([s.v for s in solos])
         self.actor = StackedMLP([s.actor.net for s in solos])
         self.log_std = torch.nn.Parameter(torch.stack([s.actor.log_std.detach() for s in solos]))
         lr = self.config.lr
-        self.q_opt = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=lr)
+        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=lr)
         self.v_opt = torch.optim.Adam(self.v.parameters(), lr=lr)
         self.actor_opt = torch.optim.Adam([*self.actor.parameters(), self.log_std], lr=lr)
         self.actor_lr = torch.optim.lr_scheduler.CosineAnnealingLR(
@@ -91,10 +92,10 @@ class StackedIQL:
         )
 
     def _q(self, s: torch.Tensor, a: torch.Tensor, target: bool = False) -> tuple[Any, Any]:
+        """(q1, q2), each (K, B), from one batched pass of the 2K twin stack."""
         sa = torch.cat([s, a], dim=2)
-        if target:
-            return self.q1_target(sa)[..., 0], self.q2_target(sa)[..., 0]
-        return self.q1(sa)[..., 0], self.q2(sa)[..., 0]
+        both = (self.q_target if target else self.q)(torch.cat([sa, sa]))[..., 0]
+        return both[: self.k], both[self.k :]
 
     def update(self, batch: dict[str, torch.Tensor]) -> list[dict[str, float]]:
         """One IQL step of every member (see `IQL.update`); returns each member's losses."""
@@ -120,13 +121,15 @@ class StackedIQL:
         q_losses.sum().backward()
         self.q_opt.step()
         with torch.no_grad():
-            for net, target in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
-                for p, p_target in zip(net.parameters(), target.parameters(), strict=True):
-                    p_target.lerp_(p, cfg.tau)
+            for p, p_target in zip(self.q.parameters(), self.q_target.parameters(), strict=True):
+                p_target.lerp_(p, cfg.tau)
         exp_adv = torch.exp(cfg.beta * adv.detach()).clamp(max=cfg.max_adv_weight)
-        std = torch.exp(self.log_std.clamp(-20.0, 2.0))[:, None, :]
-        dist = torch.distributions.Normal(torch.tanh(self.actor(s)), std)
-        actor_losses = (exp_adv * -dist.log_prob(a).sum(dim=2)).mean(dim=1)
+        log_std = self.log_std.clamp(-20.0, 2.0)[:, None, :]
+        mean = torch.tanh(self.actor(s))
+        # torch.distributions.Normal(mean, exp(log_std)).log_prob, written out (no object)
+        var = torch.exp(log_std) ** 2
+        log_prob = -((a - mean) ** 2) / (2 * var) - log_std - math.log(math.sqrt(2 * math.pi))
+        actor_losses = (exp_adv * -log_prob.sum(dim=2)).mean(dim=1)
         self.actor_opt.zero_grad(set_to_none=True)
         actor_losses.sum().backward()
         self.actor_opt.step()
@@ -153,27 +156,28 @@ class StackedIQL:
 # --- checkpoints: a member's slice of the stack, exactly what its solo run would hold ---
 
 
-def _member(value: Any, k: int) -> Any:
-    """Member k's part of a stacked tensor (scalars, such as Adam's step, are shared)."""
-    return value[k].clone() if isinstance(value, torch.Tensor) and value.dim() > 0 else value
+def _member(value: Any, rows: list[int]) -> Any:
+    """A member's rows of a stacked tensor (scalars, such as Adam's step, are shared)."""
+    return value[rows].clone() if isinstance(value, torch.Tensor) and value.dim() > 0 else value
 
 
-def _stacked(values: list[Any]) -> Any:
+def _stacked(values: list[Any], name: str) -> Any:
+    """The stack's tensor from its members' rows (the inverse of `_member`)."""
     first = values[0]
-    if isinstance(first, torch.Tensor) and first.dim() > 0:
-        return torch.stack(values)
-    return first
+    if not (isinstance(first, torch.Tensor) and first.dim() > 0):
+        return first
+    if name.startswith("q"):  # twins: all members' q1 rows, then all q2 rows
+        return torch.cat([v[:1] for v in values] + [v[1:] for v in values])
+    return torch.cat(values)
 
 
 def _networks(model: StackedIQL) -> dict[str, torch.nn.Module]:
-    return {
-        "q1": model.q1,
-        "q2": model.q2,
-        "q1_target": model.q1_target,
-        "q2_target": model.q2_target,
-        "v": model.v,
-        "actor": model.actor,
-    }
+    return {"q": model.q, "q_target": model.q_target, "v": model.v, "actor": model.actor}
+
+
+def _rows(model: StackedIQL, name: str, k: int) -> list[int]:
+    """Member k's rows in network `name`: its twins for the Q stacks, else row k."""
+    return [k, model.k + k] if name.startswith("q") else [k]
 
 
 def _optimisers(model: StackedIQL) -> dict[str, torch.optim.Optimizer]:
@@ -183,17 +187,18 @@ def _optimisers(model: StackedIQL) -> dict[str, torch.optim.Optimizer]:
 def member_state(model: StackedIQL, k: int) -> dict[str, Any]:
     """Member k's networks, optimiser states and schedule, as plain tensors and numbers."""
     nets = {
-        f"{name}.{i}": p.detach()[k].clone()
+        f"{name}.{i}": p.detach()[_rows(model, name, k)].clone()
         for name, net in _networks(model).items()
         for i, p in enumerate(net.parameters())
     }
-    nets["log_std"] = model.log_std.detach()[k].clone()
+    nets["log_std"] = model.log_std.detach()[[k]].clone()
     optimisers = {}
     for name, opt in _optimisers(model).items():
+        rows = _rows(model, name, k)
         state = opt.state_dict()
         optimisers[name] = {
             "state": {
-                i: {key: _member(v, k) for key, v in entry.items()}
+                i: {key: _member(v, rows) for key, v in entry.items()}
                 for i, entry in state["state"].items()
             },
             "param_groups": state["param_groups"],
@@ -206,14 +211,14 @@ def load_members(model: StackedIQL, states: list[dict[str, Any]]) -> None:
     with torch.no_grad():
         for name, net in _networks(model).items():
             for i, p in enumerate(net.parameters()):
-                p.copy_(torch.stack([s["nets"][f"{name}.{i}"] for s in states]))
-        model.log_std.copy_(torch.stack([s["nets"]["log_std"] for s in states]))
+                p.copy_(_stacked([s["nets"][f"{name}.{i}"] for s in states], name))
+        model.log_std.copy_(_stacked([s["nets"]["log_std"] for s in states], "log_std"))
     for name, opt in _optimisers(model).items():
         parts = [s["optimisers"][name] for s in states]
         opt.load_state_dict(
             {
                 "state": {
-                    i: {key: _stacked([p["state"][i][key] for p in parts]) for key in entry}
+                    i: {key: _stacked([p["state"][i][key] for p in parts], name) for key in entry}
                     for i, entry in parts[0]["state"].items()
                 },
                 "param_groups": parts[0]["param_groups"],
