@@ -87,12 +87,24 @@ def to_buffers(
     return buffers
 
 
-def _put(group: h5py.Group, name: str, array: np.ndarray) -> None:
+def _put(group: h5py.h5g.GroupID, name: str, array: np.ndarray) -> None:
     """h5py's low-level dataset creation: a third less per-call cost than `create_dataset`."""
     array = np.ascontiguousarray(array)
     space = h5py.h5s.create_simple(array.shape)
-    dataset = h5py.h5d.create(group.id, name.encode(), h5py.h5t.py_create(array.dtype), space)
+    dataset = h5py.h5d.create(group, name.encode(), h5py.h5t.py_create(array.dtype), space)
     dataset.write(h5py.h5s.ALL, h5py.h5s.ALL, array)
+
+
+def _group(parent: h5py.h5g.GroupID, name: str) -> h5py.h5g.GroupID:
+    """Low-level group creation: under half the cost of `create_group`."""
+    return h5py.h5g.create(parent, name.encode())
+
+
+def _int_attribute(group: h5py.h5g.GroupID, name: str, value: int) -> None:
+    """An int64 scalar attribute, as Minari writes `id` and `total_steps`."""
+    array = np.array(value, dtype=np.int64)
+    space = h5py.h5s.create(h5py.h5s.SCALAR)
+    h5py.h5a.create(group, name.encode(), h5py.h5t.py_create(array.dtype), space).write(array)
 
 
 def append_episodes(
@@ -112,12 +124,12 @@ def append_episodes(
             block = bounds[lo : lo + EPISODES_PER_OPEN]
             for i, (start, end) in enumerate(block, start=first_id + lo):
                 ep = episode_arrays(data, start, end, infos)
-                group = f.create_group(f"episode_{i}")
-                group.attrs["id"] = i
-                group.attrs["total_steps"] = end - start
+                group = _group(f.id, f"episode_{i}")
+                _int_attribute(group, "id", i)
+                _int_attribute(group, "total_steps", end - start)
                 for key, dtype in dtypes.items():
                     _put(group, key, ep[key].astype(dtype, copy=False))
                 if with_infos:
-                    info_group = group.create_group("infos")
+                    info_group = _group(group, "infos")
                     for key, values in ep["infos"].items():
                         _put(info_group, key, values)
