@@ -48,7 +48,8 @@ have "$TARGET" || $D subset dynshift/hopper/medium-v0 \
 
 # The filter's report and curated dataset; igdf runs train their own scorer per seed, as in
 # the paper's Algorithm 2, so the seed spread includes the scorer's.
-[ -d "$WORK/scorer-igdf" ] || $D filter --source "$SOURCE" --target "$TARGET" --xi 0.25 \
+# The paper's own objective (`--scorer igdf`), here and for the igdf runs: this is a reproduction.
+[ -d "$WORK/scorer-igdf" ] || $D filter --source "$SOURCE" --target "$TARGET" --xi 0.25 --scorer igdf \
     --output "$CURATED" --save-model "$WORK/scorer-igdf" \
     --report "$WORK/filter-report" --force
 # IQL: per seed, the methods still missing train as one stack (one process, batched networks;
@@ -57,6 +58,7 @@ have "$TARGET" || $D subset dynshift/hopper/medium-v0 \
 train_stack() {  # seed, source, methods...
   local seed=$1 source=$2 args=() out
   for method in "${@:3}"; do args+=(--method "$method"); done
+  [[ " ${*:3} " == *" igdf "* ]] && args+=(--scorer igdf)
   out="$WORK/runs/stack-s$seed-$(basename "$source")"
   [ $# -eq 3 ] && out="$WORK/runs/$3-s$seed"  # one run: --out is its folder
   # target-only ignores --source but records it, so all methods share one task row

@@ -197,7 +197,7 @@ def test_filter_segments_with_report_and_saved_model(real: Path) -> None:
     prov = D.provenance(curated)["filter"]
     assert len(scores) == 375 and scores.min() >= prov["threshold"]
     assert prov["kept"] == 375 and prov["source"]["id"] == "test/hopper-morph/random-v0"
-    assert prov["scorer"]["scorer"] == "igdf" and prov["scorer"]["updates"] == 50
+    assert prov["scorer"]["scorer"] == "igdf-tau" and prov["scorer"]["updates"] == 50
     assert "I_NCE" in prov["fit"] and len(prov["target"]["content_sha256"]) == 64
     assert {p.name for p in (real / "report").iterdir()} == {
         "scores.png",

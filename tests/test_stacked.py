@@ -158,3 +158,22 @@ def test_bad_stacks_and_changed_resumes_are_refused(data_root: Path) -> None:
     with pytest.raises(DynshiftError, match="checkpoint of another config"):
         train_runs([_config(data_root, "mix", 0)], [data_root / "c"])
     assert (partial / "checkpoint.pt").exists() and not (data_root / "c").exists()
+
+
+def test_scorer_applies_to_the_methods_of_the_stack_that_use_its_kind(data_root: Path) -> None:
+    out = data_root / "runs"
+    args = ["train", "--target", "test/hopper/random-v0", "--source", "test/hopper-morph/random-v0"]
+    args += ["--steps", "10", "--eval-every", "10", "--eval-episodes", "1", "--iql", "batch=32"]
+    result = CliRunner().invoke(
+        main,
+        [*args, "--method", "igdf", "--method", "mix", "--scorer", "random", "--out", str(out)],
+    )
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "igdf-s0" / "run.json").read_text())["scorer"] == "random"
+    assert json.loads((out / "mix-s0" / "run.json").read_text())["scorer"] is None
+    result = CliRunner().invoke(
+        main, [*args, "--method", "mix", "--scorer", "random", "--out", str(data_root / "y")]
+    )
+    assert result.exit_code == 2 and "uses a scorer like random" in result.output
+    with pytest.raises(DynshiftError, match="needs delta"):
+        TrainConfig(target="t", source="s", method="dara", scorer="igdf")

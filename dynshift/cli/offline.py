@@ -59,13 +59,17 @@ def train(
     from dynshift.offline.runner import train_runs
 
     seed_list = _seeds(seeds, seed)
+    scorer = params.pop("scorer")
     settings_map = read_settings(settings, "--iql", settings_file)
     configs = []
     for method, s in itertools.product(methods, seed_list):
         iql = with_settings(
             IQLConfig(steps=steps, seed=s), settings_map, "IQL", fixed=("steps", "seed")
         )
-        configs.append(config_from(TrainConfig, params, method=method, iql=iql))
+        mine = scorer if scorer and _scores_with(method, scorer) else None
+        configs.append(config_from(TrainConfig, params, method=method, scorer=mine, iql=iql))
+    if scorer and not any(c.scorer for c in configs):
+        raise DynshiftError(f"no method of {list(methods)} uses a scorer like {scorer}")
     single = len(configs) == 1
     outs = [out if single else out / f"{c.method}-s{c.iql.seed}" for c in configs]
     progress = ProgressBar(label="IQL" if single else f"IQL x{len(configs)}", score_name="score")
@@ -82,6 +86,14 @@ def train(
     rate = records[0]["steps_per_second"]
     if rate:
         click.echo(f"{rate:.0f} steps/s per run, {rate * len(records):.0f} in all")
+
+
+def _scores_with(method: str, scorer: str) -> bool:
+    """Whether `method` ranks or relabels with scores of `scorer`'s kind (--scorer applies to
+    the methods of a stack that can use it)."""
+    from dynshift.scoring import SCORERS
+
+    return METHODS.get(method).scores == SCORERS.get(scorer).estimates
 
 
 def _seeds(text: str | None, seed: int) -> list[int]:

@@ -26,6 +26,7 @@ import torch
 from dynshift.core.errors import DynshiftError
 from dynshift.core.registry import Registry
 from dynshift.core.transitions import Transitions
+from dynshift.scoring.registry import DEFAULT_SCORER
 
 Batch = dict[str, torch.Tensor]
 
@@ -216,7 +217,7 @@ METHODS.add(
         True,
         _igdf,
         scores="similarity",
-        default_scorer="igdf",
+        default_scorer=DEFAULT_SCORER,
     ),
 )
 METHODS.add(

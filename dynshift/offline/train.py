@@ -35,7 +35,7 @@ from dynshift.data.minari_io import (
 )
 from dynshift.offline.iql import GaussianPolicy, IQLConfig
 from dynshift.offline.methods import METHODS, Arrays, Method, Sampler
-from dynshift.scoring import ScorerEntry, load_scorer, make_scorer, scorer_entry
+from dynshift.scoring import SCORERS, ScorerEntry, load_scorer, make_scorer, scorer_entry
 from dynshift.scoring.base import check_data
 
 ProgressHook = Callable[[int, int, float | None], None]  # (step, total, last normalised score)
@@ -51,6 +51,8 @@ class TrainConfig:
         source: Source dataset id (a curated one for igdf-static). Optional for target-only,
             which ignores its data but records it, so that its runs share the task row.
         scorer_model: A scorer saved by `dynshift filter --save-model` (igdf, dara).
+        scorer: The scorer to train per run instead of the method's default (igdf: the
+            filter's default, dara: dara, oracle: oracle), of the kind the method needs.
         xi: Kept fraction of each step's source sample (igdf).
         alpha: Weight scale of kept source rows in the Q loss (igdf).
         eta: DARA's reward-correction coefficient.
@@ -63,6 +65,7 @@ class TrainConfig:
     method: str = field(metadata={"choices": METHODS})
     source: str | None = None
     scorer_model: Path | None = None
+    scorer: str | None = field(default=None, metadata={"choices": SCORERS})
     xi: float = 0.25
     alpha: float = 1.0
     eta: float = 0.1
@@ -78,6 +81,13 @@ class TrainConfig:
             raise DynshiftError("--eval-every and --eval-episodes must be >= 1")
         if self.iql.steps < 1:
             raise DynshiftError(f"--steps must be >= 1, got {self.iql.steps}")
+        if self.scorer:
+            kind = SCORERS.get(self.scorer).estimates
+            if method.scores != kind:
+                raise DynshiftError(
+                    f"scorer {self.scorer} gives a {kind} score; method {self.method} needs "
+                    f"{method.scores or 'no scorer'}"
+                )
 
 
 @dataclass(frozen=True)
@@ -143,8 +153,9 @@ def source_scores(
     elif (folder / "scorer").exists():  # a resumed run: the scorer it trained before
         scorer = load_scorer(folder / "scorer")
     else:
-        assert method.default_scorer is not None
-        scorer = make_scorer(method.default_scorer, seed=config.iql.seed)
+        name = config.scorer or method.default_scorer
+        assert name is not None
+        scorer = make_scorer(name, seed=config.iql.seed)
         scorer.fit(data.target, data.source)
         scorer.save(folder / "scorer")
     return scorer.score(data.source), scorer_entry(scorer)

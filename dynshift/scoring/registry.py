@@ -19,7 +19,10 @@ from dynshift.core.registry import Registry
 from dynshift.scoring.base import Scorer, read_config
 
 C = TypeVar("C")
-DEFAULT_SCORER = "igdf"
+# Chosen by measurement against ground-truth labels (docs/filter.md, docs/benchmarks.md): the
+# paper's objective saturates and can prefer the wrong dynamics when target and source come
+# from different behaviour policies; a learned temperature keeps the ranking informative.
+DEFAULT_SCORER = "igdf-tau"
 
 
 @dataclass(frozen=True)
