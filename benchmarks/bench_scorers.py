@@ -7,7 +7,7 @@ labels: the same state and action replayed in the target model). Three kinds of 
   another SAC run in hopper-morph), xi = 0.25. Target and source differ in behaviour.
 * same behaviour: one SAC policy records the target and a source of half stock and half
   shifted transitions (big head, broken joints, foot mass), xi = 0.5
-  (`bench_filter_quality.py`'s mixtures).
+  (the mixtures of the former bench_filter_quality.py, now with labels).
 * different behaviour: the same target; the half stock / half broken-joints source is
   recorded by the policy of a second SAC run (another seed), xi = 0.5.
 
