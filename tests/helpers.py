@@ -11,6 +11,17 @@ import dynshift
 from dynshift import BASE_ENVS
 from dynshift import data as D
 from dynshift.data.rollouts import random_policy, rollout
+from dynshift.data.sac import SACConfig
+
+# SAC at a test budget: two chunks of 200 steps, a 32 x 32 network, one evaluation episode.
+TINY_SAC = SACConfig(
+    total_steps=400,
+    learning_starts=100,
+    batch_size=64,
+    eval_every=200,
+    eval_episodes=1,
+    net_arch=(32, 32),
+)
 
 
 def stock_model(env: str) -> mujoco.MjModel:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,17 +13,9 @@ from dynshift import DynshiftError
 from dynshift import data as D
 from dynshift.cli import main
 from dynshift.data.collect import CollectConfig, collect
-from dynshift.data.sac import SACConfig
-from tests.helpers import write_random
+from tests.helpers import TINY_SAC, write_random
 
-TINY = SACConfig(
-    total_steps=400,
-    learning_starts=100,
-    batch_size=64,
-    eval_every=100,
-    eval_episodes=1,
-    net_arch=(32, 32),
-)
+TINY = replace(TINY_SAC, eval_every=100)
 
 
 @pytest.fixture(scope="module")

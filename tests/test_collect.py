@@ -19,15 +19,7 @@ from dynshift.cli import main
 from dynshift.data.collect import CollectConfig, collect
 from dynshift.data.qualities import QUALITIES
 from dynshift.data.sac import NumpyActor, SACConfig, SACRun
-
-TINY = SACConfig(
-    total_steps=400,
-    learning_starts=100,
-    batch_size=64,
-    eval_every=200,
-    eval_episodes=1,
-    net_arch=(32, 32),
-)
+from tests.helpers import TINY_SAC
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +31,7 @@ def collected(tmp_path_factory: pytest.TempPathFactory) -> dict[str, minari.Mina
     out = {}
     for quality in QUALITIES:
         config = CollectConfig(
-            env="hopper-mass", quality=quality, size=300, medium_fraction=0.05, sac=TINY
+            env="hopper-mass", quality=quality, size=300, medium_fraction=0.05, sac=TINY_SAC
         )
         out[quality] = collect(config, f"test/hopper-mass/{quality}-v0", root / "work")
     out["_root"] = root  # type: ignore[assignment]
@@ -92,9 +84,9 @@ def test_numpy_actor_matches_sb3(collected: dict) -> None:
 
 
 def test_same_seed_same_data_and_a_killed_run_resumes_identically(tmp_path: Path) -> None:
-    uninterrupted = SACRun(tmp_path / "a", "hopper", "", 1, TINY)
+    uninterrupted = SACRun(tmp_path / "a", "hopper", "", 1, TINY_SAC)
     uninterrupted.train()
-    killed = SACRun(tmp_path / "b", "hopper", "", 1, TINY)
+    killed = SACRun(tmp_path / "b", "hopper", "", 1, TINY_SAC)
     code = (
         "import sys; from pathlib import Path; from dynshift.data.sac import SACConfig, SACRun\n"
         "cfg = SACConfig(total_steps=400, learning_starts=100, batch_size=64, eval_every=200,"
@@ -112,7 +104,7 @@ def test_same_seed_same_data_and_a_killed_run_resumes_identically(tmp_path: Path
     assert "resuming from step 200" in (killed.folder / "log.txt").read_text()
     assert killed.load_state().evals == uninterrupted.load_state().evals
     assert killed.replay(400).content_hash() == uninterrupted.replay(400).content_hash()
-    other = SACRun(tmp_path / "c", "hopper", "", 2, TINY)
+    other = SACRun(tmp_path / "c", "hopper", "", 2, TINY_SAC)
     other.train()
     assert other.replay(400).content_hash() != uninterrupted.replay(400).content_hash()
 

@@ -18,24 +18,14 @@ from dynshift.cli import main
 from dynshift.data.collect import CollectConfig, collect
 from dynshift.data.labels import TARGET_NEXT_KEY, label_dataset
 from dynshift.data.minari_io import GAP_KEY, read_sim_states
-from dynshift.data.sac import SACConfig
 from dynshift.data.sim_state import STATE_KEY, set_state
-from tests.helpers import step_info, write_random
-
-TINY = SACConfig(
-    total_steps=400,
-    learning_starts=100,
-    batch_size=64,
-    eval_every=200,
-    eval_episodes=1,
-    net_arch=(32, 32),
-)
+from tests.helpers import TINY_SAC, step_info, write_random
 
 
 def _collect(dataset_id: str, env: str, work: Path, **kwargs: Any) -> minari.MinariDataset:
     quality = kwargs.pop("quality", "random")
     seed = int(kwargs.pop("seed", 0))
-    config = CollectConfig(env=env, quality=quality, size=300, sac=TINY, seed=seed, **kwargs)
+    config = CollectConfig(env=env, quality=quality, size=300, sac=TINY_SAC, seed=seed, **kwargs)
     return collect(config, dataset_id, work)
 
 

@@ -62,6 +62,23 @@ class Scorer(Protocol):
         ...
 
 
+def target_rows(target: Transitions, holdout: float, gen: torch.Generator) -> dict[str, Any]:
+    """The target's (s, a, s') tensors to train on, and the `holdout` fraction kept aside.
+
+    The held-out rows (None for fewer than 10 transitions) give the report target scores the
+    scorer never trained on.
+    """
+    order = torch.randperm(len(target), generator=gen).numpy()
+    n_hold = round(holdout * len(target)) if len(target) >= 10 else 0
+    hold, train = order[:n_hold], order[n_hold:]
+    return {
+        "s": as_tensor(target.observations[train]),
+        "a": as_tensor(target.actions[train]),
+        "s_next": as_tensor(target.next_observations[train]),
+        "held_out": target.take(hold) if n_hold else None,
+    }
+
+
 def check_data(target: Transitions, source: Transitions) -> None:
     """Clear errors for the inputs a scorer cannot learn from."""
     for name, data in (("target", target), ("source", source)):

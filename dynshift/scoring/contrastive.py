@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from dynshift.core.errors import DynshiftError
 from dynshift.core.nets import as_tensor, mlp, seeded_generator
 from dynshift.core.transitions import Transitions
-from dynshift.scoring.base import TorchScorer
+from dynshift.scoring.base import TorchScorer, target_rows
 from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
 
 OBJECTIVES = ("infonce", "binary")
@@ -169,16 +169,8 @@ class ContrastiveScorer(TorchScorer):
         self, target: Transitions, source: Transitions, gen: torch.Generator
     ) -> dict[str, Any]:
         """The target rows to train on (a hold-out split kept aside) and the negatives."""
-        order = torch.randperm(len(target), generator=gen).numpy()
-        n_hold = round(self.config.holdout * len(target)) if len(target) >= 10 else 0
-        hold, train = order[:n_hold], order[n_hold:]
-        return {
-            "s": as_tensor(target.observations[train]),
-            "a": as_tensor(target.actions[train]),
-            "s_next": as_tensor(target.next_observations[train]),
-            "negatives": as_tensor(source.next_observations),
-            "held_out": target.take(hold) if n_hold else None,
-        }
+        rows = target_rows(target, self.config.holdout, gen)
+        return {**rows, "negatives": as_tensor(source.next_observations)}
 
     def loss(self, data: dict[str, Any], gen: torch.Generator) -> torch.Tensor:
         """One batch of positives against shared source negatives, by the objective."""

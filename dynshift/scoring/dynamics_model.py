@@ -16,9 +16,9 @@ from typing import Any
 
 import torch
 
-from dynshift.core.nets import as_tensor, mlp
+from dynshift.core.nets import mlp
 from dynshift.core.transitions import Transitions
-from dynshift.scoring.base import TorchScorer
+from dynshift.scoring.base import TorchScorer, target_rows
 from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
 
 LOG_STD_RANGE = (-5.0, 1.0)
@@ -79,15 +79,7 @@ class DynamicsModelScorer(TorchScorer):
     def training_data(
         self, target: Transitions, source: Transitions, gen: torch.Generator
     ) -> dict[str, Any]:
-        order = torch.randperm(len(target), generator=gen).numpy()
-        n_hold = round(self.config.holdout * len(target)) if len(target) >= 10 else 0
-        hold, train = order[:n_hold], order[n_hold:]
-        return {
-            "s": as_tensor(target.observations[train]),
-            "a": as_tensor(target.actions[train]),
-            "s_next": as_tensor(target.next_observations[train]),
-            "held_out": target.take(hold) if n_hold else None,
-        }
+        return target_rows(target, self.config.holdout, gen)
 
     def loss(self, data: dict[str, Any], gen: torch.Generator) -> torch.Tensor:
         rows = torch.randint(len(data["s"]), (self.config.batch,), generator=gen)
