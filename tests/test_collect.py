@@ -167,3 +167,15 @@ def test_sac_overrides_are_typed() -> None:
     assert config.learning_rate == 1e-3 and config.net_arch == (64, 64)
     with pytest.raises(DynshiftError, match="not a valid value"):
         SACConfig().with_overrides({"batch_size": "many"})
+
+
+def test_sac_leaves_no_folders_in_the_system_temp_dir(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import tempfile
+
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    SACRun(tmp_path / "work", "hopper", "", 0, TINY_SAC).train()
+    assert [p.name for p in temp.iterdir() if p.name.startswith("SB3-")] == []

@@ -156,6 +156,7 @@ class SACRun:
     def train(self, progress: ProgressHook | None = None) -> RunState:
         """Trains until `total_steps`, resuming from the last committed chunk."""
         from stable_baselines3 import SAC
+        from stable_baselines3.common.logger import Logger
 
         state = self.load_state()
         log = _logger(self.folder)
@@ -176,6 +177,9 @@ class SACRun:
             else:
                 model = SAC.load(self.checkpoint(state.steps), env=env, device=self.device)
                 model.load_replay_buffer(self.buffer(state.steps))
+            # A logger with no outputs: SB3's default makes an empty SB3-<time> folder in the
+            # system temp dir on every learn() call.
+            model.set_logger(Logger(folder=None, output_formats=[]))
             model.set_random_seed(self.seed * 100_003 + chunk)
             steps = min(self.sac.eval_every, self.sac.total_steps - state.steps)
             start = time.perf_counter()
