@@ -67,6 +67,11 @@ def test_a_return_band_picks_the_closest_checkpoint(work: Path) -> None:
     closest = min(run_evals, key=lambda e: abs(e["return"] - mean))
     assert prov["medium_checkpoint"] == closest
     assert prov["medium_return_from"] == {"dataset_id": "test/hop/band-v0", "mean": mean}
+    config = CollectConfig(
+        env="hopper-morph", quality="medium", size=100, sac=TINY, behaviour_from="test/hop/band-v0"
+    )
+    prov = D.provenance(collect(config, "test/morph/band-v0", work / "work"))
+    assert prov["medium_checkpoint"] == wanted  # the band dataset's own checkpoint
 
 
 def _evals(work: Path) -> list[dict]:
@@ -105,6 +110,8 @@ def test_a_behaviour_run_missing_from_the_workdir_and_bad_combinations(
         collect(config, "test/morph/none-v0", tmp_path)
     with pytest.raises(DynshiftError, match="replay buffer"):
         CollectConfig(env="hopper-morph", quality="replay", behaviour_from="test/hop/medium-v0")
+    with pytest.raises(DynshiftError, match="uses that dataset's medium checkpoint"):
+        collect(replace(config, medium_return=5.0), "test/morph/none-v0", tmp_path)
     with pytest.raises(DynshiftError, match="not both"):
         CollectConfig(env="hopper", quality="medium", medium_return=1.0, medium_return_from="x")
     assert not D.dataset_exists("test/morph/none-v0")

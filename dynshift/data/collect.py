@@ -83,8 +83,6 @@ class CollectConfig:
                 f"--behaviour-from records fixed policies; quality {self.quality} is a replay "
                 "buffer (choose random, medium, expert or medium-expert)"
             )
-        if self.behaviour_from and (self.medium_return is not None or self.medium_return_from):
-            raise DynshiftError("--behaviour-from uses that dataset's medium checkpoint")
         if self.label_shift and not self.label_target:
             raise DynshiftError("--label-shift needs --label-target (the env it shifts)")
         if self.label_target:
@@ -166,6 +164,8 @@ def _policy_source(
     """The SAC run whose policies record the data (trained here, or another dataset's), the
     config with its medium rule resolved to numbers, and where those came from (provenance)."""
     if config.behaviour_from:
+        if config.medium_return is not None or config.medium_return_from:
+            raise DynshiftError("--behaviour-from uses that dataset's medium checkpoint")
         found = behaviour_run(
             config.behaviour_from, workdir, config.env, config.shift, config.device
         )

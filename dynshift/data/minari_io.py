@@ -327,20 +327,6 @@ def read_transitions(dataset: minari.MinariDataset) -> Transitions:
     return out.with_gaps(np.concatenate(gaps).astype(np.float64) if labelled else None)
 
 
-def read_step_infos(dataset: minari.MinariDataset, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """Per-transition arrays of the given infos (the value stored with each s'), in row order.
-
-    A key missing from any episode is left out of the result.
-    """
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
-    episodes = 0
-    for ep in _episodes(dataset, info_keys=keys):
-        episodes += 1
-        for key, values in ep["infos"].items():
-            parts[key].append(values[1:])
-    return {k: np.concatenate(v) for k, v in parts.items() if v and len(v) == episodes}
-
-
 def read_sim_states(dataset: minari.MinariDataset) -> SimStates:
     """The MuJoCo state before and after every transition (`dynshift.data.sim_state`)."""
     before, after = [], []

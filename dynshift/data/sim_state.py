@@ -42,9 +42,6 @@ class SimStates:
     def __len__(self) -> int:
         return len(self.before)
 
-    def take(self, index: np.ndarray | slice) -> SimStates:
-        return SimStates(self.before[index].copy(), self.after[index].copy())
-
 
 def concatenate_states(parts: list[SimStates]) -> SimStates:
     return SimStates(
