@@ -129,8 +129,26 @@ def test_external_entities_never_resolve(tmp_path) -> None:
         ("<robot/>", "root is <robot>"),
         ("<mujoco/>", "no <worldbody>"),
         ('<mujoco><include file="other.xml"/><worldbody/></mujoco>', "external files"),
+        (
+            '<mujoco><asset><texture type="cube" fileright="/etc/passwd"/></asset>'
+            "<worldbody/></mujoco>",
+            "fileright",
+        ),
+        ('<mujoco><compiler meshdir="/etc"/><worldbody/></mujoco>', "meshdir"),
+        ('<mujoco><compiler assetdir="/"/><worldbody/></mujoco>', "assetdir"),
     ],
 )
 def test_bad_models_are_refused(xml: str, message: str) -> None:
     with pytest.raises(DynshiftError, match=message):
         parse_mjcf(xml)
+
+
+def test_a_base_xml_is_read_only_up_to_its_size_cap(tmp_path: Path) -> None:
+    from dynshift.envs.mjcf import MAX_XML_BYTES, read_mjcf
+
+    with pytest.raises(DynshiftError, match="larger than 16 MB"):
+        read_mjcf("/dev/zero")
+    big = tmp_path / "big.xml"
+    big.write_bytes(b" " * (MAX_XML_BYTES + 1))
+    with pytest.raises(DynshiftError, match="larger than"):
+        read_mjcf(big)

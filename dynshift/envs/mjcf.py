@@ -31,7 +31,10 @@ BUILTIN = {
     ("option", "gravity"): "0 0 -9.81",
 }
 _ORIENTATION = ("pos", "quat", "axisangle", "euler", "xyaxes", "zaxis")
-_FILE_ELEMENTS = ("include", "mesh", "hfield", "texture", "skin", "model", "plugin")
+# MJCF attributes that make MuJoCo open a path: `file` and a cube texture's six `file<side>`
+# (every attribute starting with "file"), and the compiler's directory settings.
+_DIRECTORY_ATTRIBUTES = ("meshdir", "texturedir", "assetdir")
+MAX_XML_BYTES = 16 * 2**20  # a base model larger than this is refused unread
 
 
 @dataclass(frozen=True)
@@ -81,10 +84,12 @@ def parse_mjcf(text: str | bytes, source: str = "XML") -> etree._Element:
         raise DynshiftError(f"{source} is not an MJCF model: root is <{root.tag}>, not <mujoco>")
     if root.find("worldbody") is None:
         raise DynshiftError(f"{source} has no <worldbody>")
-    for el in root.iter(*_FILE_ELEMENTS):
-        if el.tag == "include" or el.get("file"):
+    for el in root.iter():
+        names = [a for a in el.attrib if a.startswith("file") or a in _DIRECTORY_ATTRIBUTES]
+        if el.tag == "include" or names:
+            what = f"<{el.tag} {names[0]}=...>" if names else f"<{el.tag}>"
             raise DynshiftError(
-                f"{source} references external files (<{el.tag}>); flatten it into one file first"
+                f"{source} references external files ({what}); flatten it into one file first"
             )
     return root
 
@@ -93,9 +98,12 @@ def read_mjcf(path: str | Path) -> etree._Element:
     """Reads and safely parses an MJCF file (see `parse_mjcf`)."""
     path = Path(path)
     try:
-        data = path.read_bytes()
+        with path.open("rb") as f:
+            data = f.read(MAX_XML_BYTES + 1)  # bounded: /dev/zero or a huge file stops here
     except OSError as exc:
         raise DynshiftError(f"cannot read base XML {path}: {exc.strerror}") from None
+    if len(data) > MAX_XML_BYTES:
+        raise DynshiftError(f"base XML {path} is larger than {MAX_XML_BYTES // 2**20} MB")
     return parse_mjcf(data, source=str(path))
 
 
