@@ -72,3 +72,16 @@ def check_new_path(path: Path, force: bool) -> None:
     """Fails before any work when `path` exists and `force` was not given."""
     if Path(path).exists() and not force:
         raise DynshiftError(f"{path} exists; pass --force to replace it")
+
+
+def read_bounded(path: Path, limit: int, what: str) -> bytes:
+    """A user-given file's bytes, refused past `limit` without reading further (a device such
+    as /dev/zero, or a huge file, stops here), OS errors as one line."""
+    try:
+        with Path(path).open("rb") as f:
+            data = f.read(limit + 1)
+    except OSError as exc:
+        raise DynshiftError(f"cannot read {what} {path}: {exc.strerror}") from None
+    if len(data) > limit:
+        raise DynshiftError(f"{what} {path} is larger than {limit // 2**20} MB")
+    return data

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from dynshift.core.errors import DynshiftError, choices
+from dynshift.core.files import read_bounded
 
 T = TypeVar("T")
 
@@ -62,6 +63,9 @@ def key_values(items: Iterable[str], option: str) -> dict[str, str]:
     return values
 
 
+MAX_CONFIG_BYTES = 2**20
+
+
 def read_settings(
     items: Iterable[str], option: str, config_file: Path | None = None
 ) -> dict[str, str]:
@@ -72,9 +76,10 @@ def read_settings(
     """
     values: dict[str, str] = {}
     if config_file is not None:
+        raw = read_bounded(Path(config_file), MAX_CONFIG_BYTES, "config file")
         try:
-            data = json.loads(Path(config_file).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+            data = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise DynshiftError(f"cannot read config file {config_file}: {exc}") from None
         if not isinstance(data, dict):
             raise DynshiftError(f"config file {config_file} must hold a JSON object")

@@ -16,6 +16,7 @@ from pathlib import Path
 from lxml import etree
 
 from dynshift.core.errors import DynshiftError, choices
+from dynshift.core.files import read_bounded
 from dynshift.core.text import format_number
 
 # MuJoCo's built-in values for the attributes the operations read (MJCF reference).
@@ -96,14 +97,7 @@ def parse_mjcf(text: str | bytes, source: str = "XML") -> etree._Element:
 
 def read_mjcf(path: str | Path) -> etree._Element:
     """Reads and safely parses an MJCF file (see `parse_mjcf`)."""
-    path = Path(path)
-    try:
-        with path.open("rb") as f:
-            data = f.read(MAX_XML_BYTES + 1)  # bounded: /dev/zero or a huge file stops here
-    except OSError as exc:
-        raise DynshiftError(f"cannot read base XML {path}: {exc.strerror}") from None
-    if len(data) > MAX_XML_BYTES:
-        raise DynshiftError(f"base XML {path} is larger than {MAX_XML_BYTES // 2**20} MB")
+    data = read_bounded(Path(path), MAX_XML_BYTES, "base XML")
     return parse_mjcf(data, source=str(path))
 
 
