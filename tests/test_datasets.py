@@ -273,3 +273,56 @@ def test_files_read_back_identically_with_minaris_own_reader(monkeypatch) -> Non
     assert D.read_transitions(dataset).content_hash() == data.content_hash()
     sample = dataset.sample_episodes(3)
     assert len(sample) == 3
+
+
+def test_export_writes_only_regular_files_and_needs_force_to_replace(tmp_path: Path) -> None:
+    write()
+    runner = CliRunner()
+    path = tmp_path / "out.hdf5"
+    assert runner.invoke(main, ["export", ID, str(path)]).exit_code == 0
+    again = runner.invoke(main, ["export", ID, str(path)])
+    assert again.exit_code == 2 and "pass --force" in again.output
+    assert runner.invoke(main, ["export", ID, str(path), "--force"]).exit_code == 0
+    link = tmp_path / "link.hdf5"
+    link.symlink_to(tmp_path / "elsewhere")
+    for target in (link, Path("/dev/null")):  # a symlink, a device: never replaced, even forced
+        result = runner.invoke(main, ["export", ID, str(target), "--force"])
+        assert result.exit_code == 2 and "not a regular file" in result.output
+    assert link.is_symlink() and not (tmp_path / "elsewhere").exists()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ("nan", "observations holds NaN or inf"),
+        ("width", "observations have (12,) values per row"),
+        ("flat", "observations must be 2-D"),
+        ("actions", "actions lie outside"),
+        ("strings", "rewards holds"),
+    ],
+)
+def test_import_refuses_arrays_that_do_not_fit_the_env(
+    tmp_path: Path, change: str, message: str
+) -> None:
+    data = make_data(100)
+    arrays = {k: getattr(data, k) for k in (*D.D4RL_KEYS, "next_observations")}
+    if change == "nan":
+        arrays["observations"] = arrays["observations"].copy()
+        arrays["observations"][5, 2] = np.nan
+    elif change == "width":
+        arrays["observations"] = np.zeros((100, 12))
+        arrays["next_observations"] = np.zeros((100, 12))
+    elif change == "flat":
+        arrays["observations"] = np.zeros(100)
+    elif change == "actions":
+        arrays["actions"] = arrays["actions"] * 3.0
+    else:
+        arrays["rewards"] = np.array(["x"] * 100, dtype="S1")
+    path = tmp_path / "bad.hdf5"
+    with h5py.File(path, "w") as f:
+        for key, value in arrays.items():
+            f[key] = value
+    args = ["import", str(path), "--env", "hopper-morph", "--dataset-id", "dynshift/bad/x-v0"]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 2 and message in result.output, result.output
+    assert result.output.count("\n") == 1 and not D.dataset_exists("dynshift/bad/x-v0")

@@ -50,13 +50,15 @@ def import_(file: Path, env: str, shift_text: str | None, dataset_id: str, force
 @click.command("export")
 @click.argument("dataset_id")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
-def export(dataset_id: str, file: Path) -> None:
+@click.option("--force", is_flag=True, help="Replace an existing regular file.")
+def export(dataset_id: str, file: Path, force: bool) -> None:
     """Export a dataset to D4RL-layout HDF5 (with next_observations)."""
-    from dynshift.data.d4rl import export_d4rl
+    from dynshift.data.d4rl import check_export_path, export_d4rl
     from dynshift.data.minari_io import load, read_transitions
 
+    check_export_path(file, force)  # before reading the dataset
     data = read_transitions(load(dataset_id))
-    export_d4rl(data, file)
+    export_d4rl(data, file, force=force)
     click.echo(f"wrote {file}: {len(data)} transitions")
 
 

@@ -36,6 +36,15 @@ def import_d4rl(path: Path) -> tuple[Transitions, int]:
     for key, value in arrays.items():
         if len(value) != n:
             raise DynshiftError(f"{path}: {key} has {len(value)} rows, observations has {n}")
+        if not np.issubdtype(value.dtype, np.number) and value.dtype != bool:
+            raise DynshiftError(f"{path}: {key} holds {value.dtype} values, not numbers")
+    for key in ("observations", "actions", "next_observations"):
+        if key in arrays and arrays[key].ndim != 2:
+            raise DynshiftError(f"{path}: {key} must be 2-D (rows x dims), got {arrays[key].shape}")
+        if key in arrays and not np.isfinite(arrays[key]).all():
+            raise DynshiftError(f"{path}: {key} holds NaN or inf")
+    if not np.isfinite(arrays["rewards"]).all():
+        raise DynshiftError(f"{path}: rewards holds NaN or inf")
     terminals = arrays["terminals"].astype(bool).reshape(-1)
     timeouts = arrays["timeouts"].astype(bool).reshape(-1) & ~terminals
     obs = arrays["observations"]
@@ -78,6 +87,8 @@ def import_dataset(
     """
     check_new_dataset(dataset_id, force)
     data, dropped = import_d4rl(path)
+    if env_spec is not None:
+        check_spaces(data, env_spec, path)
     info = DatasetInfo(
         env_spec=env_spec,
         eval_env_spec=eval_env,
@@ -94,8 +105,44 @@ def import_dataset(
     return write_dataset(dataset_id, data, info, force=force), dropped
 
 
-def export_d4rl(data: Transitions, path: Path) -> None:
+def check_spaces(data: Transitions, env_spec: EnvSpec, path: Path) -> None:
+    """Imported arrays must fit the env they claim to come from: sizes and action bounds."""
+    import gymnasium
+
+    env = gymnasium.make(env_spec)
+    obs_shape, act_space = env.observation_space.shape, env.action_space
+    if data.observations.shape[1:] != obs_shape:
+        raise DynshiftError(
+            f"{path}: observations have {data.observations.shape[1:]} values per row, "
+            f"{env_spec.id} observes {obs_shape}"
+        )
+    low, high = act_space.low, act_space.high  # type: ignore[attr-defined]
+    if data.actions.shape[1:] != act_space.shape:
+        raise DynshiftError(
+            f"{path}: actions have {data.actions.shape[1:]} values per row, "
+            f"{env_spec.id} takes {act_space.shape}"
+        )
+    outside = (data.actions < low - 1e-6) | (data.actions > high + 1e-6)
+    if outside.any():
+        raise DynshiftError(
+            f"{path}: {int(outside.any(axis=1).sum())} actions lie outside {env_spec.id}'s "
+            f"bounds [{low.min():g}, {high.max():g}]"
+        )
+
+
+def check_export_path(path: Path, force: bool) -> None:
+    """An export writes a regular file only: an existing path needs `force`, and a symlink,
+    device, folder or other special file is never replaced (a rename would replace it)."""
+    path = Path(path)
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise DynshiftError(f"{path} exists and is not a regular file; refusing to replace it")
+    if path.exists() and not force:
+        raise DynshiftError(f"{path} exists; pass --force to replace it")
+
+
+def export_d4rl(data: Transitions, path: Path, force: bool = False) -> None:
     """Writes the layout other offline-RL codebases read (observations, ..., timeouts)."""
+    check_export_path(path, force)
 
     def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as f:
