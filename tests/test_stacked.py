@@ -177,3 +177,19 @@ def test_scorer_applies_to_the_methods_of_the_stack_that_use_its_kind(data_root:
     assert result.exit_code == 2 and "uses a scorer like random" in result.output
     with pytest.raises(DynshiftError, match="needs delta"):
         TrainConfig(target="t", source="s", method="dara", scorer="igdf")
+
+
+def test_target_only_in_a_stack_normalises_as_its_solo_run(data_root: Path) -> None:
+    data = ["--target", "test/hopper/random-v0", "--source", "test/hopper-morph/random-v0"]
+    budget = ["--steps", "40", "--eval-every", "20", "--eval-episodes", "1"]
+    budget += ["--iql", "hidden=32,32", "--iql", "batch=32"]
+    stack = ["--method", "mix", "--method", "target-only"]
+    result = CliRunner().invoke(
+        main, ["train", *data, *stack, *budget, "--out", str(data_root / "s")]
+    )
+    assert result.exit_code == 0, result.output
+    solo = ["train", *data, "--method", "target-only", *budget, "--out", str(data_root / "t")]
+    assert CliRunner().invoke(main, solo).exit_code == 0
+    np.testing.assert_allclose(
+        _rows(data_root / "s" / "target-only-s0")[:, 4:], _rows(data_root / "t")[:, 4:], rtol=1e-4
+    )

@@ -208,8 +208,8 @@ def train_runs(
             f"the runs of this stack stand at different steps {sorted(steps)}; resume them "
             "one by one"
         )
-    needs_source = any(METHODS.get(c.method).needs_source for c in configs)
-    data = read_data(configs[0], with_source=needs_source)
+    users = [c for c in configs if METHODS.get(c.method).needs_source]
+    data = read_data(users[0] if users else configs[0], with_source=bool(users))
     for m in members:
         m.work.mkdir(parents=True, exist_ok=True)
         m.prepared = prepare(m.config, data, m.work)

@@ -167,8 +167,8 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
     scored = source_scores(config, data, folder)
     scores, entry = scored if scored is not None else (None, None)
     states = [data.target.observations]
-    if data.source is not None:
-        states.append(data.source.observations)
+    if data.source is not None and method.needs_source:  # as its solo run: a stack reads the
+        states.append(data.source.observations)  # source for all, target-only ignores it
     norm = Normaliser.fit(*states)
     source = None
     if data.source is not None and method.needs_source:
