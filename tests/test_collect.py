@@ -179,3 +179,23 @@ def test_sac_leaves_no_folders_in_the_system_temp_dir(
     monkeypatch.setattr(tempfile, "tempdir", str(temp))
     SACRun(tmp_path / "work", "hopper", "", 0, TINY_SAC).train()
     assert [p.name for p in temp.iterdir() if p.name.startswith("SB3-")] == []
+
+
+@pytest.mark.parametrize(
+    "setting",
+    [
+        "learning_rate=nan",
+        "learning_rate=-1",
+        "tau=0",
+        "gamma=1.5",
+        "net_arch=0",
+        "learning_starts=-5",
+    ],
+)
+def test_bad_sac_settings_fail_before_any_folder_is_made(tmp_path: Path, setting: str) -> None:
+    args = ["collect", "--env", "hopper", "--quality", "medium", "--dataset-id", "t/a-v0"]
+    result = CliRunner().invoke(
+        main, [*args, "--sac", setting, "--workdir", str(tmp_path / "work")]
+    )
+    assert result.exit_code == 2 and result.output.startswith("error: SAC setting")
+    assert result.output.count("\n") == 1 and not (tmp_path / "work").exists()

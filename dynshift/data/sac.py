@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -75,6 +76,23 @@ class SACConfig:
         for name in ("total_steps", "batch_size", "train_freq", "eval_every", "eval_episodes"):
             if getattr(self, name) < 1:
                 raise DynshiftError(f"SAC setting {name} must be >= 1, got {getattr(self, name)}")
+        if self.learning_starts < 0 or self.gradient_steps < 1:
+            raise DynshiftError(
+                "SAC settings learning_starts must be >= 0 and gradient_steps >= 1, got "
+                f"{self.learning_starts} and {self.gradient_steps}"
+            )
+        for name, low, high in (
+            ("learning_rate", 0.0, 1.0),
+            ("tau", 0.0, 1.0),
+            ("gamma", 0.0, 1.0),
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and low < value <= high):
+                raise DynshiftError(
+                    f"SAC setting {name} must be in ({low:g}, {high:g}], got {value}"
+                )
+        if not self.net_arch or min(self.net_arch) < 1:
+            raise DynshiftError(f"SAC setting net_arch needs widths >= 1, got {self.net_arch}")
 
     def sb3_kwargs(self) -> dict[str, Any]:
         """SB3's `SAC` keyword arguments; the buffer holds the whole run (no wrap-around)."""
