@@ -238,10 +238,7 @@ def _finish(
 ) -> dict[str, Any]:
     """Writes the member's outputs and record, then renames its folder into place."""
     assert member.prepared is not None and member.rows is not None
-    actor = model.member_actor(
-        k,
-        *_dims(data),
-    )
+    actor = model.member_actor(k, *_dims(data))
     write_outputs(member.work, member.rows, actor, member.prepared.norm)
     steps_done = member.config.iql.steps - start
     record = run_record(member.config, data, member.prepared, member.rows, seconds, steps_done)
