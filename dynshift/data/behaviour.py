@@ -13,15 +13,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
-from gymnasium.spaces import Box
 
 from dynshift.core.errors import DynshiftError
 from dynshift.data.minari_io import load, provenance, read_transitions
 from dynshift.data.sac import SACConfig, SACRun
-from dynshift.envs.build import make_env
+from dynshift.envs.build import make_env, space_mismatch
 
 
 @dataclass(frozen=True)
@@ -74,14 +73,12 @@ def behaviour_run(dataset_id: str, workdir: Path, env: str, shift: str, device: 
 
 
 def _check_spaces(run: SACRun, env: str, shift: str, dataset_id: str) -> None:
-    mine, theirs = make_env(env, shift or None), run.make_env()
-    for what in ("observation_space", "action_space"):
-        a, b = cast(Box, getattr(mine, what)), cast(Box, getattr(theirs, what))
-        if a.shape != b.shape:
-            raise DynshiftError(
-                f"--behaviour-from {dataset_id}: its policy acts on {what} {b.shape}, "
-                f"{env} has {a.shape}"
-            )
+    mismatch = space_mismatch(make_env(env, shift or None), run.make_env())
+    if mismatch:
+        what, mine, theirs = mismatch
+        raise DynshiftError(
+            f"--behaviour-from {dataset_id}: its policy acts on {what} {theirs}, {env} has {mine}"
+        )
 
 
 def mean_return(dataset_id: str) -> float:

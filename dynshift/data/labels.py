@@ -42,7 +42,7 @@ from dynshift.data.minari_io import (
     write_dataset,
 )
 from dynshift.data.sim_state import STATE_KEY, STATE_SPEC, SimStates, mujoco_env, state_size
-from dynshift.envs.build import make_env, resolve
+from dynshift.envs.build import make_env, resolve, space_mismatch
 
 TARGET_NEXT_KEY = "target_next_observation"
 NORM = "rms over dimensions of (s' - s'_target) / std(s'_target), std over the labelled data"
@@ -80,12 +80,12 @@ def _joints(env: gymnasium.Env) -> list[tuple[str, int]]:
 def check_compatible(source: gymnasium.Env, target: gymnasium.Env) -> None:
     """Refuses a target whose states or spaces do not mean what the source's mean."""
     names = source.spec.id if source.spec else "source", target.spec.id if target.spec else "?"
-    for what in ("observation_space", "action_space"):
-        a, b = cast(Box, getattr(source, what)), cast(Box, getattr(target, what))
-        if a.shape != b.shape:
-            raise DynshiftError(
-                f"label target {names[1]} has {what} {b.shape}, the source {names[0]} {a.shape}"
-            )
+    mismatch = space_mismatch(source, target)
+    if mismatch:
+        what, mine, theirs = mismatch
+        raise DynshiftError(
+            f"label target {names[1]} has {what} {theirs}, the source {names[0]} {mine}"
+        )
     if _joints(source) != _joints(target):
         raise DynshiftError(
             f"label target {names[1]} has joints {[j for j, _ in _joints(target)]}, "

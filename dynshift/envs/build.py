@@ -151,6 +151,15 @@ def make_env(name: str, shift: ShiftSpec | str | None = None, **kwargs: Any) -> 
     return gymnasium.make(f"dynshift/{ENV_TITLES[base.name]}-v0", shift=str(spec), **kwargs)
 
 
+def space_mismatch(a: gymnasium.Env, b: gymnasium.Env) -> tuple[str, Any, Any] | None:
+    """The first of observation and action space whose shapes differ: (name, a's, b's)."""
+    for what in ("observation_space", "action_space"):
+        shape_a, shape_b = getattr(a, what).shape, getattr(b, what).shape
+        if shape_a != shape_b:
+            return what, shape_a, shape_b
+    return None
+
+
 def register_envs() -> None:
     """Registers ``dynshift/<Env>-v0`` (taking ``shift=``) and one id per preset."""
     for base in BASE_ENVS.values():
