@@ -115,7 +115,8 @@ def test_saved_scorers_reload_to_the_same_scores(task, name: str, tmp_path: Path
     scorer = make_scorer(name, overrides=overrides)
     scorer.fit(target, source)
     scorer.save(tmp_path / "model")
-    assert sorted(p.name for p in (tmp_path / "model").iterdir()) == ["config.json", "weights.pt"]
+    files = sorted(p.name for p in (tmp_path / "model").iterdir())
+    assert files == [".dynshift", "config.json", "weights.pt"]
     np.testing.assert_array_equal(
         load_scorer(tmp_path / "model").score(source), scorer.score(source)
     )
@@ -204,6 +205,7 @@ def test_filter_segments_with_report_and_saved_model(real: Path) -> None:
         "kept_per_episode.png",
         "kept_per_episode.csv",
         "summary.md",
+        ".dynshift",
     }
     assert "I_NCE" in (real / "report" / "summary.md").read_text()
     assert curated.recover_environment().unwrapped.model.geom("torso_geom").size[0] == 0.125

@@ -9,7 +9,7 @@ import click
 
 from dynshift.cli.options import config_from, config_options, settings_options
 from dynshift.cli.progress import ProgressBar
-from dynshift.core.files import check_new_path
+from dynshift.core.files import check_replaceable, check_writable_dir
 from dynshift.core.overrides import read_settings
 from dynshift.demo import DemoConfig
 from dynshift.filtering.filter import FilterConfig, FilterOutcome
@@ -40,7 +40,8 @@ def filter_(
         FilterConfig, params, settings=read_settings(settings, "--set", settings_file)
     )
     if report_dir is not None:
-        check_new_path(report_dir, force)
+        check_replaceable(report_dir, force)
+        check_writable_dir(report_dir)
     outcome = filter_datasets(config, force=force)
     _print_filter(outcome)
     if report_dir is not None:

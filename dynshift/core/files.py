@@ -3,10 +3,15 @@
 Each writer builds its output under a temp name in the destination's own folder (same file
 system, so the final rename is atomic) and renames it into place; a failure or a kill leaves
 the previous output, never half of the new one.
+
+Every folder dynshift writes carries a marker file (`MARKER`, a small JSON naming its kind), and
+`--force` replaces only a folder with that marker, or an empty one (`check_replaceable`): a
+mistyped `--out ~ --force` refuses, naming the folder, instead of deleting it.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
@@ -40,6 +45,62 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_file(path, write)
 
 
+MARKER = ".dynshift"
+MARKER_FORMAT = 1
+
+
+def write_marker(folder: Path, kind: str) -> None:
+    """Marks `folder` as dynshift's own output of `kind` (a variant, a run, a dataset...)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    text = json.dumps({"kind": kind, "format": MARKER_FORMAT}) + "\n"
+    (folder / MARKER).write_text(text)
+
+
+def read_marker(folder: Path) -> str | None:
+    """The kind the folder's marker names; None without a readable marker."""
+    path = Path(folder) / MARKER
+    if path.is_symlink() or not path.is_file():
+        return None
+    try:
+        kind = json.loads(path.read_bytes()[:4096]).get("kind")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return kind if isinstance(kind, str) else None
+
+
+def check_replaceable(path: Path, force: bool) -> None:
+    """Fails before any work unless `path` may be (re)written.
+
+    Free: it does not exist. With `force`: an empty folder, or a folder carrying dynshift's
+    marker. Anything else (a file, a link, a device, a folder dynshift did not write) is left
+    alone, with its name in the error.
+    """
+    path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        return
+    if not force:
+        raise DynshiftError(f"{path} exists; pass --force to replace it")
+    if path.is_symlink() or not path.is_dir():
+        what = "a link" if path.is_symlink() else "not a folder"
+        raise DynshiftError(f"{path} is {what}; --force replaces only folders dynshift wrote")
+    if read_marker(path) is None and any(path.iterdir()):
+        raise DynshiftError(
+            f"{path} is not a folder dynshift wrote (no {MARKER} marker), so --force leaves it "
+            "alone; remove it yourself or choose another path"
+        )
+
+
+def check_writable_dir(path: Path) -> None:
+    """Fails before any work when `path` could not be created (an OS error as one line)."""
+    parent = Path(path).absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    try:
+        Path(tempfile.mkdtemp(dir=parent, prefix=".dynshift-probe-")).rmdir()
+    except OSError as exc:
+        raise DynshiftError(f"cannot write {path}: {exc.strerror} ({parent})") from None
+
+
 def swap_dir(new: Path, final: Path, trash: Path) -> None:
     """Moves the finished folder `new` to `final`; an old `final` goes to `trash` first."""
     final.parent.mkdir(parents=True, exist_ok=True)
@@ -48,30 +109,27 @@ def swap_dir(new: Path, final: Path, trash: Path) -> None:
     new.rename(final)
 
 
-def atomic_dir(out: Path, fill: Callable[[Path], None], replace: bool) -> None:
-    """Builds a directory with `fill(tmp)` beside `out`, then renames it into place.
+def atomic_dir(out: Path, fill: Callable[[Path], None], replace: bool, kind: str) -> None:
+    """Builds a directory with `fill(tmp)` beside `out`, marks it, then renames it into place.
 
     `fill` receives a path that does not exist yet and must create it.
 
     Raises:
-        DynshiftError: if `out` exists and `replace` is False (checked before any work).
+        DynshiftError: if `out` may not be replaced (`check_replaceable`, before any work).
     """
     out = Path(out)
-    if out.exists() and not replace:
-        raise DynshiftError(f"{out} exists; pass --force to replace it")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    check_replaceable(out, replace)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    except OSError as exc:
+        raise DynshiftError(f"cannot write {out}: {exc.strerror}") from None
     try:
         fill(tmp / "new")
+        write_marker(tmp / "new", kind)
         swap_dir(tmp / "new", out, tmp / "old")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-
-
-def check_new_path(path: Path, force: bool) -> None:
-    """Fails before any work when `path` exists and `force` was not given."""
-    if Path(path).exists() and not force:
-        raise DynshiftError(f"{path} exists; pass --force to replace it")
 
 
 def read_bounded(path: Path, limit: int, what: str) -> bytes:

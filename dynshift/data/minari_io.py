@@ -29,11 +29,12 @@ from minari.dataset.minari_dataset import parse_dataset_id
 from minari.storage import get_dataset_path
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import swap_dir
+from dynshift.core.files import check_replaceable, swap_dir, write_marker
 from dynshift.core.transitions import Transitions
 from dynshift.data.fast_writer import EPISODES_PER_OPEN, StepInfos, append_episodes, to_buffers
 from dynshift.data.sim_state import STATE_KEY, SimStates
 
+DATASET_KIND = "dataset"  # its folder's marker (`dynshift.core.files.write_marker`)
 _ID_RE = re.compile(r"^(?:[A-Za-z0-9_-]+/)*[A-Za-z0-9_-]+-v\d+$")
 PROVENANCE_KEY = "dynshift"
 
@@ -67,6 +68,7 @@ def check_new_dataset(dataset_id: str, force: bool) -> None:
     validate_dataset_id(dataset_id)
     if dataset_exists(dataset_id) and not force:
         raise DynshiftError(f"dataset {dataset_id!r} exists; pass --force to replace it")
+    check_replaceable(get_dataset_path() / dataset_id, force)
 
 
 def load(dataset_id: str) -> minari.MinariDataset:
@@ -210,6 +212,7 @@ def write_dataset(
             provenance = {**info.provenance, "content_sha256": data.content_hash()}
             provenance.setdefault("versions", versions())
             dataset.storage.update_metadata({PROVENANCE_KEY: json.dumps(provenance)})
+        write_marker(tmp / dataset_id, DATASET_KIND)
         swap_dir(tmp / dataset_id, root / dataset_id, tmp / "replaced")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -26,7 +26,7 @@ import numpy as np
 from gymnasium.spaces import Box
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import atomic_file, atomic_write_text
+from dynshift.core.files import MARKER, atomic_file, atomic_write_text, read_marker, write_marker
 from dynshift.core.overrides import with_settings
 from dynshift.core.transitions import Transitions
 from dynshift.data.rollouts import Policy, episode_returns
@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     from stable_baselines3 import SAC
     from stable_baselines3.common.buffers import ReplayBuffer
 
+RUN_KIND = "sac-run"  # the marker of a run folder (`dynshift.core.files.write_marker`)
 ProgressHook = Callable[[int, int, float | None], None]  # (steps done, total, last eval)
 
 
@@ -148,19 +149,37 @@ class SACRun:
         return self.folder / "checkpoints" / f"step_{step}.zip"
 
     def buffer(self, step: int) -> Path:
-        return self.folder / f"replay_{step}.pkl"
+        """The replay buffer as plain arrays (`.npz`, read with ``allow_pickle=False``)."""
+        return self.folder / f"replay_{step}.npz"
 
     def states_file(self, step: int) -> Path:
         """The simulator states of the buffer's transitions: (steps, 2, state_size) float64."""
         return self.folder / f"states_{step}.npy"
 
     def load_state(self) -> RunState:
-        """What the last committed chunk recorded (nothing yet: a fresh state)."""
+        """What the last committed chunk recorded (nothing yet: a fresh state).
+
+        Raises:
+            DynshiftError: for a run folder dynshift did not make (no marker), or one an older
+                dynshift wrote with a pickled replay buffer: neither is loaded.
+        """
         path = self.folder / "run.json"
         if not path.exists():
             return RunState()
+        if read_marker(self.folder) != RUN_KIND:
+            raise DynshiftError(
+                f"{self.folder} has no dynshift marker ({MARKER} of kind {RUN_KIND}): it is "
+                "not a SAC run dynshift made, so its checkpoints are not loaded; remove it "
+                "or use another --workdir"
+            )
         data = json.loads(path.read_text())
-        return RunState(steps=data["steps"], evals=data["evals"])
+        state = RunState(steps=data["steps"], evals=data["evals"])
+        if state.steps and not self.buffer(state.steps).exists():
+            raise DynshiftError(
+                f"{self.folder}: no replay buffer {self.buffer(state.steps).name} (a run an "
+                "older dynshift pickled, or an incomplete folder); remove it to train again"
+            )
+        return state
 
     def _commit(self, state: RunState) -> None:
         record = {**self.identity, "steps": state.steps, "evals": state.evals}
@@ -178,6 +197,8 @@ class SACRun:
 
         state = self.load_state()
         log = _logger(self.folder)
+        if not state.steps:
+            write_marker(self.folder, RUN_KIND)
         if state.steps:
             log.info("resuming from step %d", state.steps)
         while state.steps < self.sac.total_steps:
@@ -193,8 +214,9 @@ class SACRun:
                     **self.sac.sb3_kwargs(),
                 )
             else:
-                model = SAC.load(self.checkpoint(state.steps), env=env, device=self.device)
-                model.load_replay_buffer(self.buffer(state.steps))
+                model = self._load(state.steps, env)
+                assert model.replay_buffer is not None
+                _restore_buffer(model.replay_buffer, _read_buffer(self.buffer(state.steps)))
             # A logger with no outputs: SB3's default makes an empty SB3-<time> folder in the
             # system temp dir on every learn() call.
             model.set_logger(Logger(folder=None, output_formats=[]))
@@ -237,7 +259,8 @@ class SACRun:
     def _save(self, model: SAC, step: int) -> None:
         """Writes the chunk's checkpoint and buffer atomically (committed later by run.json)."""
         atomic_file(self.checkpoint(step), model.save)
-        atomic_file(self.buffer(step), model.save_replay_buffer)
+        assert model.replay_buffer is not None
+        _save_buffer(model.replay_buffer, self.buffer(step))
 
     def _save_states(self, new: SimStates, previous: int, step: int) -> None:
         """Appends a chunk's states to the run's; a run begun before states were recorded
@@ -271,16 +294,34 @@ class SACRun:
 
     def load_policy(self, step: int) -> NumpyActor:
         """The actor of the checkpoint at `step`, in NumPy."""
-        from stable_baselines3 import SAC
-
-        return NumpyActor.from_sac(SAC.load(self.checkpoint(step), device="cpu"))
+        self.load_state()  # refuses a folder dynshift did not make
+        return NumpyActor.from_sac(self._load(step, None, "cpu"))
 
     def replay(self, end: int) -> Transitions:
         """The first `end` transitions the run experienced, from its final replay buffer."""
-        from stable_baselines3.common.save_util import load_from_pkl
+        arrays = _read_buffer(self.buffer(self.load_state().steps))
+        return _buffer_transitions(arrays, cast(Box, self.make_env().action_space), end)
 
-        buffer = load_from_pkl(self.buffer(self.load_state().steps))
-        return _buffer_transitions(buffer, end)
+    def _load(self, step: int, env: gymnasium.Env | None, device: str | None = None) -> SAC:
+        """The checkpoint at `step`, loaded without unpickling anything.
+
+        SB3 stores a few Python objects in a checkpoint's ``data`` with cloudpickle (spaces,
+        classes, schedules); they are rebuilt here from the run's own settings and passed as
+        `custom_objects`, so SB3 never unpickles them, and it reads the tensors with
+        ``weights_only=True``. A checkpoint holding any other pickled object is refused.
+        """
+        from stable_baselines3 import SAC
+
+        path = self.checkpoint(step)
+        spaces = env if env is not None else self.make_env()
+        objects = _checkpoint_objects(self.sac, spaces.observation_space, spaces.action_space)
+        unknown = sorted(_pickled_keys(path) - objects.keys())
+        if unknown:
+            raise DynshiftError(
+                f"{path} holds pickled objects dynshift does not rebuild ({', '.join(unknown)}); "
+                "refusing to load it"
+            )
+        return SAC.load(path, env=env, device=device or self.device, custom_objects=objects)
 
 
 def _logger(folder: Path) -> logging.Logger:
@@ -302,17 +343,94 @@ def _cut_running_episode(buffer: ReplayBuffer) -> None:
         buffer.timeouts[last, 0] = 1.0
 
 
-def _buffer_transitions(buffer: ReplayBuffer, end: int) -> Transitions:
-    dones = buffer.dones[:end, 0].astype(bool)
-    timeouts = buffer.timeouts[:end, 0].astype(bool) & dones
-    space = cast(Box, buffer.action_space)
+# --- checkpoints and buffers without pickle -------------------------------------------------
+
+BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def _checkpoint_objects(sac: SACConfig, observation_space: Any, action_space: Any) -> dict:
+    """Every object SB3 2.x pickles into a SAC checkpoint, rebuilt from the settings.
+
+    The episode bookkeeping (`_last_obs`, the info buffers) is set to None: each chunk starts
+    from a reset env anyway (`set_env` discards the last observation) and SB3 recreates the
+    buffers.
+    """
+    from stable_baselines3.common.buffers import ReplayBuffer
+    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
+    from stable_baselines3.common.utils import FloatSchedule
+    from stable_baselines3.sac.policies import SACPolicy
+
+    return {
+        "policy_class": SACPolicy,
+        "observation_space": observation_space,
+        "action_space": action_space,
+        "replay_buffer_class": ReplayBuffer,
+        "train_freq": TrainFreq(sac.train_freq, TrainFrequencyUnit.STEP),
+        "lr_schedule": FloatSchedule(sac.learning_rate),
+        "_last_obs": None,
+        "_last_original_obs": None,
+        "_last_episode_starts": None,
+        "ep_info_buffer": None,
+        "ep_success_buffer": None,
+    }
+
+
+def _pickled_keys(checkpoint: Path) -> set[str]:
+    """The entries of an SB3 checkpoint's ``data`` that SB3 would unpickle."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(checkpoint) as archive:
+            data = json.loads(archive.read("data"))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise DynshiftError(f"cannot read SAC checkpoint {checkpoint}: {exc}") from None
+    return {k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v}
+
+
+def _save_buffer(buffer: ReplayBuffer, path: Path) -> None:
+    """The buffer's arrays and position as an `.npz` (no pickle), atomically."""
+
+    def write(tmp: Path) -> None:
+        arrays = {name: getattr(buffer, name) for name in BUFFER_ARRAYS}
+        with tmp.open("wb") as f:  # a file object: np.savez would append ".npz" to a name
+            np.savez(f, pos=np.int64(buffer.pos), full=np.bool_(buffer.full), **arrays)
+
+    atomic_file(path, write)
+
+
+def _read_buffer(path: Path) -> dict[str, np.ndarray]:
+    """A saved buffer's arrays (``allow_pickle=False``: an object array is refused)."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {name: f[name] for name in (*BUFFER_ARRAYS, "pos", "full")}
+    except (OSError, KeyError, ValueError) as exc:
+        raise DynshiftError(f"cannot read replay buffer {path}: {exc}") from None
+    return arrays
+
+
+def _restore_buffer(buffer: ReplayBuffer, arrays: dict[str, np.ndarray]) -> None:
+    """Fills SB3's freshly allocated buffer with the saved arrays, checked for layout."""
+    for name in BUFFER_ARRAYS:
+        have = getattr(buffer, name)
+        if arrays[name].shape != have.shape or arrays[name].dtype != have.dtype:
+            raise DynshiftError(
+                f"saved replay buffer {name} is {arrays[name].dtype}{arrays[name].shape}, "
+                f"the run's is {have.dtype}{have.shape}"
+            )
+        have[...] = arrays[name]
+    buffer.pos, buffer.full = int(arrays["pos"]), bool(arrays["full"])
+
+
+def _buffer_transitions(buffer: dict[str, np.ndarray], space: Box, end: int) -> Transitions:
+    dones = buffer["dones"][:end, 0].astype(bool)
+    timeouts = buffer["timeouts"][:end, 0].astype(bool) & dones
     low, high = space.low, space.high
-    actions = low + 0.5 * (buffer.actions[:end, 0] + 1.0) * (high - low)  # SAC stores [-1, 1]
+    actions = low + 0.5 * (buffer["actions"][:end, 0] + 1.0) * (high - low)  # SAC: [-1, 1]
     data = Transitions(
-        buffer.observations[:end, 0].astype(np.float64),
+        buffer["observations"][:end, 0].astype(np.float64),
         actions.astype(np.float32),
-        buffer.rewards[:end, 0].astype(np.float64),
-        buffer.next_observations[:end, 0].astype(np.float64),
+        buffer["rewards"][:end, 0].astype(np.float64),
+        buffer["next_observations"][:end, 0].astype(np.float64),
         dones & ~timeouts,
         timeouts,
     )

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import atomic_dir
+from dynshift.core.files import atomic_dir, check_replaceable, check_writable_dir, read_marker
 from dynshift.envs.base import BASE_ENVS, ENV_TITLES, BaseEnv
 from dynshift.envs.mjcf import PatchedXml
 from dynshift.envs.patch import patch_base
@@ -135,17 +135,16 @@ def _write_files(variant: Variant, folder: Path) -> None:
 
 def write_variant(variant: Variant, out: Path, force: bool = False) -> Path:
     """Writes `variant` as the folder `out` (model.xml, shift.json), atomically."""
-    atomic_dir(out, lambda folder: _write_files(variant, folder), replace=force)
+    atomic_dir(out, lambda folder: _write_files(variant, folder), replace=force, kind="variant")
     return out
 
 
 def check_writable(out: Path, force: bool, all_presets: bool = False) -> None:
     """Fails early, before patching or verifying, when `out` may not be written."""
-    if not out.exists() or force:
-        return
-    if all_presets and (out / INDEX).exists():
+    if all_presets and read_marker(out) == "variants":
         return  # a folder of generated variants: regenerating it is what --all is for
-    raise DynshiftError(f"{out} exists; pass --force to replace it")
+    check_replaceable(out, force)
+    check_writable_dir(out)
 
 
 def build_all(config: VariantConfig = VariantConfig()) -> list[Variant]:
@@ -166,5 +165,5 @@ def write_all(variants: list[Variant], out: Path) -> Path:
         index = {v.name: {"env": v.base.name, "shift": str(v.spec)} for v in variants}
         (folder / INDEX).write_text(json.dumps(index, indent=2) + "\n")
 
-    atomic_dir(out, fill, replace=True)
+    atomic_dir(out, fill, replace=True, kind="variants")
     return out

@@ -16,7 +16,7 @@ import minari
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import check_new_path
+from dynshift.core.files import check_replaceable, check_writable_dir
 from dynshift.core.timing import Phases
 from dynshift.core.transitions import Transitions
 from dynshift.data.minari_io import (
@@ -103,7 +103,8 @@ def check_request(config: FilterConfig, force: bool) -> None:
     """Every check that needs no data: the output id and the model path."""
     check_new_dataset(config.output, force)
     if config.save_model is not None:
-        check_new_path(config.save_model, force)
+        check_replaceable(config.save_model, force)
+        check_writable_dir(config.save_model)
 
 
 def read_inputs(config: FilterConfig) -> Inputs:

@@ -180,5 +180,5 @@ def write_report(outcome: FilterOutcome, out: Path) -> Path:
         (folder / "kept_per_episode.csv").write_text("episode,kept_fraction\n" + rows + "\n")
         (folder / "summary.md").write_text(_summary(outcome, fractions))
 
-    atomic_dir(Path(out), fill, replace=True)
+    atomic_dir(Path(out), fill, replace=True, kind="filter-report")
     return Path(out)

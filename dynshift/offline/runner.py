@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import atomic_file, swap_dir
+from dynshift.core.files import atomic_file, check_replaceable, swap_dir, write_marker
 from dynshift.data.minari_io import normalised_score
 from dynshift.offline.methods import METHODS
 from dynshift.offline.stacked import StackedIQL, check_stackable, load_members, member_state
@@ -87,8 +87,7 @@ def check_stack(configs: list[TrainConfig], outs: list[Path]) -> None:
 
 def _open(member: Member, force: bool) -> dict[str, Any] | None:
     """The member's checkpoint to resume from, or None to start afresh (checks first)."""
-    if member.out.exists() and not force:
-        raise DynshiftError(f"{member.out} exists; pass --force to replace it")
+    check_replaceable(member.out, force)
     path = member.work / CHECKPOINT
     if not path.exists():
         shutil.rmtree(member.work, ignore_errors=True)  # killed before its first checkpoint
@@ -245,6 +244,7 @@ def _finish(
     record["stack"] = {"runs": model.k, "resumed_from_step": start}
     (member.work / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
     (member.work / CHECKPOINT).unlink()
+    write_marker(member.work, "iql-run")
     trash = member.work.parent / f".{member.out.name}.replaced"
     shutil.rmtree(trash, ignore_errors=True)
     swap_dir(member.work, member.out, trash)

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from dynshift.core.errors import DynshiftError
+from dynshift.core.files import atomic_dir
 from dynshift.core.nets import Normaliser, as_tensor, seeded_generator, torch_threads
 from dynshift.core.transitions import Transitions
 
@@ -100,10 +101,19 @@ def check_data(target: Transitions, source: Transitions) -> None:
 
 
 def write_model(path: Path, config: dict[str, Any], tensors: dict[str, torch.Tensor]) -> None:
-    """A scorer folder: config.json and the weights as plain tensors."""
-    path.mkdir(parents=True, exist_ok=True)
-    (path / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
-    torch.save({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, path / "weights.pt")
+    """A scorer folder: config.json and the weights as plain tensors, written atomically.
+
+    The caller checked `path` (`check_replaceable`) before training: it is new, empty or a
+    scorer folder dynshift wrote.
+    """
+
+    def fill(folder: Path) -> None:
+        folder.mkdir(parents=True)
+        (folder / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+        plain = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
+        torch.save(plain, folder / "weights.pt")
+
+    atomic_dir(path, fill, replace=True, kind="scorer")
 
 
 def read_config(path: Path) -> dict[str, Any]:
