@@ -14,7 +14,11 @@
 # on 2 cores). Budgets are environment variables; docs/results.md was made with the defaults and
 #   JOBS=2 RESULTS=docs/results/matched bash pipelines/behaviour-matched.sh
 set -euo pipefail
-SAC_STEPS=${SAC_STEPS:-300000}
+SAC_STEPS=${SAC_STEPS:-150000}
+# The target's medium: D4RL's rule (about 1/3 of the expert's return) applied to D4RL's Hopper
+# expert reference (3234.3 / 3 = 1078), the checkpoint closest to it; a fraction of this short
+# run's own final evaluation would move with its noise (2229 +- 943 at 90k steps).
+TARGET_MEDIUM=${TARGET_MEDIUM:-"--medium-return 1078"}
 SAC_SETTINGS=${SAC_SETTINGS:-"eval_episodes=10"}
 SIZE=${SIZE:-1000000}
 TARGET_TRANSITIONS=${TARGET_TRANSITIONS:-100000}
@@ -54,7 +58,7 @@ if want data; then
   # SAC in both domains side by side: the target's medium, and the hopper-mass run source B
   # picks its checkpoint from (a tiny expert dataset stands for "this run is done").
   have $FULL || { throttle; collect target --env hopper --quality medium --size "$SIZE" \
-      --dataset-id $FULL & }
+      $TARGET_MEDIUM --dataset-id $FULL & }
   have dynshift/hopper-mass/expert-v0 || { throttle; collect source-sac --env hopper-mass \
       --quality expert --size 10000 --dataset-id dynshift/hopper-mass/expert-v0 & }
   wait

@@ -2,7 +2,8 @@
 
 Every command calls one library function; its options come from that function's config
 dataclass (`dynshift.cli.options`) and its choices from the registries. This package only
-parses, prints and maps `DynshiftError` to a one-line message with exit code 2. One module per
+parses, prints and maps `DynshiftError` (and an OS error on a path) to a one-line message with
+exit code 2. One module per
 stage: `envs`, `data`, `filtering`, `offline`.
 """
 
@@ -52,6 +53,12 @@ class _Group(click.Group):
             return super().invoke(ctx)
         except DynshiftError as exc:
             click.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+        except OSError as exc:
+            if exc.filename is None:
+                raise  # not about a path: a bug, so its traceback is wanted
+            # a user-given path the OS refused (read-only, missing parent, name too long)
+            click.echo(f"error: {exc.filename}: {exc.strerror}", err=True)
             sys.exit(2)
 
 

@@ -6,6 +6,7 @@ same env, seed and settings; the quality itself comes from `dynshift.data.qualit
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,7 @@ import minari
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
+from dynshift.core.ranges import check_seed
 from dynshift.data.behaviour import behaviour_run, mean_return
 from dynshift.data.fast_writer import StepInfos
 from dynshift.data.labels import check_compatible, label_provenance
@@ -75,6 +77,11 @@ class CollectConfig:
             raise DynshiftError(f"--size must be >= 2, got {self.size}")
         if not 0 < self.medium_fraction <= 1:
             raise DynshiftError(f"--medium-fraction must be in (0, 1], got {self.medium_fraction}")
+        if self.medium_return is not None and not math.isfinite(self.medium_return):
+            raise DynshiftError(
+                f"--medium-return must be a finite return, got {self.medium_return}"
+            )
+        check_seed(self.seed)
         resolve(self.env, self.shift or None)  # unknown env or preset fails here, before work
         if self.medium_return is not None and self.medium_return_from:
             raise DynshiftError("give --medium-return or --medium-return-from, not both")

@@ -46,6 +46,11 @@ def validate_dataset_id(dataset_id: str) -> None:
     """Minari's id rules, checked up front so no work is wasted on an id it would reject."""
     if "." in dataset_id:
         raise DynshiftError(f"dataset id {dataset_id!r}: Minari ids cannot contain dots")
+    if dataset_id != dataset_id.lower():
+        raise DynshiftError(
+            f"dataset id {dataset_id!r}: use lowercase, as Minari's ids do (ids that differ "
+            f"only in case would share a folder on a case-insensitive disk): {dataset_id.lower()}"
+        )
     try:
         parse_dataset_id(dataset_id)
         valid = _ID_RE.fullmatch(dataset_id) is not None

@@ -14,7 +14,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -28,6 +27,7 @@ from gymnasium.spaces import Box
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import MARKER, atomic_file, atomic_write_text, read_marker, write_marker
 from dynshift.core.overrides import with_settings
+from dynshift.core.ranges import AT_LEAST_ONE, FRACTION, NON_NEGATIVE, check_ranges
 from dynshift.core.transitions import Transitions
 from dynshift.data.rollouts import Policy, episode_returns
 from dynshift.data.sim_state import SimStates, StateRecorder
@@ -74,26 +74,16 @@ class SACConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
-        for name in ("total_steps", "batch_size", "train_freq", "eval_every", "eval_episodes"):
-            if getattr(self, name) < 1:
-                raise DynshiftError(f"SAC setting {name} must be >= 1, got {getattr(self, name)}")
-        if self.learning_starts < 0 or self.gradient_steps < 1:
-            raise DynshiftError(
-                "SAC settings learning_starts must be >= 0 and gradient_steps >= 1, got "
-                f"{self.learning_starts} and {self.gradient_steps}"
-            )
-        for name, low, high in (
-            ("learning_rate", 0.0, 1.0),
-            ("tau", 0.0, 1.0),
-            ("gamma", 0.0, 1.0),
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and low < value <= high):
-                raise DynshiftError(
-                    f"SAC setting {name} must be in ({low:g}, {high:g}], got {value}"
-                )
-        if not self.net_arch or min(self.net_arch) < 1:
-            raise DynshiftError(f"SAC setting net_arch needs widths >= 1, got {self.net_arch}")
+        counts = ("total_steps", "batch_size", "train_freq", "gradient_steps", "net_arch")
+        check_ranges(
+            self,
+            "SAC",
+            {
+                **dict.fromkeys((*counts, "eval_every", "eval_episodes"), AT_LEAST_ONE),
+                "learning_starts": NON_NEGATIVE,
+                **dict.fromkeys(("learning_rate", "tau", "gamma"), FRACTION),
+            },
+        )
 
     def sb3_kwargs(self) -> dict[str, Any]:
         """SB3's `SAC` keyword arguments; the buffer holds the whole run (no wrap-around)."""

@@ -5,8 +5,10 @@ from __future__ import annotations
 import copy
 from pathlib import Path
 
+import mujoco
 from lxml import etree
 
+from dynshift.core.errors import DynshiftError
 from dynshift.envs.base import BaseEnv
 from dynshift.envs.kinds import KINDS
 from dynshift.envs.mjcf import PatchedXml, bake_settotalmass_if_set, read_mjcf, to_text
@@ -32,7 +34,24 @@ def patch_mjcf(root: etree._Element, spec: ShiftSpec, source: str = "model") -> 
     note = etree.Comment(f" dynshift: {source} patched with shift {str(spec)!r} ")
     note.tail, root.text = root.text, root.text
     root.insert(0, note)
-    return PatchedXml(to_text(root), tuple(changes))
+    text = to_text(root)
+    if spec.xml_ops:
+        check_compiles(text, spec)
+    return PatchedXml(text, tuple(changes))
+
+
+def check_compiles(xml_text: str, spec: ShiftSpec) -> None:
+    """Fails with MuJoCo's reason when the patched model does not compile.
+
+    Values the spec grammar accepts can still break the physics (a mass of 1e-300x falls
+    below MuJoCo's mjMINVAL, 1e308x overflows the inertia); this is checked once, here, so
+    every command that builds an env reports it as one line.
+    """
+    try:
+        mujoco.MjModel.from_xml_string(xml_text)
+    except ValueError as exc:
+        reason = " ".join(str(exc).replace("Error: ", "").split())
+        raise DynshiftError(f"shift {str(spec)!r} gives a model MuJoCo rejects: {reason}") from None
 
 
 def patch_base(base: BaseEnv, spec: ShiftSpec, base_xml: str | Path | None = None) -> PatchedXml:

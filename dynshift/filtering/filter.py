@@ -17,6 +17,7 @@ import numpy as np
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import check_replaceable, check_writable_dir
+from dynshift.core.ranges import check_seed
 from dynshift.core.timing import Phases
 from dynshift.core.transitions import Transitions
 from dynshift.data.minari_io import (
@@ -69,6 +70,12 @@ class FilterConfig:
 
     def __post_init__(self) -> None:
         check_xi(self.xi)
+        check_seed(self.seed)
+        if self.source == self.target:
+            raise DynshiftError(
+                f"--source and --target are the same dataset ({self.source}): filtering a "
+                "dataset against itself keeps an arbitrary xi of it"
+            )
         LAYOUTS.get(self.mode)
         make_scorer(self.scorer, seed=self.seed, overrides=self.settings)  # bad setting: now
         if self.save_model is not None and self.load_model is not None:

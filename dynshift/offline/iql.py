@@ -18,6 +18,14 @@ from dataclasses import dataclass
 import torch
 
 from dynshift.core.nets import mlp
+from dynshift.core.ranges import (
+    AT_LEAST_ONE,
+    FRACTION,
+    NON_NEGATIVE,
+    OPEN_UNIT,
+    POSITIVE,
+    check_ranges,
+)
 
 
 @dataclass(frozen=True)
@@ -50,6 +58,17 @@ class IQLConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
+        check_ranges(
+            self,
+            "IQL",
+            {
+                **dict.fromkeys(("steps", "batch", "hidden"), AT_LEAST_ONE),
+                **dict.fromkeys(("gamma", "tau"), FRACTION),
+                "expectile": OPEN_UNIT,
+                **dict.fromkeys(("beta", "seed"), NON_NEGATIVE),
+                **dict.fromkeys(("max_adv_weight", "lr"), POSITIVE),
+            },
+        )
 
 
 class TwinQ(torch.nn.Module):

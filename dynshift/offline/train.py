@@ -13,6 +13,7 @@ module holds the steps; `dynshift.offline.runner` trains one run or a stack of t
 from __future__ import annotations
 
 import csv
+import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -25,6 +26,7 @@ from gymnasium.envs.registration import EnvSpec
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.nets import Normaliser
+from dynshift.core.ranges import check_seed
 from dynshift.core.transitions import Transitions
 from dynshift.data.minari_io import (
     eval_env_spec,
@@ -33,6 +35,7 @@ from dynshift.data.minari_io import (
     read_transitions,
     versions,
 )
+from dynshift.filtering.select import check_xi
 from dynshift.offline.iql import GaussianPolicy, IQLConfig
 from dynshift.offline.methods import METHODS, Arrays, Method, Sampler
 from dynshift.scoring import SCORERS, ScorerEntry, load_scorer, make_scorer, scorer_entry
@@ -81,6 +84,18 @@ class TrainConfig:
             raise DynshiftError("--eval-every and --eval-episodes must be >= 1")
         if self.iql.steps < 1:
             raise DynshiftError(f"--steps must be >= 1, got {self.iql.steps}")
+        check_seed(self.iql.seed)
+        check_xi(self.xi)
+        for name in ("alpha", "eta"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise DynshiftError(
+                    f"--{name} must be a finite number >= 0, got {getattr(self, name)}"
+                )
+        if method.needs_source and self.source == self.target:
+            raise DynshiftError(
+                f"--source and --target are the same dataset ({self.target}); method "
+                f"{self.method} needs a source from other dynamics"
+            )
         if self.scorer:
             kind = SCORERS.get(self.scorer).estimates
             if method.scores != kind:

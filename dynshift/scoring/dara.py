@@ -19,6 +19,12 @@ import torch
 import torch.nn.functional as F
 
 from dynshift.core.nets import as_tensor, mlp
+from dynshift.core.ranges import (
+    AT_LEAST_ONE,
+    NON_NEGATIVE,
+    POSITIVE,
+    check_ranges,
+)
 from dynshift.core.transitions import Transitions
 from dynshift.scoring.base import TorchScorer
 from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
@@ -53,6 +59,17 @@ class DaraConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
+        check_ranges(
+            self,
+            "scorer",
+            {
+                **dict.fromkeys(("hidden", "updates", "batch", "score_batch"), AT_LEAST_ONE),
+                "train_threads": AT_LEAST_ONE,
+                "lr": POSITIVE,
+                "seed": NON_NEGATIVE,
+                **dict.fromkeys(("logit_bound", "clip"), POSITIVE),
+            },
+        )
 
 
 class DaraScorer(TorchScorer):

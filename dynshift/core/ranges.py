@@ -1,0 +1,83 @@
+"""Valid ranges of numeric settings, checked when a config is built, before any work.
+
+Each config's `__post_init__` names its fields' ranges once; `check_ranges` turns the first
+value outside them (NaN and infinities included) into one line naming the field and the range,
+so `--iql lr=nan` or `--set updates=-5` fail at the boundary instead of deep inside torch.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from dynshift.core.errors import DynshiftError
+
+
+@dataclass(frozen=True)
+class Range:
+    """An interval of valid values; None leaves that side open to infinity (values stay finite).
+
+    Attributes:
+        low: The lower bound.
+        high: The upper bound.
+        low_open: Whether `low` itself is excluded.
+        high_open: Whether `high` itself is excluded.
+    """
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+
+    def holds(self, value: float) -> bool:
+        if not math.isfinite(value):
+            return False
+        if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
+            return False
+        return self.high is None or not (
+            value > self.high or (self.high_open and value == self.high)
+        )
+
+    def text(self) -> str:
+        if self.high is None:
+            assert self.low is not None
+            return f"{'>' if self.low_open else '>='} {self.low:g}"
+        left = "(" if self.low_open else "["
+        right = ")" if self.high_open else "]"
+        return f"in {left}{self.low:g}, {self.high:g}{right}"
+
+
+POSITIVE = Range(0, low_open=True)
+AT_LEAST_ONE = Range(1)
+NON_NEGATIVE = Range(0)
+FRACTION = Range(0, 1, low_open=True)  # (0, 1]
+OPEN_UNIT = Range(0, 1, low_open=True, high_open=True)  # (0, 1)
+HALF_OPEN_UNIT = Range(0, 1, high_open=True)  # [0, 1)
+
+
+def check_ranges(config: Any, what: str, ranges: Mapping[str, Range]) -> None:
+    """Fails on the first field of `config` outside its range (tuples: every element).
+
+    Raises:
+        DynshiftError: ``<what> setting <field> must be <range>, got <value>``.
+    """
+    for name, valid in ranges.items():
+        value = getattr(config, name)
+        values = value if isinstance(value, tuple) else (value,)
+        ok = bool(values) and all(
+            isinstance(v, int | float) and not isinstance(v, bool) and valid.holds(v)
+            for v in values
+        )
+        if not ok:
+            raise DynshiftError(f"{what} setting {name} must be {valid.text()}, got {value}")
+
+
+MAX_SEED = 2**32 - 1  # NumPy's and SB3's seed range
+
+
+def check_seed(seed: int, option: str = "--seed") -> None:
+    """Seeds go to NumPy, torch and SB3, which take 0 .. 2**32 - 1."""
+    if not 0 <= seed <= MAX_SEED:
+        raise DynshiftError(f"{option} must be in [0, {MAX_SEED}], got {seed}")
