@@ -101,10 +101,12 @@ if want sweep; then
   done
   wait
   mkdir -p "$RESULTS/sweep"
+  # in the background: the grid's first stack trains beside it (JOBS counts both)
+  throttle
   $PY "$here/gap_sweep.py" --target $TARGET "${levels[@]}" --seeds "$SWEEP_SEEDS" \
       --scorers "$SWEEP_SCORERS" --results "$RESULTS/sweep/sweep.json" \
       --table "$RESULTS/sweep/sweep.md" --plot "$RESULTS/sweep/sweep.png" \
-      >"$WORK/logs/sweep.log" 2>&1
+      >"$WORK/logs/sweep.log" 2>&1 &
 fi
 
 if want grid; then
@@ -135,6 +137,9 @@ if want grid; then
       { throttle; train_stack "$seed" $FULL "$WORK/runs-full" target-only & }
   done
   wait
+  if want sweep; then
+    [ -f "$RESULTS/sweep/sweep.png" ] || { echo "the sweep failed: $WORK/logs/sweep.log" >&2; exit 1; }
+  fi
   for seed in $SEEDS; do
     for run in $(for m in $METHODS; do echo "runs/$m-s$seed"; done) "runs-full/target-only-s$seed"; do
       [ -f "$WORK/$run/run.json" ] || {
@@ -147,3 +152,4 @@ if want grid; then
     mkdir -p "$dest" && cp "$run"/run.json "$run"/metrics.csv "$run"/curve.png "$dest/"
   done
 fi
+wait  # a background sweep when the grid stage was not asked for
