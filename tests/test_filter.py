@@ -58,7 +58,7 @@ def test_trained_filters_keep_the_matching_dynamics(task) -> None:
         scorer.fit(target, source)
         results[name] = precision(scorer.score(source), truth)
     assert min(results.values()) > 0.85, results
-    untrained = ContrastiveScorer(ContrastiveConfig(updates=0))
+    untrained = ContrastiveScorer(ContrastiveConfig(updates=1))  # updates must be >= 1
     untrained.fit(target, source)
     assert precision(untrained.score(source), truth) < results["igdf"] - 0.2
     rand = make_scorer("random")

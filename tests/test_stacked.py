@@ -149,7 +149,8 @@ def test_bad_stacks_and_changed_resumes_are_refused(data_root: Path) -> None:
     )
     assert result.exit_code == 2 and "distinct" in result.output
     other = _config(data_root, "mix", 1)
-    other = TrainConfig(**{**other.__dict__, "source": "test/hopper/random-v0"})
+    write_random("test/hopper-mass/random-v0", "hopper-mass", 100, refs=(-20.0, 3000.0))
+    other = TrainConfig(**{**other.__dict__, "source": "test/hopper-mass/random-v0"})
     with pytest.raises(DynshiftError, match="need one source"):
         train_runs([_config(data_root, "mix", 0), other], [data_root / "a", data_root / "b"])
     partial = partial_folder(data_root / "c")

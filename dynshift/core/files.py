@@ -92,13 +92,16 @@ def check_replaceable(path: Path, force: bool) -> None:
 
 def check_writable_dir(path: Path) -> None:
     """Fails before any work when `path` could not be created (an OS error as one line)."""
-    parent = Path(path).absolute().parent
+    parent, missing = Path(path).absolute().parent, [Path(path).name]
     while not parent.exists():
-        parent = parent.parent
+        parent, missing = parent.parent, [parent.name, *missing]
     try:
         Path(tempfile.mkdtemp(dir=parent, prefix=".dynshift-probe-")).rmdir()
+        longest = os.pathconf(parent, "PC_NAME_MAX")
     except OSError as exc:
         raise DynshiftError(f"cannot write {path}: {exc.strerror} ({parent})") from None
+    if any(len(name.encode()) > longest for name in missing):
+        raise DynshiftError(f"cannot write {path}: a name in it is longer than {longest} bytes")
 
 
 def swap_dir(new: Path, final: Path, trash: Path) -> None:

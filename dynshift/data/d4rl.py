@@ -31,7 +31,11 @@ def import_d4rl(path: Path) -> tuple[Transitions, int]:
         missing = [k for k in D4RL_KEYS if k not in f]
         if missing:
             raise DynshiftError(f"{path}: missing key(s) {', '.join(missing)}; need {D4RL_KEYS}")
-        arrays = {k: f[k][()] for k in (*D4RL_KEYS, "next_observations") if k in f}
+        keys = [k for k in (*D4RL_KEYS, "next_observations") if k in f]
+        for key in keys:
+            if not isinstance(f[key], h5py.Dataset) or f[key].ndim == 0:
+                raise DynshiftError(f"{path}: {key} must be an array with one row per step")
+        arrays = {k: f[k][()] for k in keys}
     n = len(arrays["observations"])
     for key, value in arrays.items():
         if len(value) != n:

@@ -15,6 +15,7 @@ import os
 import re
 import shutil
 import tempfile
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from importlib.metadata import version
@@ -46,11 +47,6 @@ def validate_dataset_id(dataset_id: str) -> None:
     """Minari's id rules, checked up front so no work is wasted on an id it would reject."""
     if "." in dataset_id:
         raise DynshiftError(f"dataset id {dataset_id!r}: Minari ids cannot contain dots")
-    if dataset_id != dataset_id.lower():
-        raise DynshiftError(
-            f"dataset id {dataset_id!r}: use lowercase, as Minari's ids do (ids that differ "
-            f"only in case would share a folder on a case-insensitive disk): {dataset_id.lower()}"
-        )
     try:
         parse_dataset_id(dataset_id)
         valid = _ID_RE.fullmatch(dataset_id) is not None
@@ -60,6 +56,11 @@ def validate_dataset_id(dataset_id: str) -> None:
         raise DynshiftError(
             f"dataset id {dataset_id!r} is malformed: use namespace/name-vN, "
             "e.g. dynshift/hopper-morph/replay-v0 (letters, digits, '_' and '-', and -vN)"
+        )
+    if dataset_id != dataset_id.lower():
+        raise DynshiftError(
+            f"dataset id {dataset_id!r}: use lowercase, as Minari's ids do (ids that differ "
+            f"only in case would share a folder on a case-insensitive disk): {dataset_id.lower()}"
         )
 
 
@@ -80,11 +81,17 @@ def load(dataset_id: str) -> minari.MinariDataset:
     """A local dataset, or an error naming the local ones."""
     validate_dataset_id(dataset_id)
     if not dataset_exists(dataset_id):
-        local = sorted(minari.list_local_datasets()) or ["(none)"]
+        with warnings.catch_warnings():  # Minari warns of each misconfigured dataset it skips
+            warnings.simplefilter("ignore")
+            local = sorted(minari.list_local_datasets()) or ["(none)"]
         raise DynshiftError(
             f"no local dataset {dataset_id!r} under {get_dataset_path()}; local: {', '.join(local)}"
         )
-    return minari.load_dataset(dataset_id)
+    try:
+        return minari.load_dataset(dataset_id)
+    except (OSError, ValueError, KeyError, TypeError) as exc:  # a damaged folder or metadata
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise DynshiftError(f"cannot read dataset {dataset_id!r}: {reason}") from None
 
 
 @contextlib.contextmanager
@@ -301,7 +308,21 @@ def read_transitions(dataset: minari.MinariDataset) -> Transitions:
 
     The arrays are allocated once at their final size and filled episode by episode, so
     reading never holds the data twice (peak memory matters for 1e6-transition sources).
+
+    Raises:
+        DynshiftError: for a damaged file (a group where an array belongs, text rewards,
+            episodes that disagree with the metadata), naming the dataset.
     """
+    try:
+        return _read_transitions(dataset)
+    except (KeyError, ValueError, TypeError, OSError, AttributeError) as exc:
+        if isinstance(exc, DynshiftError):
+            raise
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise DynshiftError(f"dataset {dataset.spec.dataset_id!r} is damaged: {reason}") from None
+
+
+def _read_transitions(dataset: minari.MinariDataset) -> Transitions:
     n = int(dataset.total_steps)
     if n == 0:
         raise DynshiftError(f"dataset {dataset.spec.dataset_id!r} has no episodes")
@@ -330,7 +351,8 @@ def read_transitions(dataset: minari.MinariDataset) -> Transitions:
         if GAP_KEY in ep["infos"]:
             gaps.append(ep["infos"][GAP_KEY][1:])
         at += k
-    assert out is not None and at == n, f"metadata says {n} steps, episodes hold {at}"
+    if out is None or at != n:
+        raise ValueError(f"its metadata says {n} steps, its episodes hold {at}")
     labelled = len(gaps) == len(dataset.episode_indices)
     return out.with_gaps(np.concatenate(gaps).astype(np.float64) if labelled else None)
 

@@ -23,7 +23,13 @@ import numpy as np
 import torch
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import atomic_file, check_replaceable, swap_dir, write_marker
+from dynshift.core.files import (
+    atomic_file,
+    check_replaceable,
+    check_writable_dir,
+    swap_dir,
+    write_marker,
+)
 from dynshift.data.minari_io import normalised_score
 from dynshift.offline.methods import METHODS
 from dynshift.offline.stacked import StackedIQL, check_stackable, load_members, member_state
@@ -88,6 +94,7 @@ def check_stack(configs: list[TrainConfig], outs: list[Path]) -> None:
 def _open(member: Member, force: bool) -> dict[str, Any] | None:
     """The member's checkpoint to resume from, or None to start afresh (checks first)."""
     check_replaceable(member.out, force)
+    check_writable_dir(member.out)
     path = member.work / CHECKPOINT
     if not path.exists():
         shutil.rmtree(member.work, ignore_errors=True)  # killed before its first checkpoint

@@ -1,0 +1,277 @@
+"""The bad-input contract: every case exits 2 with one line and leaves nothing new on disk.
+
+`tests/test_bad_input.py` walks `CASES`; `docs/bad-input.md` is the same table with the messages
+the commands really print (regenerate it with ``python -m tests.bad_inputs > docs/bad-input.md``,
+a test keeps it in sync). A case's arguments may name the prepared files below by ``{name}``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+from click.testing import CliRunner
+
+from dynshift.cli import main
+
+TARGET = "tt/hopper/random-v0"
+SOURCE = "tt/hopper-morph/random-v0"
+NEW = "tt/new/out-v0"
+BROKEN = "tt/broken/meta-v0"
+GROUPED = "tt/damaged/group-v0"  # a group where episode 0's rewards belong
+TEXTUAL = "tt/damaged/text-v0"  # episode 0's rewards are text
+
+
+@dataclass(frozen=True)
+class Case:
+    """One bad input.
+
+    Attributes:
+        what: The input, in words, for the docs table.
+        args: The command line; ``{dir}`` and the fixture names are filled in.
+        message: A part of the one-line error the command must print.
+    """
+
+    what: str
+    args: tuple[str, ...]
+    message: str
+
+
+def _c(what: str, line: str, message: str) -> Case:
+    return Case(what, tuple(line.split()), message)
+
+
+COLLECT = f"collect --env hopper --quality medium --workdir {{dir}}/work --dataset-id {NEW}"
+FILTER = f"filter --source {SOURCE} --target {TARGET} --output {NEW} --set updates=5"
+TRAIN_TO = f"train --target {TARGET} --source {SOURCE} --method mix --steps 5 --out"
+TRAIN = f"train --target {TARGET} --source {SOURCE} --method mix --steps 5 --out {{dir}}/run"
+MAKE_ENV = "make-env hopper --preset hopper-morph --out"
+
+CASES: tuple[Case, ...] = (
+    _c(
+        "mass multiplier too small to compile",
+        "make-env hopper --shift mass:foot=1e-300x --out {dir}/m",
+        "MuJoCo rejects",
+    ),
+    _c(
+        "mass multiplier too large to compile",
+        "make-env hopper --shift mass:foot=1e308x --out {dir}/m",
+        "MuJoCo rejects",
+    ),
+    _c(
+        "an unknown body",
+        "make-env hopper --shift mass:nobody=2x --out {dir}/m",
+        "unknown body 'nobody'",
+    ),
+    _c(
+        "--force onto a folder dynshift did not write",
+        f"{MAKE_ENV} {{foreign}} --force",
+        "not a folder dynshift wrote",
+    ),
+    _c("output name too long", f"{MAKE_ENV} {{dir}}/{'a' * 300}", "longer than 255 bytes"),
+    _c(
+        "output under an unwritable parent",
+        f"{MAKE_ENV} /proc/dynshift-out",
+        "cannot write /proc/dynshift-out",
+    ),
+    _c(
+        "base XML that never ends (/dev/zero)",
+        "make-env hopper --shift mass:foot=2x --base-xml /dev/zero --out {dir}/m",
+        "larger than 16 MB",
+    ),
+    _c(
+        "base XML that is not XML",
+        "make-env hopper --shift mass:foot=2x --base-xml {nonutf8} --out {dir}/m",
+        "not well-formed XML",
+    ),
+    _c("a negative seed", f"{COLLECT} --seed -1", "--seed must be in [0, 4294967295], got -1"),
+    _c("a NaN return band", f"{COLLECT} --medium-return nan", "--medium-return must be a finite"),
+    _c(
+        "a zero-width SAC network",
+        f"{COLLECT} --sac net_arch=0",
+        "SAC setting net_arch must be >= 1",
+    ),
+    _c(
+        "a NaN SAC learning rate",
+        f"{COLLECT} --sac learning_rate=nan",
+        "SAC setting learning_rate must be in (0, 1]",
+    ),
+    _c("a non-UTF-8 config file", f"{COLLECT} --sac-config {{nonutf8}}", "cannot read config file"),
+    _c(
+        "a config file of the wrong shape",
+        f"{COLLECT} --sac-config {{listjson}}",
+        "must hold a JSON object",
+    ),
+    _c(
+        "an uppercase dataset id",
+        "collect --env hopper --quality random --dataset-id tt/Hopper/random-v0",
+        "use lowercase",
+    ),
+    _c("a dataset id with a path in it", "info ../../etc/passwd-v0", "cannot contain dots"),
+    _c("an unknown dataset", "info tt/hopper/none-v0", "no local dataset 'tt/hopper/none-v0'"),
+    _c(
+        "a dataset folder with a broken metadata.json",
+        "info tt/broken/meta-v0",
+        "cannot read dataset 'tt/broken/meta-v0'",
+    ),
+    _c(
+        "a negative scorer update count",
+        f"filter --source {SOURCE} --target {TARGET} --output {NEW} --set updates=-5",
+        "scorer setting updates must be >= 1",
+    ),
+    _c("a NaN scorer learning rate", f"{FILTER} --set lr=nan", "scorer setting lr must be > 0"),
+    _c(
+        "filtering a dataset against itself",
+        f"filter --source {TARGET} --target {TARGET} --output {NEW}",
+        "the same dataset",
+    ),
+    _c("a negative filter seed", f"{FILTER} --seed -3", "--seed must be in"),
+    _c(
+        "a report under an unwritable parent",
+        f"{FILTER} --report /proc/dynshift-report",
+        "cannot write /proc/dynshift-report",
+    ),
+    _c(
+        "a report --force onto a foreign folder",
+        f"{FILTER} --report {{foreign}} --force",
+        "not a folder dynshift wrote",
+    ),
+    _c("a corrupt scorer folder", f"{FILTER} --load-model {{badscorer}}", "cannot read a scorer"),
+    _c("a NaN IQL learning rate", f"{TRAIN} --iql lr=nan", "IQL setting lr must be > 0"),
+    _c("an IQL batch of 0", f"{TRAIN} --iql batch=0", "IQL setting batch must be >= 1"),
+    _c("a negative IQL seed", f"{TRAIN} --seed -1", "IQL setting seed must be >= 0"),
+    _c("a NaN alpha", f"{TRAIN} --alpha nan", "--alpha must be a finite number >= 0"),
+    _c(
+        "a source that is the target",
+        f"train --target {TARGET} --source {TARGET} --method mix --steps 5 --out {{dir}}/run",
+        "the same dataset",
+    ),
+    _c(
+        "a run folder under an unwritable parent",
+        f"{TRAIN_TO} /proc/dynshift-run",
+        "/proc/dynshift-run",
+    ),
+    _c(
+        "a run --force onto a foreign folder",
+        f"{TRAIN_TO} {{foreign}} --force",
+        "not a folder dynshift wrote",
+    ),
+    _c("export to a device", f"export {TARGET} /dev/null --force", "not a regular file"),
+    _c(
+        "export under a missing, unwritable parent",
+        f"export {TARGET} /proc/dynshift/x.hdf5",
+        "/proc/dynshift",
+    ),
+    _c(
+        "import with a group where an array belongs",
+        "import {groupfile} --env hopper --dataset-id tt/imp/x-v0",
+        "rewards",
+    ),
+    _c(
+        "import of a file that is not HDF5",
+        "import {nonutf8} --env hopper --dataset-id tt/imp/x-v0",
+        "cannot read",
+    ),
+)
+
+
+def prepare(root: Path) -> dict[str, str]:
+    """Writes the two datasets and the bad files the cases name; returns the name -> path map.
+
+    Needs $MINARI_DATASETS_PATH set to a folder under `root`.
+    """
+    from tests.helpers import write_random
+
+    write_random(TARGET, "hopper", n=300)
+    write_random(SOURCE, "hopper-morph", n=300, seed=1)
+    write_random(BROKEN, "hopper", n=50)
+    broken = Path(os.environ["MINARI_DATASETS_PATH"]) / BROKEN / "data" / "metadata.json"
+    broken.write_text("{not json")
+    for dataset_id, damage in ((GROUPED, "group"), (TEXTUAL, "text")):
+        write_random(dataset_id, "hopper-morph", n=50)
+        path = Path(os.environ["MINARI_DATASETS_PATH"]) / dataset_id / "data" / "main_data.hdf5"
+        with h5py.File(path, "a") as f:
+            n = len(f["episode_0/rewards"])
+            del f["episode_0/rewards"]
+            if damage == "group":
+                f.create_group("episode_0/rewards")
+            else:
+                f["episode_0/rewards"] = np.array([b"x"] * n)
+    files = root / "files"
+    foreign = files / "foreign"
+    foreign.mkdir(parents=True)
+    (foreign / "thesis.tex").write_text("years of work")
+    (files / "nonutf8").write_bytes(b"\xff\xfe{bad")
+    (files / "list.json").write_text(json.dumps([1, 2]))
+    scorer = files / "scorer"
+    scorer.mkdir()
+    (scorer / "config.json").write_text("{broken")
+    with h5py.File(files / "group.hdf5", "w") as f:
+        f["observations"] = np.zeros((10, 11))
+        f["actions"] = np.zeros((10, 3), dtype=np.float32)
+        f.create_group("rewards")
+        f["terminals"] = np.zeros(10, dtype=bool)
+        f["timeouts"] = np.zeros(10, dtype=bool)
+    return {
+        "foreign": str(foreign),
+        "nonutf8": str(files / "nonutf8"),
+        "listjson": str(files / "list.json"),
+        "badscorer": str(scorer),
+        "groupfile": str(files / "group.hdf5"),
+    }
+
+
+def snapshot(*roots: Path) -> set[str]:
+    """Every path under `roots` (what "nothing new on disk" compares)."""
+    return {str(p) for root in roots if root.exists() for p in root.rglob("*")}
+
+
+def run(case: Case, names: dict[str, str], workdir: Path) -> tuple[int, str]:
+    """Runs the case; returns its exit code and output."""
+    args = [a.format(dir=workdir, **names) for a in case.args]
+    result = CliRunner().invoke(main, args)
+    return result.exit_code, result.output
+
+
+def render(rows: list[tuple[Case, int, str]], placeholders: dict[str, str]) -> str:
+    """The docs table: command, input, exit code, message (paths as placeholders)."""
+    lines = [
+        "# Bad input: the contract",
+        "",
+        "Every command checks its input before any work. Each row below is run by",
+        "`tests/test_bad_input.py`: the command exits with code 2, prints exactly one line, and",
+        "leaves nothing new on disk. Regenerate with `python -m tests.bad_inputs > "
+        "docs/bad-input.md`.",
+        "",
+        "| command | input | exit | message |",
+        "|---|---|---|---|",
+    ]
+    for case, code, output in rows:
+        message = output.strip()
+        for path, name in placeholders.items():
+            message = message.replace(path, name)
+        message = message.replace("|", "\\|")
+        lines.append(f"| `{case.args[0]}` | {case.what} | {code} | `{message}` |")
+    return "\n".join(lines) + "\n"
+
+
+def table() -> str:
+    """Runs every case in a fresh temp folder and renders the docs table."""
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        os.environ["MINARI_DATASETS_PATH"] = str(root / "minari")
+        names = prepare(root)
+        workdir = root / "work"
+        rows = [(case, *run(case, names, workdir)) for case in CASES]
+        placeholders = {str(workdir): "DIR", str(root / "files"): "FILES", str(root): "TMP"}
+        return render(rows, placeholders)
+
+
+if __name__ == "__main__":
+    sys.stdout.write(table())
