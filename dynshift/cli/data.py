@@ -130,7 +130,8 @@ def subset(
     type=click.Path(file_okay=False, path_type=Path),
     default="workdir",
     show_default=True,
-    help="Where SAC runs (checkpoints, buffers, logs) live.",
+    help="Where SAC runs (checkpoints, buffers, logs) live. Loaded without unpickling "
+    "anything; a run folder dynshift did not make is refused.",
 )
 @settings_options("--sac", "--sac-config", "SAC", "learning_starts=1000")
 @click.option("--force", is_flag=True, help="Replace an existing dataset.")
