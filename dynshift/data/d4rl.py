@@ -47,6 +47,11 @@ def import_d4rl(path: Path) -> tuple[Transitions, int]:
             raise DynshiftError(f"{path}: {key} must be 2-D (rows x dims), got {arrays[key].shape}")
         if key in arrays and not np.isfinite(arrays[key]).all():
             raise DynshiftError(f"{path}: {key} holds NaN or inf")
+    for key in ("rewards", "terminals", "timeouts"):
+        if arrays[key].size != n:
+            raise DynshiftError(
+                f"{path}: {key} must hold one value per step, got {arrays[key].shape}"
+            )
     if not np.isfinite(arrays["rewards"]).all():
         raise DynshiftError(f"{path}: rewards holds NaN or inf")
     terminals = arrays["terminals"].astype(bool).reshape(-1)

@@ -21,7 +21,7 @@ from gymnasium.spaces import Box
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_write_text
 from dynshift.envs.base import BASE_ENVS, ENV_TITLES, BaseEnv, get_base_env
-from dynshift.envs.patch import patch_base
+from dynshift.envs.patch import check_compiles, patch_base
 from dynshift.envs.presets import PRESETS, get_preset
 from dynshift.envs.spec import ShiftSpec, as_spec
 
@@ -58,6 +58,7 @@ def xml_file(base: BaseEnv, spec: ShiftSpec) -> str:
     digest = hashlib.sha256(text.encode()).hexdigest()[:20]
     path = cache_dir() / f"{base.name}-{digest}.xml"
     if not path.exists():
+        check_compiles(text, spec)
         atomic_write_text(path, text)
     return str(path)
 

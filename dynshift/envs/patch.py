@@ -34,18 +34,16 @@ def patch_mjcf(root: etree._Element, spec: ShiftSpec, source: str = "model") -> 
     note = etree.Comment(f" dynshift: {source} patched with shift {str(spec)!r} ")
     note.tail, root.text = root.text, root.text
     root.insert(0, note)
-    text = to_text(root)
-    if spec.xml_ops:
-        check_compiles(text, spec)
-    return PatchedXml(text, tuple(changes))
+    return PatchedXml(to_text(root), tuple(changes))
 
 
 def check_compiles(xml_text: str, spec: ShiftSpec) -> None:
     """Fails with MuJoCo's reason when the patched model does not compile.
 
     Values the spec grammar accepts can still break the physics (a mass of 1e-300x falls
-    below MuJoCo's mjMINVAL, 1e308x overflows the inertia); this is checked once, here, so
-    every command that builds an env reports it as one line.
+    below MuJoCo's mjMINVAL, 1e308x overflows the inertia). Checked where a patched model is
+    first written (`make-env`, the XML cache), so every command reports it as one line and an
+    env built from the cache pays nothing.
     """
     try:
         mujoco.MjModel.from_xml_string(xml_text)

@@ -20,7 +20,7 @@ from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_dir, check_replaceable, check_writable_dir, read_marker
 from dynshift.envs.base import BASE_ENVS, ENV_TITLES, BaseEnv
 from dynshift.envs.mjcf import PatchedXml
-from dynshift.envs.patch import patch_base
+from dynshift.envs.patch import check_compiles, patch_base
 from dynshift.envs.presets import PRESETS, Preset
 from dynshift.envs.spec import ShiftSpec
 from dynshift.envs.verify import NOOP_TOLERANCE, Verification, compiled_model_changes, verify_shift
@@ -97,6 +97,7 @@ def build_variant(
             that a silent no-op (the classic friction or settotalmass trap) cannot pass.
     """
     xml = patch_base(base, spec, base_xml)
+    check_compiles(xml.text, spec)
     base_path = Path(base_xml) if base_xml is not None else base.xml_path
     with tempfile.TemporaryDirectory(prefix="dynshift-verify-") as tmp:
         source_xml = Path(tmp) / "model.xml"
