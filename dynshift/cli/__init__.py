@@ -32,6 +32,7 @@ COMMANDS = {
     "demo": "filtering:demo",
     "train": "offline:train",
     "compare": "offline:compare",
+    "publish": "publishing:publish",
 }
 
 

@@ -357,6 +357,17 @@ def _read_transitions(dataset: minari.MinariDataset) -> Transitions:
     return out.with_gaps(np.concatenate(gaps).astype(np.float64) if labelled else None)
 
 
+def read_step_info(dataset: minari.MinariDataset, key: str) -> np.ndarray | None:
+    """A per-step info of every transition (stored per observation: the first is dropped),
+    or None when an episode lacks it."""
+    parts = []
+    for ep in _episodes(dataset, info_keys=(key,)):
+        if key not in ep["infos"]:
+            return None
+        parts.append(np.asarray(ep["infos"][key])[1:])
+    return np.concatenate(parts)
+
+
 def read_sim_states(dataset: minari.MinariDataset) -> SimStates:
     """The MuJoCo state before and after every transition (`dynshift.data.sim_state`)."""
     before, after = [], []

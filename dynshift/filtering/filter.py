@@ -161,7 +161,7 @@ def _metadata(
         "fit": fit_info,
         "source": {"id": config.source, "content_sha256": inputs.source.content_hash()},
         "target": {"id": config.target, "content_sha256": inputs.target.content_hash()},
-        "model": str(model) if model else None,
+        "model": str(Path(model).absolute()) if model else None,
         "seed": config.seed,
     }
 
