@@ -33,6 +33,7 @@ COMMANDS = {
     "train": "offline:train",
     "compare": "offline:compare",
     "publish": "publishing:publish",
+    "pipeline": "recipes:pipeline",
 }
 
 

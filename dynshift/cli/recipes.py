@@ -1,0 +1,54 @@
+"""`dynshift pipeline run|status FILE`: recipes of named, cached, resumable steps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+RECIPE = click.argument("recipe_file", type=click.Path(dir_okay=False, path_type=Path))
+
+
+@click.group()
+def pipeline() -> None:
+    """Run a recipe (pipelines/*.yaml) of dynshift steps, cached and resumable."""
+
+
+@pipeline.command()
+@RECIPE
+@click.option("--executor", type=click.Choice(["local"]), default="local", show_default=True,
+              help="Where steps run: local processes on this machine.")  # fmt: skip
+@click.option("--max-parallel", type=int, default=1, show_default=True,
+              help="Steps that may run at once (independent ones only).")  # fmt: skip
+@click.option("--dry-run", is_flag=True, help="Validate and plan: steps, state, CPU-hours.")
+def run(recipe_file: Path, executor: str, max_parallel: int, dry_run: bool) -> None:
+    """Run every step that is not done; a killed run continues where it stopped."""
+    from dynshift.recipes import load_recipe, run_recipe, states
+    from dynshift.recipes.plan import estimate
+
+    recipe = load_recipe(recipe_file)
+    if dry_run:
+        status = {s.step.id: s.status for s in states(recipe)}
+        total = 0.0
+        for e in estimate(recipe):
+            todo = status[e.step.id] != "done"
+            total += e.cpu_seconds if todo else 0.0
+            click.echo(
+                f"{'run ' if todo else 'skip'} {e.step.id:<24} dynshift {e.step.run:<9} "
+                f"{e.cpu_seconds / 3600:8.2f} CPU-h  {e.note}"
+            )
+        click.echo(f"{len(recipe.steps)} steps; to run: {total / 3600:.2f} CPU-hours (estimate)")
+        return
+    run_recipe(recipe, max_parallel, echo=click.echo)
+    click.echo(f"{recipe.name}: every step done (state in {recipe.workdir / '.pipeline'})")
+
+
+@pipeline.command()
+@RECIPE
+def status(recipe_file: Path) -> None:
+    """What is done, running, failed, stale or pending, with each step's output."""
+    from dynshift.recipes import load_recipe, states
+
+    recipe = load_recipe(recipe_file)
+    for s in states(recipe):
+        click.echo(f"{s.status:<8} {s.step.id:<24} {s.output}")

@@ -1,0 +1,224 @@
+"""Running a recipe: cached steps, resumable runs, one process per step.
+
+Each step runs as its own `python -m dynshift.cli` process, so a step that crashes or is killed
+cannot take the runner with it, and steps that resume on their own (SAC inside `collect`, IQL
+inside `train`) continue where they stopped when the recipe is run again. The run state lives in
+``<workdir>/.pipeline/``: per step a record (``ID.json``: its hash, output, timing, the command)
+written only when the step succeeded, a log (``ID.log``) and, while it runs, ``ID.running``
+holding the runner's pid. A step is done when its record's hash is the step's current hash and
+its output exists; otherwise it runs, and a changed step makes every step downstream rerun
+because its hash feeds theirs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import click
+
+from dynshift.core.errors import DynshiftError
+from dynshift.core.files import atomic_write_text
+from dynshift.recipes.recipe import (
+    OUTPUTS,
+    Recipe,
+    Step,
+    option_names,
+    output_of,
+    resolve_refs,
+    step_hash,
+)
+
+STATE = ".pipeline"
+
+
+def state_dir(recipe: Recipe) -> Path:
+    return recipe.workdir / STATE
+
+
+def hashes(recipe: Recipe) -> dict[str, str]:
+    """Every step's hash, inputs first."""
+    out: dict[str, str] = {}
+    for step in recipe.steps:
+        out[step.id] = step_hash(recipe, step, out)
+    return out
+
+
+def output_exists(recipe: Recipe, step: Step) -> bool:
+    output = output_of(recipe, step)
+    if OUTPUTS[step.run][1] == "dataset":
+        from dynshift.data.minari_io import dataset_exists
+
+        with _minari_root(recipe):
+            return dataset_exists(output)
+    return Path(output).exists()
+
+
+class _minari_root:
+    """$MINARI_DATASETS_PATH set to the recipe's root for a block."""
+
+    def __init__(self, recipe: Recipe) -> None:
+        self.root = str(recipe.minari_root.absolute())
+
+    def __enter__(self) -> None:
+        self.old = os.environ.get("MINARI_DATASETS_PATH")
+        os.environ["MINARI_DATASETS_PATH"] = self.root
+
+    def __exit__(self, *exc: object) -> None:
+        if self.old is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = self.old
+
+
+@dataclass(frozen=True)
+class StepState:
+    """Where one step stands.
+
+    Attributes:
+        step: The step.
+        status: done, running, failed, stale (done with other settings) or pending.
+        output: What it makes.
+        record: Its last record, if any.
+    """
+
+    step: Step
+    status: str
+    output: str
+    record: dict[str, Any] | None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except OSError:
+        return False
+    return True
+
+
+def states(recipe: Recipe) -> list[StepState]:
+    """Every step's state, in run order."""
+    folder, current = state_dir(recipe), hashes(recipe)
+    out = []
+    for step in recipe.steps:
+        path = folder / f"{step.id}.json"
+        record = json.loads(path.read_text()) if path.exists() else None
+        running = folder / f"{step.id}.running"
+        if running.exists() and _alive(int(running.read_text() or 0)):
+            status = "running"
+        elif record and record["status"] == "failed" and record["hash"] == current[step.id]:
+            status = "failed"
+        elif record and record["status"] == "done" and output_exists(recipe, step):
+            status = "done" if record["hash"] == current[step.id] else "stale"
+        else:
+            status = "pending"
+        out.append(StepState(step, status, output_of(recipe, step), record))
+    return out
+
+
+def argv(recipe: Recipe, step: Step, force: bool) -> list[str]:
+    """The step's command line, references and relative paths resolved."""
+    options = option_names(step.run)
+    line = [sys.executable, "-m", "dynshift.cli", step.run]
+    line += [str(_path(recipe, resolve_refs(recipe, a), None)) for a in step.args]
+    for key, value in step.options.items():
+        option = options[key]
+        values = value if isinstance(value, list) else [value]
+        for v in values:
+            v = resolve_refs(recipe, v)
+            if option.is_flag:
+                if v:
+                    line.append(f"--{key}")
+                continue
+            line += [f"--{key}", str(_path(recipe, v, option))]
+    if step.run == "label" and "output" not in step.options:
+        pass  # labels in place: never forced
+    elif force and step.run != "compare":
+        line.append("--force")
+    return line
+
+
+def _path(recipe: Recipe, value: Any, option: click.Option | None) -> Any:
+    """A relative path option resolved in the workdir (dataset ids are left alone)."""
+    is_path = option is not None and isinstance(option.type, click.Path)
+    if is_path and not Path(str(value)).is_absolute():
+        return recipe.workdir / str(value)
+    return value
+
+
+def run_step(recipe: Recipe, step: Step, step_hash_: str) -> dict[str, Any]:
+    """Runs one step as its own process; returns its record (written when it succeeded)."""
+    folder = state_dir(recipe)
+    folder.mkdir(parents=True, exist_ok=True)
+    force = output_exists(recipe, step)  # a folder of ours from other settings, or a kill
+    line = argv(recipe, step, force)
+    running = folder / f"{step.id}.running"
+    running.write_text(str(os.getpid()))
+    env = {**os.environ, "MINARI_DATASETS_PATH": str(recipe.minari_root.absolute())}
+    start = time.time()
+    try:
+        with (folder / f"{step.id}.log").open("w") as log:
+            proc = subprocess.run(line, stdout=subprocess.PIPE, stderr=log, env=env, text=True)
+            log.write(proc.stdout)
+    finally:
+        running.unlink(missing_ok=True)
+    if step.run == "compare" and proc.returncode == 0:
+        atomic_write_text(Path(output_of(recipe, step)), proc.stdout)
+    record = {
+        "step": step.id,
+        "hash": step_hash_,
+        "status": "done" if proc.returncode == 0 else "failed",
+        "exit_code": proc.returncode,
+        "output": output_of(recipe, step),
+        "command": line[2:],
+        "started": start,
+        "seconds": time.time() - start,
+    }
+    atomic_write_text(folder / f"{step.id}.json", json.dumps(record, indent=2) + "\n")
+    return record
+
+
+def run_recipe(recipe: Recipe, max_parallel: int = 1, echo: Any = print) -> list[StepState]:
+    """Runs every step not done, `max_parallel` at a time, each after its inputs.
+
+    Raises:
+        DynshiftError: naming the first step that failed and its log (the others that were
+            running are let finish; nothing after a failure starts).
+    """
+    if max_parallel < 1:
+        raise DynshiftError(f"--max-parallel must be >= 1, got {max_parallel}")
+    current = hashes(recipe)
+    todo = {s.step.id: s.step for s in states(recipe) if s.status != "done"}
+    if any(s.status == "running" for s in states(recipe)):
+        raise DynshiftError(f"another runner is running this recipe ({state_dir(recipe)})")
+    finished: set[str] = {s.id for s in recipe.steps if s.id not in todo}
+    failed: list[str] = []
+    with ThreadPoolExecutor(max_parallel) as pool:
+        running: dict[Future[dict[str, Any]], Step] = {}
+        while (todo and not failed) or running:
+            ready = [s for s in todo.values() if set(s.needs) <= finished and not failed]
+            for step in ready[: max_parallel - len(running)]:
+                echo(f"run {step.id}: dynshift {step.run}")
+                running[pool.submit(run_step, recipe, step, current[step.id])] = step
+                del todo[step.id]
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                step = running.pop(future)
+                record = future.result()
+                if record["status"] == "done":
+                    finished.add(step.id)
+                    echo(f"done {step.id} in {record['seconds']:.0f} s: {record['output']}")
+                else:
+                    failed.append(step.id)
+    if failed:
+        log = state_dir(recipe) / f"{failed[0]}.log"
+        last = [line for line in log.read_text().splitlines() if line.strip()][-1:] or [""]
+        raise DynshiftError(f"step {failed[0]} failed ({last[0].strip()}); log: {log}")
+    return states(recipe)

@@ -1,0 +1,143 @@
+"""`dynshift pipeline`: recipes validated before anything runs, cached steps, resumable runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from dynshift.cli import main
+from dynshift.recipes import load_recipe, states
+
+ROOT = Path(__file__).resolve().parents[1]
+
+TINY = """
+name: tiny
+workdir: {workdir}
+steps:
+  - id: target
+    run: collect
+    with: {{env: hopper, quality: random, size: 300, dataset-id: tiny/hopper/random-v0}}
+  - id: source
+    run: collect
+    with: {{env: hopper-morph, quality: random, size: {source_size}, seed: 1,
+           dataset-id: tiny/hopper-morph/random-v0}}
+  - id: curated
+    run: filter
+    with: {{source: "@source", target: "@target", set: [updates=20], report: report,
+           output: tiny/hopper-morph/random-igdf-v0}}
+  - id: iql
+    run: train
+    with: {{target: "@target", source: "@curated", method: [igdf-static], steps: {iql_steps},
+           eval-every: 20, eval-episodes: 1, out: runs}}
+  - id: table
+    run: compare
+    args: ["@iql"]
+"""
+
+
+def write(tmp_path: Path, **values: object) -> Path:
+    settings = {"workdir": tmp_path / "work", "source_size": 400, "iql_steps": 40, **values}
+    path = tmp_path / "recipe.yaml"
+    path.write_text(TINY.format(**settings))
+    return path
+
+
+def lines(output: str, start: str) -> int:
+    return sum(line.startswith(start) for line in output.splitlines())
+
+
+def test_a_recipe_runs_skips_what_is_done_and_reruns_what_changed(tmp_path: Path) -> None:
+    recipe = write(tmp_path)
+    runner = CliRunner()
+    first = runner.invoke(main, ["pipeline", "run", str(recipe), "--max-parallel", "2"])
+    assert first.exit_code == 0, first.output
+    assert lines(first.output, "done ") == 5
+    table = (tmp_path / "work" / "table.md").read_text()
+    assert "igdf-static" in table
+    again = runner.invoke(main, ["pipeline", "run", str(recipe)])
+    assert again.exit_code == 0 and lines(again.output, "run ") == 0, again.output
+    status = runner.invoke(main, ["pipeline", "status", str(recipe)])
+    assert lines(status.output, "done ") == 5
+    # a changed source reruns it and everything downstream, never the target
+    changed = write(tmp_path, source_size=500)
+    assert [s.status for s in states(load_recipe(changed))] == ["done", *["stale"] * 4]
+    rerun = runner.invoke(main, ["pipeline", "run", str(changed)])
+    assert rerun.exit_code == 0, rerun.output
+    assert "run target" not in rerun.output and lines(rerun.output, "run ") == 4
+    record = json.loads((tmp_path / "work" / ".pipeline" / "source.json").read_text())
+    assert "--force" in record["command"]  # replaced its own earlier dataset
+
+
+def test_a_killed_run_resumes_and_finishes_the_same(tmp_path: Path) -> None:
+    recipe = write(tmp_path, iql_steps=1500)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "dynshift.cli", "pipeline", "run", str(recipe)]
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True)
+    checkpoint = tmp_path / "work" / ".runs.partial" / "checkpoint.pt"
+    deadline = time.time() + 240
+    while not checkpoint.exists() and time.time() < deadline:
+        time.sleep(0.2)
+    assert checkpoint.exists(), "the IQL step never checkpointed"
+    os.killpg(proc.pid, signal.SIGKILL)  # the runner and its step, mid-training
+    proc.wait()
+    left = {s.step.id: s.status for s in states(load_recipe(recipe))}
+    assert left["curated"] == "done" and left["iql"] == "pending"
+    result = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "run target" not in result.stdout and "run iql" in result.stdout
+    run = json.loads((tmp_path / "work" / "runs" / "run.json").read_text())
+    assert run["stack"]["resumed_from_step"] > 0
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (("run: filter", "run: filtre"), "unknown step command 'filtre'; valid:"),
+        (("report: report", "reprot: report"), "filter has no option 'reprot'; valid:"),
+        (('"@source"', '"@sauce"'), "step curated uses @sauce, which is no step"),
+        (("set: [updates=20]", "set: [updates=20], force: true"), "force is not a setting"),
+        (("id: iql", "id: target"), "two steps are called 'target'"),
+        (('source: "@curated"', 'source: "@table"'), "form a cycle: iql -> table -> iql"),
+        (("steps:", "stepz:"), "needs a name and a non-empty list of steps"),
+        (("eval-episodes: 1,", "eval-episodes: [1, 2],"), "takes one value, got a list"),
+        (("name: tiny", "name: [tiny"), "is not valid YAML"),
+    ],
+)
+def test_a_bad_recipe_is_one_line_before_anything_runs(
+    tmp_path: Path, edit: tuple[str, str], message: str
+) -> None:
+    recipe = write(tmp_path)
+    recipe.write_text(recipe.read_text().replace(*edit))
+    for command in (["run", "--dry-run"], ["run"], ["status"]):
+        result = CliRunner().invoke(main, ["pipeline", *command, str(recipe)])
+        assert result.exit_code == 2 and result.output.count("\n") == 1, result.output
+        assert message in result.output, result.output
+    assert not (tmp_path / "work").exists()
+
+
+def test_a_failing_step_is_named_with_its_log(tmp_path: Path) -> None:
+    recipe = write(tmp_path)
+    recipe.write_text(recipe.read_text().replace("size: 300", "size: 1"))
+    result = CliRunner().invoke(main, ["pipeline", "run", str(recipe)])
+    assert (
+        result.exit_code == 2 and "step target failed (error: --size must be >= 2" in result.output
+    )
+    assert "target.log" in result.output
+    assert states(load_recipe(recipe))[0].status == "failed"
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "pipelines").glob("*.yaml")))
+def test_shipped_recipes_validate_and_plan(name: str) -> None:
+    result = CliRunner().invoke(
+        main, ["pipeline", "run", str(ROOT / "pipelines" / name), "--dry-run"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "CPU-hours (estimate)" in result.output
