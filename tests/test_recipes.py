@@ -141,3 +141,15 @@ def test_shipped_recipes_validate_and_plan(name: str) -> None:
     )
     assert result.exit_code == 0, result.output
     assert "CPU-hours (estimate)" in result.output
+
+
+def test_generated_recipes_are_in_sync() -> None:
+    sys.path.insert(0, str(ROOT / "pipelines"))
+    try:
+        import make_recipes
+    finally:
+        sys.path.pop(0)
+    for name, build in make_recipes.RECIPES.items():
+        assert (ROOT / "pipelines" / name).read_text() == make_recipes.text(build()), (
+            f"{name}: regenerate with `python pipelines/make_recipes.py`"
+        )

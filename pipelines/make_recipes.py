@@ -1,0 +1,182 @@
+"""Writes the grid recipes (paper-kinematic.yaml, paper-morphology.yaml, gap-sweep.yaml).
+
+The paper's grids are the same few steps repeated over envs, shifts and qualities; writing them
+out by hand would be hundreds of lines to keep consistent, so this script generates them and a
+test checks the files are what it writes (`python pipelines/make_recipes.py` regenerates).
+
+Paper grid, per env x shift x quality: the stock env's dataset of that quality (shared by the
+shifts), its 10% target (D4RL-style: the first 10%; for medium-expert the first and last 5%),
+the shifted env's dataset, IQL with target-only / mix / dara / igdf over 5 seeds at 1e6 steps,
+and one `compare` table at the end. SAC runs 1e6 steps per env and shift, as in the paper.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+HERE = Path(__file__).resolve().parent
+ENVS = ("halfcheetah", "hopper", "walker2d")
+QUALITIES = ("medium", "medium-replay", "medium-expert")
+METHODS = ["target-only", "mix", "dara", "igdf"]
+SAC_STEPS, SIZE, IQL_STEPS = 1_000_000, 1_000_000, 1_000_000
+HEAD_LEVELS = ("0.0625", "0.075", "0.1", "0.125", "0.15")
+
+
+def paper(name: str, shifts: tuple[str, ...], description: str) -> dict[str, Any]:
+    steps: list[dict[str, Any]] = []
+    runs = []
+    for env in ENVS:
+        for quality in QUALITIES:
+            q = quality.replace("-", "_")
+            target = f"{env}_{q}"
+            steps.append(_collect(target, env, quality, f"paper/{env}/{quality}-v0"))
+            if quality == "medium-expert":
+                subset = {"transitions": SIZE // 20, "head-tail": True}
+            else:
+                subset = {"fraction": 0.1}
+            steps.append(
+                {
+                    "id": f"{target}_10pct",
+                    "run": "subset",
+                    "args": [f"@{target}"],
+                    "with": {**subset, "dataset-id": f"paper/{env}/{quality}-10pct-v0"},
+                }
+            )
+            for shift in shifts:
+                source = f"{env}_{shift.replace('-', '_')}_{q}"
+                preset = f"{env}-{shift}"
+                steps.append(_collect(source, preset, quality, f"paper/{preset}/{quality}-v0"))
+                steps.append(
+                    {
+                        "id": f"iql_{source}",
+                        "run": "train",
+                        "with": {
+                            "target": f"@{target}_10pct",
+                            "source": f"@{source}",
+                            "method": METHODS,
+                            "seeds": "0,1,2,3,4",
+                            "steps": IQL_STEPS,
+                            "eval-every": 10_000,
+                            "out": f"runs/{source}",
+                        },
+                    }
+                )
+                runs.append(f"@iql_{source}")
+    steps.append({"id": "table", "run": "compare", "args": runs, "with": {"baseline": "mix"}})
+    return {"name": name, "description": description, "workdir": f"workdir/{name}", "steps": steps}
+
+
+def _collect(step_id: str, env: str, quality: str, dataset_id: str) -> dict[str, Any]:
+    return {
+        "id": step_id,
+        "run": "collect",
+        "with": {
+            "env": env,
+            "quality": quality,
+            "size": SIZE,
+            "sac-steps": SAC_STEPS,
+            "workdir": "sac",
+            "dataset-id": dataset_id,
+        },
+    }
+
+
+def gap_sweep() -> dict[str, Any]:
+    """Big-head levels: behaviour-matched labelled sources, each filtered (judged by labels)."""
+    steps: list[dict[str, Any]] = [
+        {
+            "id": "target",
+            "run": "collect",
+            "with": {
+                "env": "hopper",
+                "quality": "medium",
+                "medium-return": 1078,
+                "size": 1_000_000,
+                "sac-steps": 150_000,
+                "workdir": "sac",
+                "sac": ["eval_episodes=10"],
+                "dataset-id": "sweep/hopper/medium-v0",
+            },
+        },
+        {
+            "id": "target_10pct",
+            "run": "subset",
+            "args": ["@target"],
+            "with": {"transitions": 100_000, "dataset-id": "sweep/hopper/medium-10pct-v0"},
+        },
+    ]
+    for level in HEAD_LEVELS:
+        tag = level.replace(".", "")
+        steps.append(
+            {
+                "id": f"head_{tag}",
+                "run": "collect",
+                "with": {
+                    "env": "hopper",
+                    "shift": f"geom-size:torso_geom={level}",
+                    "quality": "medium",
+                    "size": 100_000,
+                    "behaviour-from": "@target",
+                    "label-target": "hopper",
+                    "workdir": "sac",
+                    "sac-steps": 150_000,
+                    "sac": ["eval_episodes=10"],
+                    "dataset-id": f"sweep/hopper-head-{tag}/medium-v0",
+                },
+            }
+        )
+        for scorer in ("igdf", "igdf-tau", "dara"):
+            steps.append(
+                {
+                    "id": f"filter_{tag}_{scorer.replace('-', '_')}",
+                    "run": "filter",
+                    "with": {
+                        "source": f"@head_{tag}",
+                        "target": "@target_10pct",
+                        "xi": 0.25,
+                        "scorer": scorer,
+                        "output": f"sweep/curated/head-{tag}-{scorer}-v0",
+                        "report": f"reports/head-{tag}-{scorer}",
+                    },
+                }
+            )
+    return {
+        "name": "gap-sweep",
+        "description": "big-head levels: precision of each scorer against the true gaps",
+        "workdir": "workdir/gap-sweep",
+        "steps": steps,
+    }
+
+
+RECIPES = {
+    "paper-kinematic.yaml": lambda: paper(
+        "paper-kinematic",
+        ("mass", "joint-noise"),
+        "the paper's kinematic grid: mass and joint noise, 3 envs x 3 qualities, 5 seeds",
+    ),
+    "paper-morphology.yaml": lambda: paper(
+        "paper-morphology",
+        ("broken", "morph"),
+        "the paper's morphology grid: broken joints and body shape, 3 envs x 3 qualities",
+    ),
+    "gap-sweep.yaml": gap_sweep,
+}
+
+
+def text(recipe: dict[str, Any]) -> str:
+    header = "# Generated by pipelines/make_recipes.py: edit that script, then rerun it.\n"
+    return header + yaml.safe_dump(recipe, sort_keys=False, width=100)
+
+
+def main() -> None:
+    for name, build in RECIPES.items():
+        (HERE / name).write_text(text(build()))
+        print(f"wrote {HERE / name}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
