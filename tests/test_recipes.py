@@ -153,3 +153,72 @@ def test_generated_recipes_are_in_sync() -> None:
         assert (ROOT / "pipelines" / name).read_text() == make_recipes.text(build()), (
             f"{name}: regenerate with `python pipelines/make_recipes.py`"
         )
+
+
+# --- the Ray executor: a real local Ray instance ------------------------------------------------
+
+
+def _outputs(work: Path) -> dict[str, str]:
+    """What a tiny recipe made: its datasets' content hashes and the IQL run's scores."""
+    from dynshift import data as D
+
+    os.environ["MINARI_DATASETS_PATH"] = str(work / "minari")
+    out = {
+        dataset_id: D.provenance(D.load(dataset_id))["content_sha256"]
+        for dataset_id in ("tiny/hopper/random-v0", "tiny/hopper-morph/random-v0",
+                           "tiny/hopper-morph/random-igdf-v0")
+    }  # fmt: skip
+    run = json.loads((work / "runs" / "run.json").read_text())
+    out["steps"] = str(run["config"]["iql"]["steps"])
+    return out
+
+
+@pytest.fixture(scope="module")
+def undisturbed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
+    root = tmp_path_factory.mktemp("local")
+    recipe = write(root, iql_steps=1500)
+    result = subprocess.run(
+        [sys.executable, "-m", "dynshift.cli", "pipeline", "run", str(recipe)],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    return _outputs(root / "work")
+
+
+def test_ray_runs_a_recipe_and_survives_a_lost_worker(
+    tmp_path: Path, undisturbed: dict[str, str]
+) -> None:
+    pytest.importorskip("ray")
+    recipe = write(tmp_path, iql_steps=1500)
+    cmd = [sys.executable, "-m", "dynshift.cli", "pipeline", "run", str(recipe)]
+    proc = subprocess.Popen(
+        [*cmd, "--executor", "ray", "--max-parallel", "2"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    running = tmp_path / "work" / ".pipeline" / "iql.running"
+    checkpoint = tmp_path / "work" / ".runs.partial" / "checkpoint.pt"
+    try:
+        deadline = time.time() + 900
+        while not (running.exists() and checkpoint.exists()) and time.time() < deadline:
+            time.sleep(0.2)
+        assert running.exists() and checkpoint.exists(), "the IQL step never started"
+        worker = int(running.read_text().split()[1])
+        assert worker != proc.pid  # the step runs in a Ray worker, not in the runner
+        os.kill(worker, signal.SIGKILL)  # the worker is lost in the middle of the step
+        output, _ = proc.communicate(timeout=900)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, output
+    assert _outputs(tmp_path / "work") == undisturbed
+    status = subprocess.run([*cmd[:-2], "status", str(recipe)], capture_output=True, text=True)
+    assert lines(status.stdout, "done ") == 5, status.stdout
+
+
+def test_an_unreachable_ray_address_is_one_line(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    recipe = write(tmp_path)
+    args = ["pipeline", "run", str(recipe), "--executor", "ray", "--address", "10.255.255.1:1"]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 2 and result.output.count("\n") == 1, result.output
+    assert "cannot reach a Ray cluster at 10.255.255.1:1" in result.output
+    assert not (tmp_path / "work" / ".pipeline").exists()

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from dynshift.core.errors import DynshiftError
+
 RECIPE = click.argument("recipe_file", type=click.Path(dir_okay=False, path_type=Path))
 
 
@@ -16,12 +18,17 @@ def pipeline() -> None:
 
 @pipeline.command()
 @RECIPE
-@click.option("--executor", type=click.Choice(["local"]), default="local", show_default=True,
-              help="Where steps run: local processes on this machine.")  # fmt: skip
+@click.option("--executor", type=click.Choice(["local", "ray"]), default="local",
+              show_default=True,
+              help="Where steps run: processes on this machine, or Ray tasks.")  # fmt: skip
+@click.option("--address", help="With --executor ray: the cluster (ray start --head's address); "
+              "default: a local Ray instance.")  # fmt: skip
 @click.option("--max-parallel", type=int, default=1, show_default=True,
               help="Steps that may run at once (independent ones only).")  # fmt: skip
 @click.option("--dry-run", is_flag=True, help="Validate and plan: steps, state, CPU-hours.")
-def run(recipe_file: Path, executor: str, max_parallel: int, dry_run: bool) -> None:
+def run(
+    recipe_file: Path, executor: str, address: str | None, max_parallel: int, dry_run: bool
+) -> None:
     """Run every step that is not done; a killed run continues where it stopped."""
     from dynshift.recipes import load_recipe, run_recipe, states
     from dynshift.recipes.plan import estimate
@@ -39,7 +46,9 @@ def run(recipe_file: Path, executor: str, max_parallel: int, dry_run: bool) -> N
             )
         click.echo(f"{len(recipe.steps)} steps; to run: {total / 3600:.2f} CPU-hours (estimate)")
         return
-    run_recipe(recipe, max_parallel, echo=click.echo)
+    if address is not None and executor != "ray":
+        raise DynshiftError("--address is for --executor ray")
+    run_recipe(recipe, max_parallel, echo=click.echo, executor=executor, address=address)
     click.echo(f"{recipe.name}: every step done (state in {recipe.workdir / '.pipeline'})")
 
 

@@ -214,12 +214,13 @@ def load_recipe(path: Path) -> Recipe:
     if duplicate:
         raise DynshiftError(f"recipe {path}: two steps are called {duplicate!r}")
     name = str(raw.get("name") or Path(path).stem)
-    workdir = Path(raw.get("workdir") or f"workdir/{name}")
+    # absolute from where the recipe is run: every worker (a Ray node too) sees the same paths
+    workdir = Path(raw.get("workdir") or f"workdir/{name}").absolute()
     return Recipe(
         name,
         str(raw.get("description") or ""),
         workdir,
-        Path(raw.get("minari-root") or workdir / "minari"),
+        Path(raw.get("minari-root") or workdir / "minari").absolute(),
         _ordered(steps),
     )
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import socket
 import subprocess
 import sys
 import time
@@ -95,12 +97,26 @@ class StepState:
     record: dict[str, Any] | None
 
 
-def _alive(pid: int) -> bool:
+def _alive(marker: str) -> bool:
+    """Whether the process a ``.running`` file names ("host pid") is alive; a process on
+    another host (a Ray node) is taken to be."""
+    host, _, pid = marker.partition(" ")
+    if host != socket.gethostname():
+        return True
     try:
-        os.kill(pid, 0)
-    except OSError:
+        os.kill(int(pid or 0), 0)
+    except (OSError, ValueError):
         return False
     return True
+
+
+def _die_with_parent() -> None:
+    """Linux: the step's process is killed when the process that started it dies, so a lost
+    runner or Ray worker never leaves a step writing beside its retry."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
 def states(recipe: Recipe) -> list[StepState]:
@@ -111,7 +127,7 @@ def states(recipe: Recipe) -> list[StepState]:
         path = folder / f"{step.id}.json"
         record = json.loads(path.read_text()) if path.exists() else None
         running = folder / f"{step.id}.running"
-        if running.exists() and _alive(int(running.read_text() or 0)):
+        if running.exists() and _alive(running.read_text()):
             status = "running"
         elif record and record["status"] == "failed" and record["hash"] == current[step.id]:
             status = "failed"
@@ -160,12 +176,19 @@ def run_step(recipe: Recipe, step: Step, step_hash_: str) -> dict[str, Any]:
     force = output_exists(recipe, step)  # a folder of ours from other settings, or a kill
     line = argv(recipe, step, force)
     running = folder / f"{step.id}.running"
-    running.write_text(str(os.getpid()))
+    running.write_text(f"{socket.gethostname()} {os.getpid()}")
     env = {**os.environ, "MINARI_DATASETS_PATH": str(recipe.minari_root.absolute())}
     start = time.time()
     try:
         with (folder / f"{step.id}.log").open("w") as log:
-            proc = subprocess.run(line, stdout=subprocess.PIPE, stderr=log, env=env, text=True)
+            proc = subprocess.run(
+                line,
+                stdout=subprocess.PIPE,
+                stderr=log,
+                env=env,
+                text=True,
+                preexec_fn=_die_with_parent,
+            )
             log.write(proc.stdout)
     finally:
         running.unlink(missing_ok=True)
@@ -185,7 +208,26 @@ def run_step(recipe: Recipe, step: Step, step_hash_: str) -> dict[str, Any]:
     return record
 
 
-def run_recipe(recipe: Recipe, max_parallel: int = 1, echo: Any = print) -> list[StepState]:
+class LocalExecutor:
+    """Steps as processes of this machine, `max_parallel` at a time."""
+
+    def __init__(self, max_parallel: int) -> None:
+        self.pool = ThreadPoolExecutor(max_parallel)
+
+    def submit(self, recipe: Recipe, step: Step, step_hash_: str) -> Future[dict[str, Any]]:
+        return self.pool.submit(run_step, recipe, step, step_hash_)
+
+    def close(self) -> None:
+        self.pool.shutdown()
+
+
+def run_recipe(
+    recipe: Recipe,
+    max_parallel: int = 1,
+    echo: Any = print,
+    executor: str = "local",
+    address: str | None = None,
+) -> list[StepState]:
     """Runs every step not done, `max_parallel` at a time, each after its inputs.
 
     Raises:
@@ -194,29 +236,43 @@ def run_recipe(recipe: Recipe, max_parallel: int = 1, echo: Any = print) -> list
     """
     if max_parallel < 1:
         raise DynshiftError(f"--max-parallel must be >= 1, got {max_parallel}")
+    if executor == "ray":
+        from dynshift.recipes.ray_executor import RayExecutor
+
+        pool: LocalExecutor | RayExecutor = RayExecutor(address)
+    else:
+        pool = LocalExecutor(max_parallel)
+    try:
+        return _run(recipe, max_parallel, echo, pool)
+    finally:
+        pool.close()
+
+
+def _run(recipe: Recipe, max_parallel: int, echo: Any, pool: Any) -> list[StepState]:
     current = hashes(recipe)
     todo = {s.step.id: s.step for s in states(recipe) if s.status != "done"}
     if any(s.status == "running" for s in states(recipe)):
         raise DynshiftError(f"another runner is running this recipe ({state_dir(recipe)})")
     finished: set[str] = {s.id for s in recipe.steps if s.id not in todo}
     failed: list[str] = []
-    with ThreadPoolExecutor(max_parallel) as pool:
-        running: dict[Future[dict[str, Any]], Step] = {}
-        while (todo and not failed) or running:
-            ready = [s for s in todo.values() if set(s.needs) <= finished and not failed]
-            for step in ready[: max_parallel - len(running)]:
-                echo(f"run {step.id}: dynshift {step.run}")
-                running[pool.submit(run_step, recipe, step, current[step.id])] = step
-                del todo[step.id]
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for future in done:
-                step = running.pop(future)
-                record = future.result()
-                if record["status"] == "done":
-                    finished.add(step.id)
-                    echo(f"done {step.id} in {record['seconds']:.0f} s: {record['output']}")
-                else:
-                    failed.append(step.id)
+    running: dict[Future[dict[str, Any]], Step] = {}
+    while (todo and not failed) or running:
+        ready = [s for s in todo.values() if set(s.needs) <= finished and not failed]
+        for step in ready[: max_parallel - len(running)]:
+            echo(f"run {step.id}: dynshift {step.run}")
+            running[pool.submit(recipe, step, current[step.id])] = step
+            del todo[step.id]
+        if not running:
+            break
+        done, _ = wait(running, return_when=FIRST_COMPLETED)
+        for future in done:
+            step = running.pop(future)
+            record = future.result()
+            if record["status"] == "done":
+                finished.add(step.id)
+                echo(f"done {step.id} in {record['seconds']:.0f} s: {record['output']}")
+            else:
+                failed.append(step.id)
     if failed:
         log = state_dir(recipe) / f"{failed[0]}.log"
         last = [line for line in log.read_text().splitlines() if line.strip()][-1:] or [""]
