@@ -303,7 +303,8 @@ def test_the_report_flags_source_scores_piled_at_one_value() -> None:
 
 
 def test_near_perfect_separation_names_the_behaviour_gap_and_its_remedy() -> None:
-    assert "behaviour gap" in separation_note({"separation_auc": 0.998})
+    note = separation_note({"separation_auc": 0.998})
+    assert note is not None and "behaviour gap" in note and "states the shift" in note
     assert "--behaviour-from" in separation_note({"separation_auc": 0.998})
     assert separation_note({"separation_auc": 0.97}) is None
     scores = np.array([0.9, 0.1, 0.5, 0.2])

@@ -91,18 +91,21 @@ def saturation_note(metadata: dict[str, Any]) -> str | None:
 def separation_note(metadata: dict[str, Any]) -> str | None:
     """A warning when single transitions separate the datasets almost perfectly, else None.
 
-    A dynamics shift alone rarely makes every transition tell its domain (many states move
-    the same way under both models); near-perfect separation usually means the two datasets
-    also differ in what the behaviour policies did, and a scorer can then rank by behaviour.
+    A dynamics shift alone rarely makes every transition tell its domain by how it moves;
+    near-perfect separation means the datasets also differ in what they visit: a behaviour gap
+    (different policies), or the states a shift makes one policy reach. The second survives
+    behaviour matching: on a behaviour-matched Hopper foot-mass source the paper's scorer still
+    separated at AUC 0.995 and kept transitions with larger true gaps (docs/results.md).
     """
     auc = metadata["separation_auc"]
     if auc < 0.99:
         return None
     return (
-        f"- **near-perfect separation** (AUC {auc:.3f}): the likely cause is a behaviour gap "
-        "(different policies made target and source), which a scorer can learn instead of the "
-        "dynamics. Remedy: a behaviour-matched source (`dynshift collect --behaviour-from "
-        "TARGET_ID`), or source labels (`--label-target`) to check what was kept."
+        f"- **near-perfect separation** (AUC {auc:.3f}): the datasets differ in what they visit, "
+        "through a behaviour gap (different policies) or the states the shift makes a policy "
+        "reach, and a scorer can rank by that instead of the dynamics. Check what was kept "
+        "against labels (`--label-target`); a behaviour-matched source (`dynshift collect "
+        "--behaviour-from TARGET_ID`) removes only the first cause."
     )
 
 
