@@ -15,6 +15,7 @@ import torch
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_dir
 from dynshift.core.nets import Normaliser, as_tensor, seeded_generator, torch_threads
+from dynshift.core.ranges import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE
 from dynshift.core.transitions import Transitions
 
 
@@ -98,6 +99,14 @@ def check_data(target: Transitions, source: Transitions) -> None:
             f"action sizes differ: target {target.actions.shape[1]}, "
             f"source {source.actions.shape[1]}"
         )
+
+
+# The settings every torch scorer has, with their valid ranges (`dynshift.core.ranges`).
+SCORER_RANGES = {
+    **dict.fromkeys(("hidden", "updates", "batch", "score_batch", "train_threads"), AT_LEAST_ONE),
+    "lr": POSITIVE,
+    "seed": NON_NEGATIVE,
+}
 
 
 def write_model(path: Path, config: dict[str, Any], tensors: dict[str, torch.Tensor]) -> None:

@@ -33,13 +33,11 @@ from dynshift.core.errors import DynshiftError
 from dynshift.core.nets import as_tensor, mlp, seeded_generator
 from dynshift.core.ranges import (
     AT_LEAST_ONE,
-    NON_NEGATIVE,
     OPEN_UNIT,
-    POSITIVE,
     check_ranges,
 )
 from dynshift.core.transitions import Transitions
-from dynshift.scoring.base import TorchScorer, target_rows
+from dynshift.scoring.base import SCORER_RANGES, TorchScorer, target_rows
 from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
 
 OBJECTIVES = ("infonce", "binary")
@@ -100,18 +98,8 @@ class ContrastiveConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
-        check_ranges(
-            self,
-            "scorer",
-            {
-                **dict.fromkeys(("hidden", "updates", "batch", "score_batch"), AT_LEAST_ONE),
-                **dict.fromkeys(("dim", "negatives"), AT_LEAST_ONE),
-                "train_threads": AT_LEAST_ONE,
-                "lr": POSITIVE,
-                "seed": NON_NEGATIVE,
-                "holdout": OPEN_UNIT,
-            },
-        )
+        extra = {"dim": AT_LEAST_ONE, "negatives": AT_LEAST_ONE, "holdout": OPEN_UNIT}
+        check_ranges(self, "scorer", {**SCORER_RANGES, **extra})
         for name, valid in (
             ("objective", OBJECTIVES),
             ("temperature", TEMPERATURES),

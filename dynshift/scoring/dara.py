@@ -20,13 +20,11 @@ import torch.nn.functional as F
 
 from dynshift.core.nets import as_tensor, mlp
 from dynshift.core.ranges import (
-    AT_LEAST_ONE,
-    NON_NEGATIVE,
     POSITIVE,
     check_ranges,
 )
 from dynshift.core.transitions import Transitions
-from dynshift.scoring.base import TorchScorer
+from dynshift.scoring.base import SCORER_RANGES, TorchScorer
 from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
 
 
@@ -59,17 +57,8 @@ class DaraConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
-        check_ranges(
-            self,
-            "scorer",
-            {
-                **dict.fromkeys(("hidden", "updates", "batch", "score_batch"), AT_LEAST_ONE),
-                "train_threads": AT_LEAST_ONE,
-                "lr": POSITIVE,
-                "seed": NON_NEGATIVE,
-                **dict.fromkeys(("logit_bound", "clip"), POSITIVE),
-            },
-        )
+        extra = {"logit_bound": POSITIVE, "clip": POSITIVE}
+        check_ranges(self, "scorer", {**SCORER_RANGES, **extra})
 
 
 class DaraScorer(TorchScorer):

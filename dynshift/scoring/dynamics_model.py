@@ -18,14 +18,11 @@ import torch
 
 from dynshift.core.nets import mlp
 from dynshift.core.ranges import (
-    AT_LEAST_ONE,
-    NON_NEGATIVE,
     OPEN_UNIT,
-    POSITIVE,
     check_ranges,
 )
 from dynshift.core.transitions import Transitions
-from dynshift.scoring.base import TorchScorer, target_rows
+from dynshift.scoring.base import SCORER_RANGES, TorchScorer, target_rows
 from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
 
 LOG_STD_RANGE = (-5.0, 1.0)
@@ -57,17 +54,7 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
-        check_ranges(
-            self,
-            "scorer",
-            {
-                **dict.fromkeys(("hidden", "updates", "batch", "score_batch"), AT_LEAST_ONE),
-                "train_threads": AT_LEAST_ONE,
-                "lr": POSITIVE,
-                "seed": NON_NEGATIVE,
-                "holdout": OPEN_UNIT,
-            },
-        )
+        check_ranges(self, "scorer", {**SCORER_RANGES, "holdout": OPEN_UNIT})
 
 
 class DynamicsModelScorer(TorchScorer):
