@@ -154,9 +154,8 @@ def argv(recipe: Recipe, step: Step, force: bool) -> list[str]:
                     line.append(f"--{key}")
                 continue
             line += [f"--{key}", str(_path(recipe, v, option))]
-    if step.run == "label" and "output" not in step.options:
-        pass  # labels in place: never forced
-    elif force and step.run != "compare":
+    in_place = step.run == "label" and "output" not in step.options  # labels: never forced
+    if force and step.run != "compare" and not in_place:
         line.append("--force")
     return line
 
