@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from dynshift import data as D
@@ -62,7 +62,7 @@ SPEC_WORDS = st.sampled_from(
 )  # fmt: skip
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.lists(SPEC_WORDS, max_size=12).map("".join) | st.text(max_size=40))
 def test_a_shift_spec_parses_or_fails_with_one_error_type(text: str) -> None:
     try:
@@ -73,7 +73,7 @@ def test_a_shift_spec_parses_or_fails_with_one_error_type(text: str) -> None:
     assert ShiftSpec.parse(str(spec)) == spec  # what parses prints back to itself
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.text(max_size=60))
 def test_a_dataset_id_is_valid_or_refused_in_one_line(text: str) -> None:
     try:
@@ -89,9 +89,14 @@ ARRAYS = st.sampled_from(["ok", "nan", "inf", "wide", "flat", "short", "big-acti
 
 
 @settings(
-    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=25,
+    deadline=None,
+    derandomize=True,  # the same examples on every run: CI cannot pass by luck
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(changes=st.lists(st.tuples(st.sampled_from(IMPORT_KEYS), ARRAYS), max_size=3))
+@example(changes=[("terminals", "wide")])  # found by this test: crashed the import
+@example(changes=[("observations", "text"), ("observations", "big-action")])
 def test_an_import_file_is_imported_whole_or_refused_in_one_line(
     changes: list[tuple[str, str]], tmp_path: Path, minari_root: Path
 ) -> None:
@@ -133,7 +138,7 @@ def _broken(array: np.ndarray, change: str) -> np.ndarray:
         return array.reshape(-1)
     if change == "short":
         return array[:10]
-    if change == "big-action":
+    if change == "big-action" and array.dtype.kind == "f":
         return array * 5.0
     if change == "text":
         return np.array([b"x"] * len(array))
