@@ -95,16 +95,21 @@ def load(dataset_id: str) -> minari.MinariDataset:
 
 
 @contextlib.contextmanager
-def _datasets_root(path: Path) -> Iterator[None]:
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(path)
+def datasets_root(path: Path, remote: str | None = None) -> Iterator[None]:
+    """Minari's datasets folder (and its remote, if given) set for a block, then restored."""
+    values = {"MINARI_DATASETS_PATH": str(path)}
+    if remote is not None:
+        values["MINARI_REMOTE"] = remote
+    old = {key: os.environ.get(key) for key in values}
+    os.environ.update(values)
     try:
         yield
     finally:
-        if old is None:
-            del os.environ["MINARI_DATASETS_PATH"]
-        else:
-            os.environ["MINARI_DATASETS_PATH"] = old
+        for key, value in old.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 # --- writing ------------------------------------------------------------------------------
@@ -198,7 +203,7 @@ def write_dataset(
     _remove_stale_temp_dirs(root)
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".dynshift-tmp-{os.getpid()}-"))
     try:
-        with _datasets_root(tmp):
+        with datasets_root(tmp):
             dataset = minari.create_dataset_from_buffers(
                 dataset_id=dataset_id,
                 buffer=to_buffers(data, step_infos, limit=1),  # Minari writes the layout

@@ -24,7 +24,13 @@ import numpy as np
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import MARKER, atomic_dir, check_replaceable
-from dynshift.data.minari_io import get_dataset_path, load, read_step_info, summary
+from dynshift.data.minari_io import (
+    datasets_root,
+    get_dataset_path,
+    load,
+    read_step_info,
+    summary,
+)
 from dynshift.envs.build import get_base_env
 from dynshift.envs.spec import ShiftSpec
 from dynshift.envs.variants import Variant, VariantConfig, build_variant
@@ -219,8 +225,6 @@ def upload(folder: Path, remote: str, token: str) -> list[str]:
     Minari reads the dataset from `MINARI_DATASETS_PATH` and the remote from `MINARI_REMOTE`
     (``hf://ORG``); both are set to the bundle and `remote` for the call. Needs the network.
     """
-    import os
-
     import minari
 
     check_remote(remote)
@@ -231,15 +235,7 @@ def upload(folder: Path, remote: str, token: str) -> list[str]:
     ids = sorted(
         p.parent.parent.relative_to(root).as_posix() for p in root.rglob("data/metadata.json")
     )
-    old = {k: os.environ.get(k) for k in ("MINARI_DATASETS_PATH", "MINARI_REMOTE")}
-    os.environ["MINARI_DATASETS_PATH"], os.environ["MINARI_REMOTE"] = str(root), remote
-    try:
+    with datasets_root(root, remote=remote):
         for dataset_id in ids:
             minari.upload_dataset(dataset_id, token)
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
     return ids

@@ -56,28 +56,11 @@ def hashes(recipe: Recipe) -> dict[str, str]:
 def output_exists(recipe: Recipe, step: Step) -> bool:
     output = output_of(recipe, step)
     if OUTPUTS[step.run][1] == "dataset":
-        from dynshift.data.minari_io import dataset_exists
+        from dynshift.data.minari_io import dataset_exists, datasets_root
 
-        with _minari_root(recipe):
+        with datasets_root(recipe.minari_root):
             return dataset_exists(output)
     return Path(output).exists()
-
-
-class _minari_root:
-    """$MINARI_DATASETS_PATH set to the recipe's root for a block."""
-
-    def __init__(self, recipe: Recipe) -> None:
-        self.root = str(recipe.minari_root.absolute())
-
-    def __enter__(self) -> None:
-        self.old = os.environ.get("MINARI_DATASETS_PATH")
-        os.environ["MINARI_DATASETS_PATH"] = self.root
-
-    def __exit__(self, *exc: object) -> None:
-        if self.old is None:
-            os.environ.pop("MINARI_DATASETS_PATH", None)
-        else:
-            os.environ["MINARI_DATASETS_PATH"] = self.old
 
 
 @dataclass(frozen=True)
@@ -248,9 +231,9 @@ def run_recipe(
 
 
 def _run(recipe: Recipe, max_parallel: int, echo: Any, pool: Any) -> list[StepState]:
-    current = hashes(recipe)
-    todo = {s.step.id: s.step for s in states(recipe) if s.status != "done"}
-    if any(s.status == "running" for s in states(recipe)):
+    current, now = hashes(recipe), states(recipe)
+    todo = {s.step.id: s.step for s in now if s.status != "done"}
+    if any(s.status == "running" for s in now):
         raise DynshiftError(f"another runner is running this recipe ({state_dir(recipe)})")
     finished: set[str] = {s.id for s in recipe.steps if s.id not in todo}
     failed: list[str] = []
