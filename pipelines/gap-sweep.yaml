@@ -2,6 +2,25 @@
 name: gap-sweep
 description: 'big-head levels: precision of each scorer against the true gaps'
 workdir: workdir/gap-sweep
+budgets:
+  smoke:
+    collect:
+      sac-steps: 600
+      size: 1000
+      sac:
+      - learning_starts=200
+      - eval_every=200
+      - eval_episodes=1
+    filter:
+      set:
+      - updates=200
+    train:
+      steps: 40
+      eval-every: 40
+      eval-episodes: 1
+      seeds: '0'
+      scorer-set:
+      - updates=200
 steps:
 - id: target
   run: collect
@@ -20,7 +39,7 @@ steps:
   args:
   - '@target'
   with:
-    transitions: 100000
+    fraction: 0.1
     dataset-id: sweep/hopper/medium-10pct-v0
 - id: head_00625
   run: collect

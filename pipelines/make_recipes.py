@@ -1,4 +1,4 @@
-"""Writes the grid recipes (paper-kinematic.yaml, paper-morphology.yaml, gap-sweep.yaml).
+"""Writes the shipped grid recipes (the paper's two grids, the gap sweep, the reduced reproduction).
 
 The paper's grids are the same few steps repeated over envs, shifts and qualities; writing them
 out by hand would be hundreds of lines to keep consistent, so this script generates them and a
@@ -24,6 +24,20 @@ QUALITIES = ("medium", "medium-replay", "medium-expert")
 METHODS = ["target-only", "mix", "dara", "igdf"]
 SAC_STEPS, SIZE, IQL_STEPS = 1_000_000, 1_000_000, 1_000_000
 HEAD_LEVELS = ("0.0625", "0.075", "0.1", "0.125", "0.15")
+# `pipeline run FILE --budget smoke`: every step on real, tiny data (the test of the shipped
+# recipes); the SAC settings keep three checkpoints, so every quality has its medium and expert
+SMOKE_SAC = ["learning_starts=200", "eval_every=200", "eval_episodes=1"]
+SMOKE = {
+    "collect": {"sac-steps": 600, "size": 1000, "sac": SMOKE_SAC},
+    "filter": {"set": ["updates=200"]},
+    "train": {
+        "steps": 40,
+        "eval-every": 40,
+        "eval-episodes": 1,
+        "seeds": "0",
+        "scorer-set": ["updates=200"],
+    },
+}
 
 
 def paper(name: str, shifts: tuple[str, ...], description: str) -> dict[str, Any]:
@@ -34,8 +48,8 @@ def paper(name: str, shifts: tuple[str, ...], description: str) -> dict[str, Any
             q = quality.replace("-", "_")
             target = f"{env}_{q}"
             steps.append(_collect(target, env, quality, f"paper/{env}/{quality}-v0"))
-            if quality == "medium-expert":
-                subset = {"transitions": SIZE // 20, "head-tail": True}
+            if quality == "medium-expert":  # 5% of each end: the medium and the expert part
+                subset = {"fraction": 0.05, "head-tail": True}
             else:
                 subset = {"fraction": 0.1}
             steps.append(
@@ -67,7 +81,13 @@ def paper(name: str, shifts: tuple[str, ...], description: str) -> dict[str, Any
                 )
                 runs.append(f"@iql_{source}")
     steps.append({"id": "table", "run": "compare", "args": runs, "with": {"baseline": "mix"}})
-    return {"name": name, "description": description, "workdir": f"workdir/{name}", "steps": steps}
+    return {
+        "name": name,
+        "description": description,
+        "workdir": f"workdir/{name}",
+        "budgets": {"smoke": SMOKE},
+        "steps": steps,
+    }
 
 
 def _collect(step_id: str, env: str, quality: str, dataset_id: str) -> dict[str, Any]:
@@ -106,7 +126,7 @@ def gap_sweep() -> dict[str, Any]:
             "id": "target_10pct",
             "run": "subset",
             "args": ["@target"],
-            "with": {"transitions": 100_000, "dataset-id": "sweep/hopper/medium-10pct-v0"},
+            "with": {"fraction": 0.1, "dataset-id": "sweep/hopper/medium-10pct-v0"},
         },
     ]
     for level in HEAD_LEVELS:
@@ -148,8 +168,59 @@ def gap_sweep() -> dict[str, Any]:
         "name": "gap-sweep",
         "description": "big-head levels: precision of each scorer against the true gaps",
         "workdir": "workdir/gap-sweep",
+        "budgets": {"smoke": SMOKE},
         "steps": steps,
     }
+
+
+def reduced_reproduction() -> dict[str, Any]:
+    """The paper's Hopper mass-shift medium task at a reduced budget (docs/results.md's earlier
+    budget): 10% of a stock medium dataset as target, a hopper-mass medium dataset as source,
+    IQL with target-only / mix / dara / igdf (the paper's objective) over 3 seeds at 5e4 steps,
+    igdf-static on the filter's curated dataset, one table."""
+    sac = {"sac-steps": 150_000, "workdir": "sac", "size": 1_000_000}
+    iql = {"seeds": "0,1,2", "steps": 50_000, "eval-every": 10_000, "eval-episodes": 10}
+    steps = [
+        _step("target_full", "collect", env="hopper", quality="medium", **sac,
+              **{"dataset-id": "dynshift/hopper/medium-v0"}),
+        # the hopper-mass SAC run beside the stock one (a small expert dataset marks it done)
+        _step("source_sac", "collect", env="hopper-mass", quality="expert",
+              **{**sac, "size": 10_000, "dataset-id": "dynshift/hopper-mass/expert-v0"}),
+        # after the stock run: the source's ref_max_score is the stock env's measured expert
+        _step("source", "collect", env="hopper-mass", quality="medium", **sac,
+              **{"dataset-id": "dynshift/hopper-mass/medium-v0"},
+              needs=["target_full", "source_sac"]),
+        _step("target", "subset", ["@target_full"], fraction=0.1,
+              **{"dataset-id": "dynshift/hopper/medium-10pct-v0"}),
+        _step("curated", "filter", source="@source", target="@target", xi=0.25, scorer="igdf",
+              output="dynshift/hopper-mass/medium-igdf-v0", report="filter-report",
+              **{"save-model": "scorer-igdf"}),
+        _step("iql", "train", target="@target", source="@source",
+              method=["target-only", "mix", "dara", "igdf"], scorer="igdf", out="runs", **iql),
+        _step("iql_static", "train", target="@target", source="@curated",
+              method=["igdf-static"], out="runs-static", **iql),
+        _step("table", "compare", ["@iql", "@iql_static"], baseline="mix"),
+    ]  # fmt: skip
+    return {
+        "name": "reduced-reproduction",
+        "description": "Hopper mass shift, medium: 10% target + source, IQL over 3 seeds",
+        "workdir": "workdir/reduced-reproduction",
+        "budgets": {"smoke": SMOKE},
+        "steps": steps,
+    }
+
+
+def _step(
+    step_id: str, run: str, args: list[str] | None = None, needs: list[str] | None = None,
+    **options: Any
+) -> dict[str, Any]:  # fmt: skip
+    step: dict[str, Any] = {"id": step_id, "run": run}
+    if args:
+        step["args"] = args
+    step["with"] = options
+    if needs:
+        step["needs"] = needs
+    return step
 
 
 RECIPES = {
@@ -164,6 +235,7 @@ RECIPES = {
         "the paper's morphology grid: broken joints and body shape, 3 envs x 3 qualities",
     ),
     "gap-sweep.yaml": gap_sweep,
+    "reduced-reproduction.yaml": reduced_reproduction,
 }
 
 

@@ -2,6 +2,25 @@
 name: paper-kinematic
 description: 'the paper''s kinematic grid: mass and joint noise, 3 envs x 3 qualities, 5 seeds'
 workdir: workdir/paper-kinematic
+budgets:
+  smoke:
+    collect:
+      sac-steps: 600
+      size: 1000
+      sac:
+      - learning_starts=200
+      - eval_every=200
+      - eval_episodes=1
+    filter:
+      set:
+      - updates=200
+    train:
+      steps: 40
+      eval-every: 40
+      eval-episodes: 1
+      seeds: '0'
+      scorer-set:
+      - updates=200
 steps:
 - id: halfcheetah_medium
   run: collect
@@ -129,7 +148,7 @@ steps:
   args:
   - '@halfcheetah_medium_expert'
   with:
-    transitions: 50000
+    fraction: 0.05
     head-tail: true
     dataset-id: paper/halfcheetah/medium-expert-10pct-v0
 - id: halfcheetah_mass_medium_expert
@@ -292,7 +311,7 @@ steps:
   args:
   - '@hopper_medium_expert'
   with:
-    transitions: 50000
+    fraction: 0.05
     head-tail: true
     dataset-id: paper/hopper/medium-expert-10pct-v0
 - id: hopper_mass_medium_expert
@@ -455,7 +474,7 @@ steps:
   args:
   - '@walker2d_medium_expert'
   with:
-    transitions: 50000
+    fraction: 0.05
     head-tail: true
     dataset-id: paper/walker2d/medium-expert-10pct-v0
 - id: walker2d_mass_medium_expert

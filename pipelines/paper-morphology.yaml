@@ -2,6 +2,25 @@
 name: paper-morphology
 description: 'the paper''s morphology grid: broken joints and body shape, 3 envs x 3 qualities'
 workdir: workdir/paper-morphology
+budgets:
+  smoke:
+    collect:
+      sac-steps: 600
+      size: 1000
+      sac:
+      - learning_starts=200
+      - eval_every=200
+      - eval_episodes=1
+    filter:
+      set:
+      - updates=200
+    train:
+      steps: 40
+      eval-every: 40
+      eval-episodes: 1
+      seeds: '0'
+      scorer-set:
+      - updates=200
 steps:
 - id: halfcheetah_medium
   run: collect
@@ -129,7 +148,7 @@ steps:
   args:
   - '@halfcheetah_medium_expert'
   with:
-    transitions: 50000
+    fraction: 0.05
     head-tail: true
     dataset-id: paper/halfcheetah/medium-expert-10pct-v0
 - id: halfcheetah_broken_medium_expert
@@ -292,7 +311,7 @@ steps:
   args:
   - '@hopper_medium_expert'
   with:
-    transitions: 50000
+    fraction: 0.05
     head-tail: true
     dataset-id: paper/hopper/medium-expert-10pct-v0
 - id: hopper_broken_medium_expert
@@ -455,7 +474,7 @@ steps:
   args:
   - '@walker2d_medium_expert'
   with:
-    transitions: 50000
+    fraction: 0.05
     head-tail: true
     dataset-id: paper/walker2d/medium-expert-10pct-v0
 - id: walker2d_broken_medium_expert

@@ -5,6 +5,11 @@
 name: quickstart
 description: target and labelled big-head source, the filter at xi = 0.25, IQL, a bundle
 workdir: workdir/quickstart
+budgets:  # `--budget smoke`: the same steps on even less data (the shipped recipes' CI test)
+  smoke:
+    collect: {size: 1000, sac-steps: 600, sac: [learning_starts=200, eval_every=200, eval_episodes=1]}
+    filter: {set: [updates=200]}
+    train: {steps: 40, eval-every: 40, eval-episodes: 1, scorer-set: [updates=200]}
 steps:
   - id: target
     run: collect

@@ -20,6 +20,7 @@ from click.testing import CliRunner
 
 from dynshift.cli import main
 
+REPO = Path(__file__).resolve().parents[1]
 TARGET = "tt/hopper/random-v0"
 SOURCE = "tt/hopper-morph/random-v0"
 NEW = "tt/new/out-v0"
@@ -148,6 +149,21 @@ CASES: tuple[Case, ...] = (
     _c("a negative IQL seed", f"{TRAIN} --seed -1", "IQL setting seed must be >= 0"),
     _c("a NaN alpha", f"{TRAIN} --alpha nan", "--alpha must be a finite number >= 0"),
     _c(
+        "scorer settings for a method that trains no scorer",
+        f"{TRAIN} --scorer-set updates=5",
+        "no method of ['mix'] trains a scorer",
+    ),
+    _c(
+        "an unknown setting of the scorer a run trains",
+        f"{TRAIN} --method igdf --scorer-set nope=1",
+        "unknown scorer setting 'nope'",
+    ),
+    _c(
+        "a budget the recipe does not define",
+        "pipeline run {quickstart} --budget huge",
+        "has no budget 'huge'; valid: smoke",
+    ),
+    _c(
         "a source that is the target",
         f"train --target {TARGET} --source {TARGET} --method mix --steps 5 --out {{dir}}/run",
         "the same dataset",
@@ -219,6 +235,7 @@ def prepare(root: Path) -> dict[str, str]:
         f["terminals"] = np.zeros(10, dtype=bool)
         f["timeouts"] = np.zeros(10, dtype=bool)
     return {
+        "quickstart": str(REPO / "pipelines" / "quickstart.yaml"),
         "foreign": str(foreign),
         "nonutf8": str(files / "nonutf8"),
         "listjson": str(files / "list.json"),
@@ -269,7 +286,12 @@ def table() -> str:
         names = prepare(root)
         workdir = root / "work"
         rows = [(case, *run(case, names, workdir)) for case in CASES]
-        placeholders = {str(workdir): "DIR", str(root / "files"): "FILES", str(root): "TMP"}
+        placeholders = {
+            str(workdir): "DIR",
+            str(root / "files"): "FILES",
+            str(root): "TMP",
+            str(REPO): "REPO",
+        }
         return render(rows, placeholders)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -107,6 +108,24 @@ def test_same_seed_same_data_and_a_killed_run_resumes_identically(tmp_path: Path
     other = SACRun(tmp_path / "c", "hopper", "", 2, TINY_SAC)
     other.train()
     assert other.replay(400).content_hash() != uninterrupted.replay(400).content_hash()
+
+
+def test_a_second_process_on_the_same_run_waits_then_finds_it_done(tmp_path: Path) -> None:
+    """Recipe steps or Ray tasks side by side may ask for one SAC run: it trains once."""
+    from dynshift.core.files import exclusive_lock
+
+    run = SACRun(tmp_path, "hopper", "", 3, TINY_SAC)
+    result: list = []
+    with exclusive_lock(run.folder / "train.lock"):  # another trainer holds the run
+        waiter = threading.Thread(target=lambda: result.append(run.train()))
+        waiter.start()
+        waiter.join(timeout=2.0)
+        assert waiter.is_alive() and not (run.folder / "log.txt").exists()  # not started
+    waiter.join(timeout=120)
+    assert result and result[0].steps == TINY_SAC.total_steps
+    first = (run.folder / "run.json").stat().st_mtime_ns
+    assert run.train().steps == TINY_SAC.total_steps  # done: nothing trains again
+    assert (run.folder / "run.json").stat().st_mtime_ns == first
 
 
 def test_bad_input_fails_before_any_training(tmp_path: Path, minari_root: Path) -> None:

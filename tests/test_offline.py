@@ -174,6 +174,22 @@ def test_igdf_static_runs_share_the_row_of_the_source_they_were_curated_from(
     assert lines[2].startswith(f"| {source} -> ")
 
 
+def test_scorer_settings_reach_the_scorer_each_run_trains(data_root: Path) -> None:
+    out = data_root / "stack"
+    methods = ["--method", "igdf", "--method", "dara", "--method", "mix"]
+    source = ["--source", "test/hopper-morph/random-v0", "--scorer-set", "updates=7"]
+    result = CliRunner().invoke(main, [*ARGS, *source, *methods, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    for method in ("igdf", "dara"):
+        config = json.loads((out / f"{method}-s0" / "scorer" / "config.json").read_text())
+        assert config["updates"] == 7, config
+        run = json.loads((out / f"{method}-s0" / "run.json").read_text())
+        assert run["config"]["scorer_settings"] == {"updates": "7"}
+    for method in ("mix",):  # no scorer, so no settings
+        run = json.loads((out / f"{method}-s0" / "run.json").read_text())
+        assert run["config"]["scorer_settings"] == {}
+
+
 def test_bad_train_input(data_root: Path) -> None:
     runner = CliRunner()
     result = runner.invoke(main, [*ARGS, "--method", "mix", "--out", str(data_root / "r")])

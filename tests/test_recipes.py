@@ -143,6 +143,43 @@ def test_shipped_recipes_validate_and_plan(name: str) -> None:
     assert "CPU-hours (estimate)" in result.output
 
 
+BUDGETS = """
+budgets:
+  small:
+    collect: {size: 350, sac: [eval_every=100]}
+    train: {steps: 20}
+"""
+
+
+def test_a_budget_overrides_settings_in_its_own_workdir(tmp_path: Path) -> None:
+    recipe = write(tmp_path)
+    recipe.write_text(recipe.read_text().replace("steps:\n", BUDGETS + "steps:\n", 1))
+    full, small = load_recipe(recipe), load_recipe(recipe, "small")
+    assert small.workdir == full.workdir.with_name("work-small")
+    assert small.minari_root == small.workdir / "minari"
+    assert [s.options.get("size") for s in small.steps[:2]] == [350, 350]  # replaced, both
+    assert small.step("source").options["sac"] == ["eval_every=100"]  # added
+    assert small.step("iql").options["steps"] == 20
+    assert small.step("curated").options == full.step("curated").options  # no filter entry
+    assert full.step("iql").options["steps"] == 40
+
+
+@pytest.mark.parametrize(
+    ("budgets", "message"),
+    [
+        ("budgets: {small: {colect: {size: 1}}}", "budget small: unknown command 'colect'"),
+        ("budgets: {small: {collect: {sise: 1}}}", "budget small: collect has no option 'sise'"),
+        ("budgets: {small: {train: {force: true}}}", "force is not a setting"),
+        ("budgets: {small: [1]}", "budgets must map a name to {command: {option: value}}"),
+    ],
+)
+def test_a_bad_budget_is_one_line(tmp_path: Path, budgets: str, message: str) -> None:
+    recipe = write(tmp_path)
+    recipe.write_text(recipe.read_text().replace("steps:\n", budgets + "\nsteps:\n", 1))
+    result = CliRunner().invoke(main, ["pipeline", "run", str(recipe), "--dry-run"])
+    assert result.exit_code == 2 and message in result.output, result.output
+
+
 def test_generated_recipes_are_in_sync() -> None:
     sys.path.insert(0, str(ROOT / "pipelines"))
     try:

@@ -18,7 +18,14 @@ from dynshift.offline.train import TrainConfig
 
 
 @click.command()
-@config_options(TrainConfig, exclude=("iql", "method"))
+@config_options(TrainConfig, exclude=("iql", "method", "scorer_settings"))
+@click.option(
+    "--scorer-set",
+    "scorer_items",
+    multiple=True,
+    help="Setting key=value of the scorer each run trains, e.g. updates=2000 (repeatable); "
+    "runs whose scorer learns nothing (oracle, random) take none.",
+)
 @click.option(
     "--method",
     "methods",
@@ -48,6 +55,7 @@ def train(
     settings_file: Path | None,
     out: Path,
     force: bool,
+    scorer_items: tuple[str, ...],
     **params: Any,
 ) -> None:
     """IQL on target (+ source) data, scored in the target dataset's eval env.
@@ -61,15 +69,24 @@ def train(
     seed_list = _seeds(seeds, seed)
     scorer = params.pop("scorer")
     settings_map = read_settings(settings, "--iql", settings_file)
+    scorer_settings = read_settings(scorer_items, "--scorer-set")
     configs = []
     for method, s in itertools.product(methods, seed_list):
         iql = with_settings(
             IQLConfig(steps=steps, seed=s), settings_map, "IQL", fixed=("steps", "seed")
         )
         mine = scorer if scorer and _scores_with(method, scorer) else None
-        configs.append(config_from(TrainConfig, params, method=method, scorer=mine, iql=iql))
+        learns = _trains_scorer(method, mine, params["scorer_model"])
+        configs.append(
+            config_from(
+                TrainConfig, params, method=method, scorer=mine, iql=iql,
+                scorer_settings=scorer_settings if learns else {},
+            )
+        )  # fmt: skip
     if scorer and not any(c.scorer for c in configs):
         raise DynshiftError(f"no method of {list(methods)} uses a scorer like {scorer}")
+    if scorer_settings and not any(c.scorer_settings for c in configs):
+        raise DynshiftError(f"--scorer-set: no method of {list(methods)} trains a scorer")
     single = len(configs) == 1
     outs = [out if single else out / f"{c.method}-s{c.iql.seed}" for c in configs]
     progress = ProgressBar(label="IQL" if single else f"IQL x{len(configs)}", score_name="score")
@@ -94,6 +111,14 @@ def _scores_with(method: str, scorer: str) -> bool:
     from dynshift.scoring import SCORERS
 
     return METHODS.get(method).scores == SCORERS.get(scorer).estimates
+
+
+def _trains_scorer(method: str, scorer: str | None, scorer_model: Path | None) -> bool:
+    """Whether a run of `method` trains a scorer that learns (and so takes --scorer-set)."""
+    from dynshift.scoring import SCORERS
+
+    name = scorer or METHODS.get(method).default_scorer
+    return scorer_model is None and name is not None and SCORERS.get(name).trains
 
 
 def _seeds(text: str | None, seed: int) -> list[int]:

@@ -9,6 +9,10 @@ import click
 from dynshift.core.errors import DynshiftError
 
 RECIPE = click.argument("recipe_file", type=click.Path(dir_okay=False, path_type=Path))
+BUDGET = click.option(
+    "--budget",
+    help="One of the recipe's budgets (e.g. smoke): smaller settings, in its own workdir.",
+)
 
 
 @click.group()
@@ -26,14 +30,20 @@ def pipeline() -> None:
 @click.option("--max-parallel", type=int, default=1, show_default=True,
               help="Steps that may run at once (independent ones only).")  # fmt: skip
 @click.option("--dry-run", is_flag=True, help="Validate and plan: steps, state, CPU-hours.")
+@BUDGET
 def run(
-    recipe_file: Path, executor: str, address: str | None, max_parallel: int, dry_run: bool
+    recipe_file: Path,
+    executor: str,
+    address: str | None,
+    max_parallel: int,
+    dry_run: bool,
+    budget: str | None,
 ) -> None:
     """Run every step that is not done; a killed run continues where it stopped."""
     from dynshift.recipes import load_recipe, run_recipe, states
     from dynshift.recipes.plan import estimate
 
-    recipe = load_recipe(recipe_file)
+    recipe = load_recipe(recipe_file, budget)
     if dry_run:
         status = {s.step.id: s.status for s in states(recipe)}
         total = 0.0
@@ -54,10 +64,11 @@ def run(
 
 @pipeline.command()
 @RECIPE
-def status(recipe_file: Path) -> None:
+@BUDGET
+def status(recipe_file: Path, budget: str | None) -> None:
     """What is done, running, failed, stale or pending, with each step's output."""
     from dynshift.recipes import load_recipe, states
 
-    recipe = load_recipe(recipe_file)
+    recipe = load_recipe(recipe_file, budget)
     for s in states(recipe):
         click.echo(f"{s.status:<8} {s.step.id:<24} {s.output}")

@@ -15,7 +15,8 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from dynshift.core.errors import DynshiftError
@@ -133,6 +134,26 @@ def atomic_dir(out: Path, fill: Callable[[Path], None], replace: bool, kind: str
         swap_dir(tmp / "new", out, tmp / "old")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+@contextmanager
+def exclusive_lock(path: Path) -> Iterator[None]:
+    """Holds an exclusive advisory lock on `path` (made if missing) for the block.
+
+    Why: two processes (recipe steps side by side, Ray tasks on one shared disk) may ask for the
+    same resumable run; the second waits for the first and then finds the work done, instead of
+    both writing the same chunk. The lock dies with its process, so a killed run never leaves a
+    stale lock behind.
+    """
+    import fcntl
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def read_bounded(path: Path, limit: int, what: str) -> bytes:

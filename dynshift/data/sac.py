@@ -25,7 +25,14 @@ import numpy as np
 from gymnasium.spaces import Box
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import MARKER, atomic_file, atomic_write_text, read_marker, write_marker
+from dynshift.core.files import (
+    MARKER,
+    atomic_file,
+    atomic_write_text,
+    exclusive_lock,
+    read_marker,
+    write_marker,
+)
 from dynshift.core.overrides import with_settings
 from dynshift.core.ranges import AT_LEAST_ONE, FRACTION, NON_NEGATIVE, check_ranges
 from dynshift.core.transitions import Transitions
@@ -181,7 +188,15 @@ class SACRun:
 
     # training
     def train(self, progress: ProgressHook | None = None) -> RunState:
-        """Trains until `total_steps`, resuming from the last committed chunk."""
+        """Trains until `total_steps`, resuming from the last committed chunk.
+
+        One process at a time per run folder: another one asking for the same run waits, then
+        resumes from (or returns) what the first committed.
+        """
+        with exclusive_lock(self.folder / "train.lock"):
+            return self._train(progress)
+
+    def _train(self, progress: ProgressHook | None) -> RunState:
         from stable_baselines3 import SAC
         from stable_baselines3.common.logger import Logger
 

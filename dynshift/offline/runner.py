@@ -64,7 +64,10 @@ def partial_folder(out: Path) -> Path:
 
 
 def _config_text(config: TrainConfig) -> str:
-    return json.dumps(asdict(config), sort_keys=True, default=str)
+    record = asdict(config)
+    if not record["scorer_settings"]:  # as before the field existed: old checkpoints resume
+        del record["scorer_settings"]
+    return json.dumps(record, sort_keys=True, default=str)
 
 
 def check_stack(configs: list[TrainConfig], outs: list[Path]) -> None:

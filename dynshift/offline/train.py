@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,6 +62,8 @@ class TrainConfig:
         eval_every: Gradient steps between evaluations.
         eval_episodes: Episodes per evaluation.
         iql: IQL hyper-parameters (steps, seed, ...).
+        scorer_settings: Settings of the scorer trained per run, key -> value as text (e.g.
+            updates -> 2000); only for a scorer that learns (not oracle or random).
     """
 
     target: str
@@ -75,6 +77,7 @@ class TrainConfig:
     eval_every: int = 5000
     eval_episodes: int = 10
     iql: IQLConfig = field(default_factory=IQLConfig)
+    scorer_settings: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         method = METHODS.get(self.method)
@@ -103,6 +106,17 @@ class TrainConfig:
                     f"scorer {self.scorer} gives a {kind} score; method {self.method} needs "
                     f"{method.scores or 'no scorer'}"
                 )
+        if self.scorer_settings:
+            self._check_scorer_settings(method.default_scorer)
+
+    def _check_scorer_settings(self, default: str | None) -> None:
+        name = self.scorer or default
+        if self.scorer_model is not None or name is None or not SCORERS.get(name).trains:
+            raise DynshiftError(
+                f"--scorer-set is for a scorer trained per run; method {self.method} "
+                + ("loads --scorer-model" if self.scorer_model else f"trains none ({name})")
+            )
+        make_scorer(name, overrides=self.scorer_settings)  # an unknown setting: now
 
 
 @dataclass(frozen=True)
@@ -170,7 +184,7 @@ def source_scores(
     else:
         name = config.scorer or method.default_scorer
         assert name is not None
-        scorer = make_scorer(name, seed=config.iql.seed)
+        scorer = make_scorer(name, seed=config.iql.seed, overrides=config.scorer_settings)
         scorer.fit(data.target, data.source)
         scorer.save(folder / "scorer")
     return scorer.score(data.source), scorer_entry(scorer)

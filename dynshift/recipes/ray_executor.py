@@ -1,10 +1,10 @@
 """Recipe steps as Ray tasks: the same steps, spread over a Ray cluster.
 
-Each step is a task that runs `runner.run_step` on some worker: the step's own
-`python -m dynshift.cli` process, with declared resources (one CPU; `train` also takes a GPU
-when the cluster has one). The workdir and Minari root must be a path every worker sees (a
-shared filesystem: NFS, a cluster volume, or a mounted object store such as s3fs or gcsfuse);
-a recipe's relative paths are made absolute where the runner starts. Ray retries a task whose
+Each step is a task that runs `runner.run_step` on some worker: the step's own `python -m
+dynshift.cli` process, with declared resources (one CPU, so one torch thread; `train` also takes
+a GPU when the cluster has one). The workdir and Minari root must be a path every worker sees (a
+shared filesystem: NFS, a cluster volume, or a mounted object store such as s3fs or gcsfuse); a
+recipe's relative paths are made absolute where the runner starts. Ray retries a task whose
 worker died (`max_retries`); the lost attempt's step process dies with its worker
 (PR_SET_PDEATHSIG), its output was never renamed into place (every output is atomic), and the
 retry finds the same state a rerun would: SAC and IQL resume from their last checkpoint.
@@ -62,4 +62,4 @@ class RayExecutor:
 def _step_task(recipe: Recipe, step: Step, step_hash_: str) -> dict[str, Any]:
     from dynshift.recipes.runner import run_step
 
-    return run_step(recipe, step, step_hash_)
+    return run_step(recipe, step, step_hash_, threads=1)  # its one declared CPU

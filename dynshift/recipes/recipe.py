@@ -18,6 +18,16 @@ are the options of the command it runs, taken from the CLI itself, so the two ca
 flags); ``args`` its positional arguments. A value ``@ID`` is the output of step ID (a dataset id
 or a folder), which makes ID an input of the step; ``needs: [ID]`` adds an order without data.
 `--force` is the runner's to decide, never a setting.
+
+``budgets`` names smaller runs of the same workflow (``pipeline run FILE --budget smoke``): per
+command, options that replace or add to those of every step running it. A budget's run lives in
+its own workdir (``<workdir>-<budget>``, Minari root included), so a smoke run never mixes with
+or invalidates the full one:
+
+    budgets:
+      smoke:
+        collect: {sac-steps: 600, size: 2000}
+        train: {steps: 100, seeds: "0"}
 """
 
 from __future__ import annotations
@@ -46,7 +56,7 @@ OUTPUTS: dict[str, tuple[str | int, str]] = {
     "publish": ("out", "folder"),
     "compare": ("", "file"),  # its table, written by the runner from the command's output
 }
-TOP_KEYS = ("name", "description", "workdir", "minari-root", "steps")
+TOP_KEYS = ("name", "description", "workdir", "minari-root", "budgets", "steps")
 STEP_KEYS = ("id", "run", "args", "with", "needs")
 MAX_RECIPE_BYTES = 2**20
 
@@ -144,22 +154,53 @@ def _parse_step(raw: Any, index: int) -> Step:
     args = raw.get("args") or []
     if not isinstance(options, dict) or not isinstance(args, list):
         raise DynshiftError(f"step {step_id}: with must be a mapping and args a list")
+    _check_options(f"step {step_id}", command, options)
+    needs = raw.get("needs") or []
+    refs = [*_references(args), *_references(list(options.values()))]
+    return Step(step_id, command, tuple(args), dict(options), tuple(dict.fromkeys([*refs, *needs])))
+
+
+def _check_options(where: str, command: str, options: dict[str, Any]) -> None:
+    """Every key an option of `command` (never --force), lists only for repeatable ones."""
     valid = option_names(command)
     for key, value in options.items():
         if key == "force":
             raise DynshiftError(
-                f"step {step_id}: force is not a setting; the runner replaces the outputs it "
+                f"{where}: force is not a setting; the runner replaces the outputs it "
                 "made when a step's settings change"
             )
         if key not in valid:
             raise DynshiftError(
-                f"step {step_id}: {command} has no option {key!r}; valid: {choices(valid)}"
+                f"{where}: {command} has no option {key!r}; valid: {choices(valid)}"
             )
         if isinstance(value, list) and not valid[key].multiple:
-            raise DynshiftError(f"step {step_id}: option {key} takes one value, got a list")
-    needs = raw.get("needs") or []
-    refs = [*_references(args), *_references(list(options.values()))]
-    return Step(step_id, command, tuple(args), dict(options), tuple(dict.fromkeys([*refs, *needs])))
+            raise DynshiftError(f"{where}: option {key} takes one value, got a list")
+
+
+def _parse_budgets(raw: Any) -> dict[str, dict[str, dict[str, Any]]]:
+    """``budgets``: name -> command -> options, each checked as a step's options are."""
+    if raw is None:
+        return {}
+    if not isinstance(raw, dict) or not all(isinstance(v, dict) for v in raw.values()):
+        raise DynshiftError("budgets must map a name to {command: {option: value}}")
+    for name, commands in raw.items():
+        for command, options in commands.items():
+            if command not in OUTPUTS:
+                raise DynshiftError(
+                    f"budget {name}: unknown command {command!r}; valid: {choices(OUTPUTS)}"
+                )
+            if not isinstance(options, dict):
+                raise DynshiftError(f"budget {name}: {command} must map options to values")
+            _check_options(f"budget {name}", command, options)
+    return raw
+
+
+def _with_budget(steps: list[Step], budget: dict[str, dict[str, Any]]) -> list[Step]:
+    out = []
+    for s in steps:
+        options = {**s.options, **budget.get(s.run, {})}
+        out.append(Step(s.id, s.run, s.args, options, s.needs))
+    return out
 
 
 def _ordered(steps: list[Step]) -> tuple[Step, ...]:
@@ -191,8 +232,8 @@ def _ordered(steps: list[Step]) -> tuple[Step, ...]:
     return tuple(done)
 
 
-def load_recipe(path: Path) -> Recipe:
-    """Reads and validates a recipe file (before anything runs)."""
+def load_recipe(path: Path, budget: str | None = None) -> Recipe:
+    """Reads and validates a recipe file (before anything runs), at one of its budgets."""
     import yaml
 
     text = read_bounded(Path(path), MAX_RECIPE_BYTES, "recipe")
@@ -209,6 +250,13 @@ def load_recipe(path: Path) -> Recipe:
             f"recipe {path}: unknown key {unknown[0]!r}; valid: {choices(TOP_KEYS)}"
         )
     steps = [_parse_step(s, i) for i, s in enumerate(raw["steps"])]
+    budgets = _parse_budgets(raw.get("budgets"))
+    if budget is not None:
+        if budget not in budgets:
+            raise DynshiftError(
+                f"recipe {path} has no budget {budget!r}; valid: {choices(budgets) or 'none'}"
+            )
+        steps = _with_budget(steps, budgets[budget])
     ids = [s.id for s in steps]
     duplicate = next((i for i in ids if ids.count(i) > 1), None)
     if duplicate:
@@ -216,13 +264,11 @@ def load_recipe(path: Path) -> Recipe:
     name = str(raw.get("name") or Path(path).stem)
     # absolute from where the recipe is run: every worker (a Ray node too) sees the same paths
     workdir = Path(raw.get("workdir") or f"workdir/{name}").absolute()
-    return Recipe(
-        name,
-        str(raw.get("description") or ""),
-        workdir,
-        Path(raw.get("minari-root") or workdir / "minari").absolute(),
-        _ordered(steps),
-    )
+    minari_root = Path(raw.get("minari-root") or workdir / "minari").absolute()
+    if budget is not None:
+        workdir = workdir.with_name(f"{workdir.name}-{budget}")
+        minari_root = workdir / "minari"
+    return Recipe(name, str(raw.get("description") or ""), workdir, minari_root, _ordered(steps))
 
 
 def output_of(recipe: Recipe, step: Step) -> str:

@@ -151,8 +151,14 @@ def _path(recipe: Recipe, value: Any, option: click.Option | None) -> Any:
     return value
 
 
-def run_step(recipe: Recipe, step: Step, step_hash_: str) -> dict[str, Any]:
-    """Runs one step as its own process; returns its record (written when it succeeded)."""
+def run_step(
+    recipe: Recipe, step: Step, step_hash_: str, threads: int | None = None
+) -> dict[str, Any]:
+    """Runs one step as its own process; returns its record (written when it succeeded).
+
+    `threads` caps the step's torch/OpenMP threads: steps side by side that each take every
+    core spin-wait against each other (a SAC step measured 100x slower that way).
+    """
     folder = state_dir(recipe)
     folder.mkdir(parents=True, exist_ok=True)
     force = output_exists(recipe, step)  # a folder of ours from other settings, or a kill
@@ -160,6 +166,8 @@ def run_step(recipe: Recipe, step: Step, step_hash_: str) -> dict[str, Any]:
     running = folder / f"{step.id}.running"
     running.write_text(f"{socket.gethostname()} {os.getpid()}")
     env = {**os.environ, "MINARI_DATASETS_PATH": str(recipe.minari_root.absolute())}
+    if threads is not None:
+        env["OMP_NUM_THREADS"] = str(threads)
     start = time.time()
     try:
         with (folder / f"{step.id}.log").open("w") as log:
@@ -191,13 +199,19 @@ def run_step(recipe: Recipe, step: Step, step_hash_: str) -> dict[str, Any]:
 
 
 class LocalExecutor:
-    """Steps as processes of this machine, `max_parallel` at a time."""
+    """Steps as processes of this machine, `max_parallel` at a time, sharing the cores.
+
+    Each step gets cores / max_parallel threads unless OMP_NUM_THREADS is set already.
+    """
 
     def __init__(self, max_parallel: int) -> None:
         self.pool = ThreadPoolExecutor(max_parallel)
+        self.threads = None
+        if "OMP_NUM_THREADS" not in os.environ:
+            self.threads = max(1, (os.cpu_count() or 1) // max_parallel)
 
     def submit(self, recipe: Recipe, step: Step, step_hash_: str) -> Future[dict[str, Any]]:
-        return self.pool.submit(run_step, recipe, step, step_hash_)
+        return self.pool.submit(run_step, recipe, step, step_hash_, self.threads)
 
     def close(self) -> None:
         self.pool.shutdown()

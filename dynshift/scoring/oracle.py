@@ -70,5 +70,6 @@ SCORERS.add(
         "similarity",
         "minus the ground-truth dynamics gap of labelled source data (the ceiling)",
         td_weight=lambda h, alpha: alpha * torch.exp(h),  # exp(-gap) in (0, 1]
+        trains=False,
     ),
 )

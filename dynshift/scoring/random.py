@@ -51,6 +51,11 @@ def _make(seed: int, settings: Mapping[str, str]) -> RandomScorer:
 SCORERS.add(
     "random",
     ScorerEntry(
-        "random", _make, RandomScorer.load, "similarity", "uniform random scores (the control)"
+        "random",
+        _make,
+        RandomScorer.load,
+        "similarity",
+        "uniform random scores (the control)",
+        trains=False,
     ),
 )

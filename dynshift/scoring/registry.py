@@ -40,6 +40,8 @@ class ScorerEntry:
         td_weight: The Q-loss weight of a kept source row from its score and alpha (igdf):
             alpha * h for the paper's h = exp(phi^T psi) (Eq. 10); a scorer whose score is a raw
             similarity maps it through exp first, so no weight is ever negative.
+        trains: Whether it learns from the data, and so has settings (oracle and random do
+            not).
     """
 
     name: str
@@ -48,6 +50,7 @@ class ScorerEntry:
     estimates: str
     summary: str
     td_weight: Callable[[torch.Tensor, float], torch.Tensor] = lambda h, alpha: alpha * h
+    trains: bool = True
 
 
 SCORERS: Registry[ScorerEntry] = Registry("scorer")
