@@ -188,6 +188,10 @@ def test_scorer_settings_reach_the_scorer_each_run_trains(data_root: Path) -> No
     for method in ("mix",):  # no scorer, so no settings
         run = json.loads((out / f"{method}-s0" / "run.json").read_text())
         assert run["config"]["scorer_settings"] == {}
+    table = CliRunner().invoke(main, ["compare", str(out)])  # a folder of runs: all of them
+    assert table.exit_code == 0 and all(m in table.stdout for m in ("igdf", "dara", "mix"))
+    empty = CliRunner().invoke(main, ["compare", str(data_root)])
+    assert empty.exit_code == 2 and "nor a folder of runs" in empty.stderr
 
 
 def test_bad_train_input(data_root: Path) -> None:

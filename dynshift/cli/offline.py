@@ -145,7 +145,10 @@ def _seeds(text: str | None, seed: int) -> list[int]:
 )
 @click.option("--baseline", default=None, help="Method to report changes against, e.g. mix.")
 def compare(run_dirs: tuple[Path, ...], baseline: str | None) -> None:
-    """The paper-style table of runs: task x method, mean +- std over seeds (markdown)."""
+    """The paper-style table of runs: task x method, mean +- std over seeds (markdown).
+
+    RUN_DIRS are run folders or folders of them (a stacked train's --out).
+    """
     from dynshift.offline.compare import compare as table
 
     click.echo(table(list(run_dirs), baseline), nl=False)

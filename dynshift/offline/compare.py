@@ -12,14 +12,28 @@ from dynshift.core.errors import DynshiftError
 from dynshift.offline.methods import METHODS
 
 
+def run_folders(paths: list[Path]) -> list[Path]:
+    """Run folders, a folder of runs (what `train` with several runs writes) expanded."""
+    out = []
+    for folder in map(Path, paths):
+        if (folder / "run.json").exists():
+            out.append(folder)
+            continue
+        inner = sorted(p.parent for p in folder.glob("*/run.json"))
+        if not inner:
+            raise DynshiftError(f"{folder} is not a run folder, nor a folder of runs (no run.json)")
+        out += inner
+    return out
+
+
 def compare(run_dirs: list[Path], baseline: str | None = None) -> str:
-    """The paper-style table: task x method, mean +- std over seeds, change against `baseline`."""
+    """The paper-style table: task x method, mean +- std over seeds, change against `baseline`.
+
+    A folder of runs (the --out of a stacked `train`) counts as all the runs in it.
+    """
     results: dict[tuple[str, str], list[float]] = defaultdict(list)
-    for folder in run_dirs:
-        path = Path(folder) / "run.json"
-        if not path.exists():
-            raise DynshiftError(f"{folder} is not a run folder (no run.json)")
-        run = json.loads(path.read_text())
+    for folder in run_folders(run_dirs):
+        run = json.loads((folder / "run.json").read_text())
         results[(run["task"], run["method"])].append(run["final_normalised_score"])
     methods = [m for m in METHODS if any(k[1] == m for k in results)]
     methods += sorted({k[1] for k in results} - set(methods))  # runs of unregistered methods
