@@ -115,3 +115,17 @@ def test_a_behaviour_run_missing_from_the_workdir_and_bad_combinations(
     with pytest.raises(DynshiftError, match="not both"):
         CollectConfig(env="hopper", quality="medium", medium_return=1.0, medium_return_from="x")
     assert not D.dataset_exists("test/morph/none-v0")
+
+
+def test_the_medium_rule_holds_when_every_return_is_negative() -> None:
+    """A short HalfCheetah run ends below 0: fraction x expert is then above the expert."""
+    from dynshift.data.qualities import medium_checkpoint
+    from dynshift.data.sac import RunState
+
+    evals = [
+        {"step": s, "return": r, "std": 0.0} for s, r in ((200, -1.5), (400, -1.0), (600, -2.6))
+    ]
+    state = RunState(600, evals)
+    assert medium_checkpoint(state, 1 / 3)["step"] == 400  # the best stands in
+    rising = RunState(600, [{**e, "return": r} for e, r in zip(evals, (10, 40, 90), strict=True)])
+    assert medium_checkpoint(rising, 1 / 3)["step"] == 400  # the first at >= 30
