@@ -27,16 +27,11 @@ HEAD_LEVELS = ("0.0625", "0.075", "0.1", "0.125", "0.15")
 # `pipeline run FILE --budget smoke`: every step on real, tiny data (the test of the shipped
 # recipes); the SAC settings keep three checkpoints, so every quality has its medium and expert
 SMOKE_SAC = ["learning_starts=200", "eval_every=200", "eval_episodes=1"]
+SMOKE_TRAIN = {"steps": 40, "eval-every": 40, "eval-episodes": 1, "seeds": "0"}
 SMOKE = {
     "collect": {"sac-steps": 600, "size": 1000, "sac": SMOKE_SAC},
     "filter": {"set": ["updates=200"]},
-    "train": {
-        "steps": 40,
-        "eval-every": 40,
-        "eval-episodes": 1,
-        "seeds": "0",
-        "scorer-set": ["updates=200"],
-    },
+    "train": {**SMOKE_TRAIN, "scorer-set": ["updates=200"]},
 }
 
 
@@ -205,7 +200,10 @@ def reduced_reproduction() -> dict[str, Any]:
         "name": "reduced-reproduction",
         "description": "Hopper mass shift, medium: 10% target + source, IQL over 3 seeds",
         "workdir": "workdir/reduced-reproduction",
-        "budgets": {"smoke": SMOKE},
+        # igdf-static trains no scorer: the scorer settings go to the iql step alone
+        "budgets": {
+            "smoke": {**SMOKE, "train": SMOKE_TRAIN, "iql": {"scorer-set": ["updates=200"]}}
+        },
         "steps": steps,
     }
 

@@ -19,6 +19,7 @@ budgets:
       eval-every: 40
       eval-episodes: 1
       seeds: '0'
+    iql:
       scorer-set:
       - updates=200
 steps:

@@ -148,6 +148,7 @@ budgets:
   small:
     collect: {size: 350, sac: [eval_every=100]}
     train: {steps: 20}
+    source: {size: 360}
 """
 
 
@@ -157,7 +158,8 @@ def test_a_budget_overrides_settings_in_its_own_workdir(tmp_path: Path) -> None:
     full, small = load_recipe(recipe), load_recipe(recipe, "small")
     assert small.workdir == full.workdir.with_name("work-small")
     assert small.minari_root == small.workdir / "minari"
-    assert [s.options.get("size") for s in small.steps[:2]] == [350, 350]  # replaced, both
+    assert small.step("target").options["size"] == 350  # the command's entry replaces
+    assert small.step("source").options["size"] == 360  # the step's own entry comes last
     assert small.step("source").options["sac"] == ["eval_every=100"]  # added
     assert small.step("iql").options["steps"] == 20
     assert small.step("curated").options == full.step("curated").options  # no filter entry
@@ -167,7 +169,8 @@ def test_a_budget_overrides_settings_in_its_own_workdir(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("budgets", "message"),
     [
-        ("budgets: {small: {colect: {size: 1}}}", "budget small: unknown command 'colect'"),
+        ("budgets: {small: {colect: {size: 1}}}", "budget small: 'colect' is no command or step"),
+        ("budgets: {small: {iql: {size: 1}}}", "budget small: train has no option 'size'"),
         ("budgets: {small: {collect: {sise: 1}}}", "budget small: collect has no option 'sise'"),
         ("budgets: {small: {train: {force: true}}}", "force is not a setting"),
         ("budgets: {small: [1]}", "budgets must map a name to {command: {option: value}}"),
@@ -259,3 +262,14 @@ def test_an_unreachable_ray_address_is_one_line(tmp_path: Path) -> None:
     assert result.exit_code == 2 and result.output.count("\n") == 1, result.output
     assert "cannot reach a Ray cluster at 10.255.255.1:1" in result.output
     assert not (tmp_path / "work" / ".pipeline").exists()
+
+
+def test_a_failed_step_is_reported_by_its_reason_not_its_progress_bar(tmp_path: Path) -> None:
+    from dynshift.recipes.runner import _reason
+
+    log = tmp_path / "step.log"
+    crash = "Traceback (most recent call last):\n  File x\nStopIteration\nSAC ━━━━ 600/600\n"
+    log.write_text(crash)
+    assert _reason(log) == "StopIteration"
+    log.write_text("SAC ━━ 1/2\nerror: --size must be >= 2\nSAC ━━━━ 2/2\n")
+    assert _reason(log) == "error: --size must be >= 2"

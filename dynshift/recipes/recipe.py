@@ -20,7 +20,8 @@ or a folder), which makes ID an input of the step; ``needs: [ID]`` adds an order
 `--force` is the runner's to decide, never a setting.
 
 ``budgets`` names smaller runs of the same workflow (``pipeline run FILE --budget smoke``): per
-command, options that replace or add to those of every step running it. A budget's run lives in
+command, options that replace or add to those of every step running it, and per step id, those
+of that step alone (applied last). A budget's run lives in
 its own workdir (``<workdir>-<budget>``, Minari root included), so a smoke run never mixes with
 or invalidates the full one:
 
@@ -177,28 +178,32 @@ def _check_options(where: str, command: str, options: dict[str, Any]) -> None:
             raise DynshiftError(f"{where}: option {key} takes one value, got a list")
 
 
-def _parse_budgets(raw: Any) -> dict[str, dict[str, dict[str, Any]]]:
-    """``budgets``: name -> command -> options, each checked as a step's options are."""
+def _parse_budgets(raw: Any, steps: list[Step]) -> dict[str, dict[str, dict[str, Any]]]:
+    """``budgets``: name -> command or step id -> options, each checked as a step's are."""
     if raw is None:
         return {}
     if not isinstance(raw, dict) or not all(isinstance(v, dict) for v in raw.values()):
         raise DynshiftError("budgets must map a name to {command: {option: value}}")
-    for name, commands in raw.items():
-        for command, options in commands.items():
-            if command not in OUTPUTS:
+    by_id = {s.id: s for s in steps}
+    for name, entries in raw.items():
+        for key, options in entries.items():
+            if key not in OUTPUTS and key not in by_id:
                 raise DynshiftError(
-                    f"budget {name}: unknown command {command!r}; valid: {choices(OUTPUTS)}"
+                    f"budget {name}: {key!r} is no command or step; commands: "
+                    f"{choices(OUTPUTS)}; steps: {choices(by_id)}"
                 )
             if not isinstance(options, dict):
-                raise DynshiftError(f"budget {name}: {command} must map options to values")
+                raise DynshiftError(f"budget {name}: {key} must map options to values")
+            command = key if key in OUTPUTS else by_id[key].run
             _check_options(f"budget {name}", command, options)
     return raw
 
 
 def _with_budget(steps: list[Step], budget: dict[str, dict[str, Any]]) -> list[Step]:
+    """Each step's options, then its command's budget entry, then its own (by id)."""
     out = []
     for s in steps:
-        options = {**s.options, **budget.get(s.run, {})}
+        options = {**s.options, **budget.get(s.run, {}), **budget.get(s.id, {})}
         out.append(Step(s.id, s.run, s.args, options, s.needs))
     return out
 
@@ -250,7 +255,7 @@ def load_recipe(path: Path, budget: str | None = None) -> Recipe:
             f"recipe {path}: unknown key {unknown[0]!r}; valid: {choices(TOP_KEYS)}"
         )
     steps = [_parse_step(s, i) for i, s in enumerate(raw["steps"])]
-    budgets = _parse_budgets(raw.get("budgets"))
+    budgets = _parse_budgets(raw.get("budgets"), steps)
     if budget is not None:
         if budget not in budgets:
             raise DynshiftError(

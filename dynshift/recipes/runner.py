@@ -271,6 +271,14 @@ def _run(recipe: Recipe, max_parallel: int, echo: Any, pool: Any) -> list[StepSt
                 failed.append(step.id)
     if failed:
         log = state_dir(recipe) / f"{failed[0]}.log"
-        last = [line for line in log.read_text().splitlines() if line.strip()][-1:] or [""]
-        raise DynshiftError(f"step {failed[0]} failed ({last[0].strip()}); log: {log}")
+        raise DynshiftError(f"step {failed[0]} failed ({_reason(log)}); log: {log}")
     return states(recipe)
+
+
+def _reason(log: Path) -> str:
+    """The line of a failed step's log that says why: its `error:` line, else the last line
+    that is not a progress bar (a traceback's last line)."""
+    lines = [line.strip() for line in log.read_text(errors="replace").splitlines() if line.strip()]
+    errors = [line for line in lines if line.startswith("error:")]
+    plain = [line for line in lines if "━" not in line]
+    return (errors or plain or [""])[-1]
