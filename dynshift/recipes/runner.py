@@ -250,7 +250,7 @@ def _run(recipe: Recipe, max_parallel: int, echo: Any, pool: Any) -> list[StepSt
     if any(s.status == "running" for s in now):
         raise DynshiftError(f"another runner is running this recipe ({state_dir(recipe)})")
     finished: set[str] = {s.id for s in recipe.steps if s.id not in todo}
-    failed: list[str] = []
+    failed: list[dict[str, Any]] = []  # the records of failed steps
     running: dict[Future[dict[str, Any]], Step] = {}
     while (todo and not failed) or running:
         ready = [s for s in todo.values() if set(s.needs) <= finished and not failed]
@@ -268,10 +268,13 @@ def _run(recipe: Recipe, max_parallel: int, echo: Any, pool: Any) -> list[StepSt
                 finished.add(step.id)
                 echo(f"done {step.id} in {record['seconds']:.0f} s: {record['output']}")
             else:
-                failed.append(step.id)
+                failed.append(record)
     if failed:
-        log = state_dir(recipe) / f"{failed[0]}.log"
-        raise DynshiftError(f"step {failed[0]} failed ({_reason(log)}); log: {log}")
+        first = failed[0]
+        log = state_dir(recipe) / f"{first['step']}.log"
+        code = first["exit_code"]
+        why = f"killed by signal {-code}" if code < 0 else _reason(log) or f"exit code {code}"
+        raise DynshiftError(f"step {first['step']} failed ({why}); log: {log}")
     return states(recipe)
 
 
