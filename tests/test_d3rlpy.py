@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from dynshift.data.d3rlpy_io import d3rlpy_arrays, kept_transitions
 from dynshift.data.minari_io import read_transitions
+from dynshift.filtering.d3rlpy_io import d3rlpy_arrays, kept_transitions
 from dynshift.filtering.filter import FilterConfig, filter_datasets
 from dynshift.filtering.select import segments
 from tests.helpers import random_data, write_random
@@ -78,7 +78,7 @@ def test_an_annotated_dataset_gives_the_kept_transitions_as_segments(curated: di
     import minari
 
     segmented = read_transitions(minari.load_dataset(curated["segments"]))
-    annotated = kept_transitions(curated["annotate"])
+    annotated = kept_transitions(minari.load_dataset(curated["annotate"]))
     assert annotated.content_hash() == segmented.content_hash()
 
 
@@ -86,10 +86,10 @@ def test_d3rlpy_reads_every_curated_transition_aligned(curated: dict) -> None:
     d3rlpy = _d3rlpy()
     import minari
 
-    from dynshift.data.d3rlpy_io import load_d3rlpy
+    from dynshift.filtering.d3rlpy_io import load_d3rlpy
 
     for mode, dataset_id in curated.items():
-        kept = kept_transitions(dataset_id)
+        kept = kept_transitions(minari.load_dataset(dataset_id))
         buffer, env = load_d3rlpy(dataset_id)
         assert buffer.transition_count == len(kept), mode
         assert env.spec.id == "Hopper-v5"
@@ -109,7 +109,7 @@ def test_d3rlpy_reads_every_curated_transition_aligned(curated: dict) -> None:
         from d3rlpy.datasets import get_minari
 
         theirs, _ = get_minari(curated["segments"])
-        assert theirs.transition_count < len(kept_transitions(curated["segments"]))
         ours = minari.load_dataset(curated["segments"])
+        assert theirs.transition_count < ours.total_steps
         second = list(ours.iterate_episodes())[1]
         assert not np.array_equal(theirs.episodes[1].observations[0], second.observations[0])

@@ -2,7 +2,7 @@
 
 * ``segments`` (default): every maximal run of consecutive kept transitions becomes an episode.
   Its last step is a truncation unless the original step terminated, so Minari and loaders that
-  read next states get ordinary transitions (d3rlpy through `dynshift.data.d3rlpy_io`).
+  read next states get ordinary transitions (d3rlpy through `d3rlpy_io`).
 * ``annotate``: every source episode is kept whole, with ``keep`` and ``igdf_score`` per step.
 
 Both carry the per-step score in the infos (``igdf_score``), which training uses for the TD

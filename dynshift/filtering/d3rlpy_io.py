@@ -30,6 +30,7 @@ from dynshift.filtering.select import segments
 
 if TYPE_CHECKING:
     import gymnasium
+    import minari
 
 
 def d3rlpy_arrays(data: Transitions) -> dict[str, np.ndarray]:
@@ -59,12 +60,11 @@ def d3rlpy_arrays(data: Transitions) -> dict[str, np.ndarray]:
     }
 
 
-def kept_transitions(dataset_id: str) -> Transitions:
+def kept_transitions(dataset: minari.MinariDataset) -> Transitions:
     """A dataset's transitions; for an ``annotate`` curated dataset only the kept ones, each
     consecutive run an episode (as the ``segments`` layout writes them)."""
-    from dynshift.data.minari_io import load, read_step_info, read_transitions
+    from dynshift.data.minari_io import read_step_info, read_transitions
 
-    dataset = load(dataset_id)
     data = read_transitions(dataset)
     keep = read_step_info(dataset, KEEP_KEY)
     if keep is not None and not keep.all():
@@ -96,4 +96,4 @@ def load_d3rlpy(dataset_id: str, **kwargs: Any) -> tuple[Any, gymnasium.Env]:
     stored = load(dataset_id)
     spec = eval_env_spec(stored)  # the target env the data is scored in, else its own env
     env = gymnasium.make(spec) if spec is not None else stored.recover_environment()
-    return MDPDataset(**d3rlpy_arrays(kept_transitions(dataset_id)), **kwargs), env
+    return MDPDataset(**d3rlpy_arrays(kept_transitions(stored)), **kwargs), env
