@@ -9,7 +9,7 @@ repo=$(cd "$(dirname "$0")/.." && pwd)
 Q=$repo/pipelines/quickstart.yaml
 D=${DYNSHIFT:-dynshift}
 W=$(mkdir -p "${WORK:-bench-work/quick}" && cd "${WORK:-bench-work/quick}" && pwd)
-KILL_AFTER=${KILL_AFTER:-150}
+KILL_AFTER=${KILL_AFTER:-100}
 rm -rf "$W/a" "$W/b" "$W/c" && mkdir -p "$W/a" "$W/b" "$W/c"
 (cd "$W/a" && { time $D pipeline run "$Q" --max-parallel 2 >"$W/a.log" 2>&1; } 2>"$W/a.time")
 killed_then_rerun() {  # folder, extra arguments
