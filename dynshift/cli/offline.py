@@ -14,7 +14,7 @@ from dynshift.core.errors import DynshiftError
 from dynshift.core.overrides import read_settings, with_settings
 from dynshift.offline.iql import IQLConfig
 from dynshift.offline.methods import METHODS
-from dynshift.offline.train import TrainConfig
+from dynshift.offline.train import TrainConfig, trained_scorer
 
 
 @click.command()
@@ -76,7 +76,7 @@ def train(
             IQLConfig(steps=steps, seed=s), settings_map, "IQL", fixed=("steps", "seed")
         )
         mine = scorer if scorer and _scores_with(method, scorer) else None
-        learns = _trains_scorer(method, mine, params["scorer_model"])
+        learns = trained_scorer(method, mine, params["scorer_model"]) is not None
         configs.append(
             config_from(
                 TrainConfig, params, method=method, scorer=mine, iql=iql,
@@ -111,14 +111,6 @@ def _scores_with(method: str, scorer: str) -> bool:
     from dynshift.scoring import SCORERS
 
     return METHODS.get(method).scores == SCORERS.get(scorer).estimates
-
-
-def _trains_scorer(method: str, scorer: str | None, scorer_model: Path | None) -> bool:
-    """Whether a run of `method` trains a scorer that learns (and so takes --scorer-set)."""
-    from dynshift.scoring import SCORERS
-
-    name = scorer or METHODS.get(method).default_scorer
-    return scorer_model is None and name is not None and SCORERS.get(name).trains
 
 
 def _seeds(text: str | None, seed: int) -> list[int]:

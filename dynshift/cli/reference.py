@@ -12,8 +12,7 @@ from dynshift.cli import COMMANDS, main
 
 
 def _help(command: click.Command, path: list[str]) -> str:
-    parent = click.Context(main, info_name="dynshift")
-    ctx = parent
+    ctx = click.Context(main, info_name="dynshift")
     for name in path[:-1]:  # a subcommand's usage line names its group
         ctx = click.Context(main.get_command(ctx, name) or main, info_name=name, parent=ctx)
     return command.get_help(click.Context(command, info_name=path[-1], parent=ctx))

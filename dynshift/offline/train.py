@@ -110,13 +110,21 @@ class TrainConfig:
             self._check_scorer_settings(method.default_scorer)
 
     def _check_scorer_settings(self, default: str | None) -> None:
-        name = self.scorer or default
-        if self.scorer_model is not None or name is None or not SCORERS.get(name).trains:
+        name = trained_scorer(self.method, self.scorer, self.scorer_model)
+        if name is None:
             raise DynshiftError(
                 f"--scorer-set is for a scorer trained per run; method {self.method} "
-                + ("loads --scorer-model" if self.scorer_model else f"trains none ({name})")
+                + ("loads --scorer-model" if self.scorer_model else f"trains none ({default})")
             )
         make_scorer(name, overrides=self.scorer_settings)  # an unknown setting: now
+
+
+def trained_scorer(method: str, scorer: str | None, scorer_model: Path | None) -> str | None:
+    """The scorer a run of `method` trains and that learns (so takes settings), or None."""
+    name = scorer or METHODS.get(method).default_scorer
+    if scorer_model is not None or name is None or not SCORERS.get(name).trains:
+        return None
+    return name
 
 
 @dataclass(frozen=True)
