@@ -7,7 +7,8 @@
 # Then: the filter on both sources (judged against the labels), the gap sweep (behaviour-matched
 # labelled sources over the big-head and foot-mass families, every scorer judged against the
 # labels; pipelines/gap_sweep.py) and the IQL grid (METHODS on source A and target-only on 100%
-# of the target data, per seed one stack), ending in `dynshift compare`.
+# of the target data, per seed one stack), ending in `dynshift compare` and the grid's report
+# (pipelines/grid_report.py: final and last-3 scores, bootstrap intervals, orderings, curves).
 #
 # Every stage is skipped when its output exists and SAC and IQL resume inside, so the script can
 # be killed and rerun (over several sittings: the grid at its default budget is about 10 hours
@@ -147,6 +148,9 @@ if want grid; then
     done
   done
   $D compare "$WORK"/runs/*/ "$WORK"/runs-full/*/ --baseline mix | tee "$RESULTS/compare.md"
+  # final and last-3 scores against both references, intervals, orderings, mean curves
+  $PY "$here/grid_report.py" --runs "$WORK"/runs/*/ --full "$WORK"/runs-full/*/ \
+      --out "$RESULTS/grid" >"$WORK/logs/grid-report.log"
   for run in "$WORK"/runs/*/ "$WORK"/runs-full/*/; do
     dest=$RESULTS/runs/$(basename "$(dirname "$run")")/$(basename "$run")
     mkdir -p "$dest" && cp "$run"/run.json "$run"/metrics.csv "$run"/curve.png "$dest/"

@@ -185,6 +185,12 @@ CASES: tuple[Case, ...] = (
         "/proc/dynshift",
     ),
     _c(
+        "compare by more evaluations than a run has",
+        "compare {run} --last 3",
+        "has 2 evaluation(s); --last must be 1..2",
+    ),
+    _c("compare against an unknown reference", "compare {run} --reference d5rl", "'d5rl'"),
+    _c(
         "import with a group where an array belongs",
         "import {groupfile} --env hopper --dataset-id tt/imp/x-v0",
         "rewards",
@@ -234,7 +240,11 @@ def prepare(root: Path) -> dict[str, str]:
         f.create_group("rewards")
         f["terminals"] = np.zeros(10, dtype=bool)
         f["timeouts"] = np.zeros(10, dtype=bool)
+    run = files / "run"  # a real run with two evaluations
+    train = f"{TRAIN_TO} {run} --eval-every 3 --eval-episodes 1 --iql hidden=8,8"
+    assert CliRunner().invoke(main, train.replace("--steps 5", "--steps 6").split()).exit_code == 0
     return {
+        "run": str(run),
         "quickstart": str(REPO / "pipelines" / "quickstart.yaml"),
         "foreign": str(foreign),
         "nonutf8": str(files / "nonutf8"),
@@ -252,7 +262,7 @@ def snapshot(*roots: Path) -> set[str]:
 def run(case: Case, names: dict[str, str], workdir: Path) -> tuple[int, str]:
     """Runs the case; returns its exit code and output."""
     args = [a.format(dir=workdir, **names) for a in case.args]
-    result = CliRunner().invoke(main, args)
+    result = CliRunner().invoke(main, args, prog_name="dynshift")
     return result.exit_code, result.output
 
 

@@ -151,6 +151,48 @@ def test_compare_puts_every_method_of_a_task_on_one_row(data_root: Path) -> None
     assert "(n=2)" in lines[2] and "vs mix" in lines[2]
 
 
+def test_compare_scores_the_last_evaluations_against_either_reference(data_root: Path) -> None:
+    from dynshift.envs.base import get_base_env
+    from dynshift.offline.compare import evaluations
+
+    out = data_root / "run"
+    args = [*ARGS, "--method", "target-only", "--out", str(out)]
+    assert CliRunner().invoke(main, args).exit_code == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["reference_scores"] == {"ref_min_score": -20.0, "ref_max_score": 3000.0}
+    rows = evaluations(out)
+    hopper = get_base_env("hopper")
+
+    def cell(*options: str) -> float:
+        result = CliRunner().invoke(main, ["compare", str(out), *options])
+        assert result.exit_code == 0, result.output
+        return float(result.stdout.splitlines()[2].split("|")[2].split("+-")[0])
+
+    assert cell() == pytest.approx(rows[-1]["normalised_score"], abs=0.05)
+    both = np.mean([r["normalised_score"] for r in rows])
+    assert cell("--last", "2") == pytest.approx(both, abs=0.05)
+    d4rl = (
+        100 * (rows[-1]["return"] - hopper.d4rl_random) / (hopper.d4rl_expert - hopper.d4rl_random)
+    )
+    assert cell("--reference", "d4rl") == pytest.approx(d4rl, abs=0.05)
+    too_many = CliRunner().invoke(main, ["compare", str(out), "--last", "3"])
+    assert too_many.exit_code == 2 and "has 2 evaluation(s)" in too_many.stderr
+
+
+def test_bootstrap_intervals_hold_the_mean_and_repeat() -> None:
+    from dynshift.offline.compare import bootstrap_difference, bootstrap_interval
+
+    assert bootstrap_interval(np.array([4.0])) == (4.0, 4.0)
+    values = np.array([10.0, 20.0, 30.0])
+    low, high = bootstrap_interval(values)
+    assert 10.0 <= low < 20.0 < high <= 30.0
+    assert bootstrap_interval(values) == (low, high)
+    assert bootstrap_interval(values, confidence=0.5)[0] > low  # a narrower interval
+    d_low, d_high, p = bootstrap_difference(values + 100, values)
+    assert 80 <= d_low < 100 < d_high <= 120 and p == 1.0
+    assert bootstrap_difference(values, values + 100)[2] == 0.0
+
+
 def test_igdf_static_runs_share_the_row_of_the_source_they_were_curated_from(
     data_root: Path,
 ) -> None:
@@ -266,3 +308,30 @@ def test_balanced_draws_half_target_half_uniform_source() -> None:
     assert counts.min() > 5 and counts.max() < 60
     with pytest.raises(DynshiftError, match="needs a source"):
         Sampler("balanced", target, None, batch=256, seed=0)
+
+
+def test_grid_report_reads_the_runs_it_is_given(data_root: Path) -> None:
+    import importlib.util
+
+    from dynshift.offline.compare import run_score
+
+    spec = importlib.util.spec_from_file_location(
+        "grid_report", Path(__file__).parents[1] / "pipelines" / "grid_report.py"
+    )
+    assert spec is not None and spec.loader is not None
+    grid_report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(grid_report)
+    three = ["--steps", "60", "--eval-every", "20"]  # three evaluations: last-3 is defined
+    source = ["--source", "test/hopper-morph/random-v0"]
+    stack = [*ARGS, *three, *source, "--method", "target-only", "--method", "mix", "--seeds", "0,1"]
+    assert CliRunner().invoke(main, [*stack, "--out", str(data_root / "grid")]).exit_code == 0
+    full = [*ARGS, *three, "--method", "target-only", "--out", str(data_root / "full")]
+    assert CliRunner().invoke(main, full).exit_code == 0
+    text = grid_report.report([data_root / "grid"], [data_root / "full"], data_root / "report")
+    record = json.loads((data_root / "report" / "grid.json").read_text())
+    mix = record["last-3/target"]["mix"]
+    assert mix["seeds"] == [0, 1]
+    assert mix["scores"] == [run_score(data_root / "grid" / f"mix-s{s}", 3) for s in (0, 1)]
+    assert "| target-only (100% target) |" in text and "| mix >= target-only |" in text
+    assert len(record["curves"]["mix"]["step"]) == 3
+    assert (data_root / "report" / "curves.png").stat().st_size > 0

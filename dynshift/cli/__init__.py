@@ -56,6 +56,10 @@ class _Group(click.Group):
         except DynshiftError as exc:
             click.echo(f"error: {exc}", err=True)
             sys.exit(2)
+        except click.UsageError as exc:  # click's own checks (a choice, a range, a path)
+            where = f" (see {exc.ctx.command_path} --help)" if exc.ctx is not None else ""
+            click.echo(f"error: {exc.format_message()}{where}", err=True)
+            sys.exit(2)
         except OSError as exc:
             if exc.filename is None:
                 raise  # not about a path: a bug, so its traceback is wanted

@@ -12,6 +12,7 @@ from dynshift.cli.options import NamesChoice, config_from, config_options, given
 from dynshift.cli.progress import ProgressBar
 from dynshift.core.errors import DynshiftError
 from dynshift.core.overrides import read_settings, with_settings
+from dynshift.offline.compare import REFERENCES
 from dynshift.offline.iql import IQLConfig
 from dynshift.offline.methods import METHODS
 from dynshift.offline.train import TrainConfig, trained_scorer
@@ -136,11 +137,26 @@ def _seeds(text: str | None, seed: int) -> list[int]:
     type=click.Path(exists=True, file_okay=False, path_type=Path),
 )
 @click.option("--baseline", default=None, help="Method to report changes against, e.g. mix.")
-def compare(run_dirs: tuple[Path, ...], baseline: str | None) -> None:
-    """The paper-style table of runs: task x method, mean +- std over seeds (markdown).
+@click.option(
+    "--last",
+    default=1,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Score a run by the mean of its last N evaluations (1: the final one).",
+)
+@click.option(
+    "--reference",
+    default="target",
+    show_default=True,
+    type=click.Choice(list(REFERENCES)),
+    help="Normalise against the target dataset's references (a measured expert) or D4RL's.",
+)
+def compare(run_dirs: tuple[Path, ...], baseline: str | None, last: int, reference: str) -> None:
+    """The paper-style table of runs: task x method, mean +- std [95% bootstrap interval] over
+    seeds (markdown).
 
     RUN_DIRS are run folders or folders of them (a stacked train's --out).
     """
     from dynshift.offline.compare import compare as table
 
-    click.echo(table(list(run_dirs), baseline), nl=False)
+    click.echo(table(list(run_dirs), baseline, last, reference), nl=False)

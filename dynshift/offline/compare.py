@@ -1,15 +1,54 @@
-"""`dynshift compare`: the paper-style table of run folders, task x method over seeds."""
+"""`dynshift compare`: the paper-style table of run folders, task x method over seeds.
+
+A run's score is its final evaluation or the mean of its last N (the paper's table reports the
+final one; the mean of the last few is steadier against one lucky or unlucky evaluation), in
+D4RL's normalisation against the target dataset's references (a measured expert) or against
+D4RL's own constants. Over seeds: mean, std and a percentile-bootstrap interval of the mean.
+"""
 
 from __future__ import annotations
 
+import csv
 import json
 from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
+from dynshift.data.minari_io import normalised_score
+from dynshift.envs.base import get_base_env
 from dynshift.offline.methods import METHODS
+
+REFERENCES = {
+    "target": "the target dataset's references (a random policy and a measured expert)",
+    "d4rl": "D4RL's random and expert reference returns of the eval env",
+}
+BOOTSTRAP_RESAMPLES = 10_000
+
+
+@dataclass(frozen=True)
+class MethodScores:
+    """One task x method: each seed's score, in the order of its run folders."""
+
+    task: str
+    method: str
+    seeds: tuple[int, ...]
+    scores: np.ndarray
+
+    @property
+    def mean(self) -> float:
+        return float(self.scores.mean())
+
+    @property
+    def std(self) -> float:
+        return float(self.scores.std())
+
+    def interval(self, confidence: float = 0.95) -> tuple[float, float]:
+        """Percentile-bootstrap interval of the mean over seeds."""
+        return bootstrap_interval(self.scores, confidence)
 
 
 def run_folders(paths: list[Path]) -> list[Path]:
@@ -26,31 +65,129 @@ def run_folders(paths: list[Path]) -> list[Path]:
     return out
 
 
-def compare(run_dirs: list[Path], baseline: str | None = None) -> str:
-    """The paper-style table: task x method, mean +- std over seeds, change against `baseline`.
+def bootstrap_interval(
+    values: np.ndarray, confidence: float = 0.95, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile interval of the mean of `values` resampled with replacement.
+
+    Seeded, so a table is the same on every run; with one value the interval is that value.
+    """
+    values = np.asarray(values, dtype=float)
+    rng = np.random.default_rng(seed)
+    means = rng.choice(values, size=(BOOTSTRAP_RESAMPLES, len(values))).mean(axis=1)
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(means, [tail, 100 - tail])
+    return float(low), float(high)
+
+
+def bootstrap_difference(
+    a: np.ndarray, b: np.ndarray, confidence: float = 0.95, seed: int = 0
+) -> tuple[float, float, float]:
+    """The interval of mean(a) - mean(b), each resampled on its own, and P(difference > 0)."""
+    rng = np.random.default_rng(seed)
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    diff = rng.choice(a, size=(BOOTSTRAP_RESAMPLES, len(a))).mean(axis=1) - rng.choice(
+        b, size=(BOOTSTRAP_RESAMPLES, len(b))
+    ).mean(axis=1)
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(diff, [tail, 100 - tail])
+    return float(low), float(high), float((diff > 0).mean())
+
+
+def evaluations(folder: Path) -> list[dict[str, float]]:
+    """A run's metrics.csv rows, numbers parsed."""
+    with (folder / "metrics.csv").open() as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def run_score(folder: Path, last: int = 1, reference: str = "target") -> float:
+    """The mean normalised score of a run's last `last` evaluations (1: the final one)."""
+    if reference not in REFERENCES:
+        raise DynshiftError(f"unknown reference {reference!r}; valid: {', '.join(REFERENCES)}")
+    rows = evaluations(folder)
+    if last < 1 or len(rows) < last:
+        raise DynshiftError(
+            f"{folder} has {len(rows)} evaluation(s); --last must be 1..{len(rows)}, got {last}"
+        )
+    tail = rows[-last:]
+    if reference == "target":
+        return float(np.mean([r["normalised_score"] for r in tail]))
+    low, high = d4rl_references(json.loads((folder / "run.json").read_text()))
+    return float(np.mean(normalised_score(np.array([r["return"] for r in tail]), low, high)))
+
+
+def d4rl_references(run: dict[str, Any]) -> tuple[float, float]:
+    """D4RL's (random, expert) returns for a run: recorded in run.json, else its eval env's."""
+    refs = run.get("reference_scores", {})
+    if "d4rl_ref_min_score" in refs and "d4rl_ref_max_score" in refs:
+        return refs["d4rl_ref_min_score"], refs["d4rl_ref_max_score"]
+    try:  # runs before run.json recorded them were all scored in a stock env
+        base = get_base_env(run["eval_env"])
+    except DynshiftError:
+        raise DynshiftError(
+            f"run in {run['eval_env']} records no D4RL references; use --reference target"
+        ) from None
+    return base.d4rl_random, base.d4rl_expert
+
+
+def method_scores(
+    run_dirs: list[Path], last: int = 1, reference: str = "target"
+) -> list[MethodScores]:
+    """Every task x method of the runs, methods in registry order (unregistered ones last)."""
+    scores: dict[tuple[str, str], list[tuple[int, float]]] = defaultdict(list)
+    for folder in run_folders(run_dirs):
+        run = json.loads((folder / "run.json").read_text())
+        scores[(run["task"], run["method"])].append(
+            (run["seed"], run_score(folder, last, reference))
+        )
+    keys = sorted(scores, key=lambda k: (k[0], _order(k[1])))
+    return [
+        MethodScores(
+            task,
+            method,
+            tuple(s for s, _ in scores[(task, method)]),
+            np.array([v for _, v in scores[(task, method)]]),
+        )
+        for task, method in keys
+    ]
+
+
+def compare(
+    run_dirs: list[Path],
+    baseline: str | None = None,
+    last: int = 1,
+    reference: str = "target",
+) -> str:
+    """The paper-style table: task x method, mean +- std [95% interval], change vs `baseline`.
 
     A folder of runs (the --out of a stacked `train`) counts as all the runs in it.
     """
-    results: dict[tuple[str, str], list[float]] = defaultdict(list)
-    for folder in run_folders(run_dirs):
-        run = json.loads((folder / "run.json").read_text())
-        results[(run["task"], run["method"])].append(run["final_normalised_score"])
-    methods = [m for m in METHODS if any(k[1] == m for k in results)]
-    methods += sorted({k[1] for k in results} - set(methods))  # runs of unregistered methods
+    results = {(r.task, r.method): r for r in method_scores(run_dirs, last, reference)}
+    methods = sorted({m for _, m in results}, key=_order)
     if baseline is not None and baseline not in methods:
         raise DynshiftError(f"baseline {baseline!r} has no runs; methods: {', '.join(methods)}")
     lines = ["| task | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
-    for task in sorted({k[0] for k in results}):
-        cells = []
+    for task in sorted({t for t, _ in results}):
         base = results.get((task, baseline)) if baseline else None
-        for m in methods:
-            scores = results.get((task, m))
-            if not scores:
-                cells.append("")
-                continue
-            cell = f"{np.mean(scores):.1f} +- {np.std(scores):.1f} (n={len(scores)})"
-            if base and m != baseline:
-                cell += f", {np.mean(scores) - np.mean(base):+.1f} vs {baseline}"
-            cells.append(cell)
+        cells = [_cell(results.get((task, m)), base if m != baseline else None) for m in methods]
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _order(method: str) -> tuple[int, str]:
+    """Registry order, runs of unregistered methods after them by name."""
+    names = METHODS.names()
+    return (names.index(method) if method in names else len(names), method)
+
+
+def _cell(scores: MethodScores | None, base: MethodScores | None) -> str:
+    if scores is None:
+        return ""
+    cell = f"{scores.mean:.1f} +- {scores.std:.1f}"
+    if len(scores.scores) > 1:
+        low, high = scores.interval()
+        cell += f" [{low:.1f}, {high:.1f}]"
+    cell += f" (n={len(scores.scores)})"
+    if base is not None:
+        cell += f", {scores.mean - base.mean:+.1f} vs {base.method}"
+    return cell

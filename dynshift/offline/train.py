@@ -149,6 +149,25 @@ class Prepared:
     scorer: str | None = None  # the scorer behind the source scores, if the method uses one
 
 
+REFERENCE_KEYS = (  # written by `collect` (data.collect.reference_scores)
+    "ref_min_score",
+    "ref_max_score",
+    "ref_max_source",
+    "d4rl_ref_min_score",
+    "d4rl_ref_max_score",
+)
+
+
+def reference_scores(target_ds: minari.MinariDataset) -> dict[str, Any]:
+    """The returns the target's scores are normalised with, and D4RL's, as the dataset has them."""
+    meta = target_ds.storage.metadata
+    return {
+        k: meta[k] if isinstance(meta[k], str) else float(meta[k])
+        for k in REFERENCE_KEYS
+        if k in meta
+    }
+
+
 def read_data(config: TrainConfig, with_source: bool | None = None) -> RunData:
     """Both datasets (a given source id is checked even when the method ignores it).
 
@@ -282,6 +301,7 @@ def run_record(
         "seed": config.iql.seed,
         "eval_env": data.eval_spec.id,
         "final_normalised_score": rows[-1]["normalised_score"],
+        "reference_scores": reference_scores(data.target_ds),
         "target": {"id": config.target, "content_sha256": data.target.content_hash()},
         "source": {
             "id": config.source,
