@@ -159,3 +159,16 @@ def test_a_config_file_that_is_not_utf8_json_is_one_line(tmp_path: Path) -> None
     )
     assert result.exit_code == 2 and result.output.startswith("error: cannot read config file")
     assert result.output.count("\n") == 1
+
+
+def test_progress_in_a_log_is_one_line_per_evaluation(capsys: pytest.CaptureFixture) -> None:
+    from dynshift.cli.progress import ProgressBar
+
+    bar = ProgressBar(label="IQL x2", score_name="score")
+    assert bar.plain  # pytest's capture is no terminal, as a log file is not
+    for steps, score in ((50, None), (100, 3.0), (150, 3.0), (200, 4.5), (200, 4.5)):
+        bar(steps, 200, score)
+    bar.stop()
+    lines = capsys.readouterr().err.splitlines()
+    assert [line.split("  ")[0] for line in lines] == ["IQL x2 100/200", "IQL x2 200/200"]
+    assert lines[1].endswith("score 4.5  left 0:00:00"), lines

@@ -152,8 +152,9 @@ def _seeds(text: str | None, seed: int) -> list[int]:
     help="Normalise against the target dataset's references (a measured expert) or D4RL's.",
 )
 def compare(run_dirs: tuple[Path, ...], baseline: str | None, last: int, reference: str) -> None:
-    """The paper-style table of runs: task x method, mean +- std [95% bootstrap interval] over
-    seeds (markdown).
+    """The paper-style table of runs: task x method over seeds, bootstrap intervals (markdown).
+
+    A cell is mean +- std [95% bootstrap interval of the mean] (n=seeds).
 
     RUN_DIRS are run folders or folders of them (a stacked train's --out).
     """

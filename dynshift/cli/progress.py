@@ -1,9 +1,16 @@
-"""A rich progress bar for long stages (SAC, IQL): steps, steps/s, the last score, the ETA."""
+"""A rich progress bar for long stages (SAC, IQL): steps, steps/s, the last score, the ETA.
+
+Not on a terminal (a log file, a pipeline's step), rich draws nothing until the end, so hours
+of training would leave an empty log: there the bar prints one plain line per evaluation
+instead (an evaluation that repeats the last one exactly shows no line).
+"""
 
 from __future__ import annotations
 
 import time
+from datetime import timedelta
 
+import click
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -28,9 +35,12 @@ class ProgressBar:
             TimeRemainingColumn(),
             transient=False,
         )
+        self.label, self.rate_unit, self.score_name = label, rate_unit, score_name
+        self.plain = not self.bar.console.is_terminal
         self.task: TaskID | None = None
         self.last = 0
         self.start = (0.0, 0)
+        self.printed: float | None = None  # the evaluation the last plain line showed
 
     def __call__(self, steps: int, total: int, last_eval: float | None) -> None:
         now = time.perf_counter()
@@ -38,14 +48,24 @@ class ProgressBar:
             self.task = None
         self.last = steps
         if self.task is None:
-            self.bar.start()
+            if not self.plain:
+                self.bar.start()
             self.task = self.bar.add_task("run", total=total, completed=steps, rate="-", eval="-")
-            self.start = (now, steps)
+            self.start, self.printed = (now, steps), None
         t0, s0 = self.start
-        rate = f"{(steps - s0) / (now - t0):.0f}" if now > t0 and steps > s0 else "-"
+        speed = (steps - s0) / (now - t0) if now > t0 and steps > s0 else None
+        rate = "-" if speed is None else f"{speed:.0f}"
         shown = "-" if last_eval is None else f"{last_eval:.1f}"
         self.bar.update(self.task, completed=steps, rate=rate, eval=shown)
+        if self.plain and last_eval is not None and last_eval != self.printed:  # a new evaluation
+            self.printed = last_eval
+            left = "-" if speed is None else str(timedelta(seconds=int((total - steps) / speed)))
+            click.echo(
+                f"{self.label} {steps}/{total}  {rate} {self.rate_unit}  "
+                f"{self.score_name} {shown}  left {left}",
+                err=True,
+            )
 
     def stop(self) -> None:
-        if self.task is not None:
+        if self.task is not None and not self.plain:
             self.bar.stop()
