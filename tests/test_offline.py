@@ -179,6 +179,21 @@ def test_compare_scores_the_last_evaluations_against_either_reference(data_root:
     assert too_many.exit_code == 2 and "has 2 evaluation(s)" in too_many.stderr
 
 
+def test_compare_never_averages_runs_of_different_settings(data_root: Path) -> None:
+    runs = []
+    for steps, seed in (("40", 0), ("60", 1), ("60", 2)):
+        out = data_root / f"mix-{steps}-{seed}"
+        args = [*ARGS, "--source", "test/hopper-morph/random-v0", "--method", "mix"]
+        args += ["--steps", steps, "--seed", str(seed), "--out", str(out)]
+        assert CliRunner().invoke(main, args).exit_code == 0
+        runs.append(str(out))
+    lines = CliRunner().invoke(main, ["compare", *runs]).stdout.splitlines()
+    assert lines[0] == "| task | mix (iql.steps=40) | mix (iql.steps=60) |", lines
+    assert "(n=1)" in lines[2].split("|")[2] and "(n=2)" in lines[2].split("|")[3]
+    mixed = CliRunner().invoke(main, ["compare", *runs, "--baseline", "mix"])
+    assert mixed.exit_code == 2 and "mix (iql.steps=40), mix (iql.steps=60)" in mixed.stderr
+
+
 def test_bootstrap_intervals_hold_the_mean_and_repeat() -> None:
     from dynshift.offline.compare import bootstrap_difference, bootstrap_interval
 

@@ -130,16 +130,57 @@ def d4rl_references(run: dict[str, Any]) -> tuple[float, float]:
     return base.d4rl_random, base.d4rl_expert
 
 
+# What may differ between the seeds of one cell: the seed itself, and what the task names.
+NOT_SETTINGS = frozenset({"iql.seed", "scorer_model", "source", "target", "method"})
+
+
+def settings(config: dict[str, Any], prefix: str = "") -> dict[str, str]:
+    """A run config flattened to ``key -> value`` (``iql.steps``), less `NOT_SETTINGS`."""
+    flat = {}
+    for key, value in config.items():
+        name = prefix + key
+        if isinstance(value, dict) and key != "scorer_settings":
+            flat.update(settings(value, f"{name}."))
+        elif name not in NOT_SETTINGS:
+            flat[name] = json.dumps(value, sort_keys=True)
+    return flat
+
+
+def labels(runs: list[dict[str, Any]]) -> list[str]:
+    """Each run's column: its method, plus the settings that tell its runs of a task apart.
+
+    Averaging runs of one method at different budgets or xi into one cell would be silently
+    wrong, so such runs get columns of their own, e.g. ``igdf (xi=0.5)``.
+    """
+    flat = [settings(run["config"]) for run in runs]
+    out = []
+    for run, mine in zip(runs, flat, strict=True):
+        peers = [
+            f
+            for r, f in zip(runs, flat, strict=True)
+            if (r["task"], r["method"]) == (run["task"], run["method"])
+        ]
+        # a key some runs lack came with a later dynshift: nothing to compare it with
+        shared = sorted(set.intersection(*(set(f) for f in peers)))
+        differ = [k for k in shared if len({f[k] for f in peers}) > 1]
+        suffix = ", ".join(f"{k}={json.loads(mine[k])}" for k in differ)
+        out.append(f"{run['method']} ({suffix})" if suffix else run["method"])
+    return out
+
+
 def method_scores(
     run_dirs: list[Path], last: int = 1, reference: str = "target"
 ) -> list[MethodScores]:
-    """Every task x method of the runs, methods in registry order (unregistered ones last)."""
+    """Every task x method of the runs, methods in registry order (unregistered ones last).
+
+    Runs of one method whose settings differ (beyond the seed) are separate entries, named by
+    `labels`.
+    """
+    folders = run_folders(run_dirs)
+    runs = [json.loads((folder / "run.json").read_text()) for folder in folders]
     scores: dict[tuple[str, str], list[tuple[int, float]]] = defaultdict(list)
-    for folder in run_folders(run_dirs):
-        run = json.loads((folder / "run.json").read_text())
-        scores[(run["task"], run["method"])].append(
-            (run["seed"], run_score(folder, last, reference))
-        )
+    for folder, run, label in zip(folders, runs, labels(runs), strict=True):
+        scores[(run["task"], label)].append((run["seed"], run_score(folder, last, reference)))
     keys = sorted(scores, key=lambda k: (k[0], _order(k[1])))
     return [
         MethodScores(
@@ -174,10 +215,10 @@ def compare(
     return "\n".join(lines) + "\n"
 
 
-def _order(method: str) -> tuple[int, str]:
-    """Registry order, runs of unregistered methods after them by name."""
-    names = METHODS.names()
-    return (names.index(method) if method in names else len(names), method)
+def _order(label: str) -> tuple[int, str]:
+    """Registry order of the label's method, unregistered methods after them by name."""
+    names, method = METHODS.names(), label.split(" (")[0]
+    return (names.index(method) if method in names else len(names), label)
 
 
 def _cell(scores: MethodScores | None, base: MethodScores | None) -> str:
