@@ -31,7 +31,11 @@ BOOTSTRAP_RESAMPLES = 10_000
 
 @dataclass(frozen=True)
 class MethodScores:
-    """One task x method: each seed's score, in the order of its run folders."""
+    """One task x method: each seed's score, in the order of its run folders.
+
+    `method` is the method's name, with the settings that tell its runs apart where runs of it
+    differ beyond the seed (see `labels`).
+    """
 
     task: str
     method: str
@@ -72,12 +76,7 @@ def bootstrap_interval(
 
     Seeded, so a table is the same on every run; with one value the interval is that value.
     """
-    values = np.asarray(values, dtype=float)
-    rng = np.random.default_rng(seed)
-    means = rng.choice(values, size=(BOOTSTRAP_RESAMPLES, len(values))).mean(axis=1)
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(means, [tail, 100 - tail])
-    return float(low), float(high)
+    return _percentiles(_resampled_means(values, np.random.default_rng(seed)), confidence)
 
 
 def bootstrap_difference(
@@ -85,13 +84,19 @@ def bootstrap_difference(
 ) -> tuple[float, float, float]:
     """The interval of mean(a) - mean(b), each resampled on its own, and P(difference > 0)."""
     rng = np.random.default_rng(seed)
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    diff = rng.choice(a, size=(BOOTSTRAP_RESAMPLES, len(a))).mean(axis=1) - rng.choice(
-        b, size=(BOOTSTRAP_RESAMPLES, len(b))
-    ).mean(axis=1)
+    diff = _resampled_means(a, rng) - _resampled_means(b, rng)
+    return (*_percentiles(diff, confidence), float((diff > 0).mean()))
+
+
+def _resampled_means(values: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    values = np.asarray(values, dtype=float)
+    return rng.choice(values, size=(BOOTSTRAP_RESAMPLES, len(values))).mean(axis=1)
+
+
+def _percentiles(samples: np.ndarray, confidence: float) -> tuple[float, float]:
     tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(diff, [tail, 100 - tail])
-    return float(low), float(high), float((diff > 0).mean())
+    low, high = np.percentile(samples, [tail, 100 - tail])
+    return float(low), float(high)
 
 
 def evaluations(folder: Path) -> list[dict[str, float]]:
