@@ -33,3 +33,15 @@ def test_shift_catalogue_doc_is_in_sync() -> None:
     assert (ROOT / "docs" / "shifts.md").read_text() == result.stdout, (
         "regenerate with `dynshift envs --markdown > docs/shifts.md`"
     )
+
+
+def test_results_md_quotes_the_tables_the_runs_wrote() -> None:
+    """docs/results.md reads from the results files: every table row they hold is quoted."""
+    page = (ROOT / "docs" / "results.md").read_text()
+    matched = ROOT / "docs" / "results" / "matched"  # compare.md, sweep/, grid/ (not filter/*/)
+    tables = sorted([*matched.glob("*.md"), *matched.glob("*/*.md")])
+    assert tables, "no results tables under docs/results/matched"
+    for table in tables:
+        rows = [line for line in table.read_text().splitlines() if line.startswith("|")]
+        missing = [row for row in rows if row not in page]
+        assert not missing, f"docs/results.md lacks {table.relative_to(ROOT)}'s rows: {missing}"
