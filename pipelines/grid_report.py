@@ -6,7 +6,7 @@ final evaluation and the mean of the last three, against the measured expert and
 D4RL's references: mean +- std, a 95% percentile-bootstrap interval over seeds and the share of
 the 100%-target score; the orderings the paper claims (IGDF >= DARA >= mix, curation above
 target-only) as bootstrap intervals of the differences with P(difference > 0); and the mean
-learning curve of every method.
+learning curve of every method, with a table of where it starts, peaks and ends.
 
     python pipelines/grid_report.py --runs workdir/behaviour/runs/*/ \
         --full workdir/behaviour/runs-full/*/ --out docs/results/matched/grid
@@ -102,6 +102,23 @@ def curves(runs: list[Path], full: list[Path]) -> dict[str, dict[str, list[float
     return out
 
 
+def curve_table(curve: dict[str, dict[str, list[float]]]) -> str:
+    """What the mean curves do: where they start, peak and end (is the policy still moving?)."""
+    lines = [
+        "| method | first evaluation | peak (step) | mean of the last 3 | last 3 - peak |",
+        "|---|---|---|---|---|",
+    ]
+    for method, c in curve.items():
+        mean = np.array(c["mean"])
+        peak = int(mean.argmax())
+        end = mean[-3:].mean()
+        lines.append(
+            f"| {method} | {mean[0]:.1f} | {mean[peak]:.1f} ({c['step'][peak]:.0f}) "
+            f"| {end:.1f} | {end - mean[peak]:+.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def plot(curve: dict[str, dict[str, list[float]]], path: Path) -> None:
     """Mean learning curves (score against the measured expert), one std shaded."""
     import matplotlib
@@ -140,7 +157,11 @@ def report(runs: list[Path], full: list[Path], out: Path) -> str:
     parts.append("### Orderings (last-3 score, measured expert), bootstrap over seeds\n")
     parts.append(ordering_table(rows))
     curve = curves(runs, full)
+    order = [r.method for r in rows if r.method in curve]
+    curve = {m: curve[m] for m in order + sorted(set(curve) - set(order))}  # the tables' order
     record["curves"] = curve
+    parts.append("### Mean learning curves (measured expert; mean over seeds per evaluation)\n")
+    parts.append(curve_table(curve))
     text = "\n".join(parts)
     (out / "grid.md").write_text(text)
     (out / "grid.json").write_text(json.dumps(record, indent=1))
