@@ -122,6 +122,8 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(data_root: Path) -> No
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not out.exists() and checkpoint.exists()
+    so_far = (partial_folder(out) / "metrics.csv").read_text().splitlines()  # readable mid-run
+    assert len(so_far) - 1 == len(torch.load(checkpoint, weights_only=True)["rows"]) >= 3
     resumed = subprocess.run([*args, "--out", str(out)], env=env, capture_output=True)
     assert resumed.returncode == 0, resumed.stderr
     record = json.loads((out / "run.json").read_text())

@@ -41,6 +41,7 @@ from dynshift.offline.train import (
     prepare,
     read_data,
     run_record,
+    write_metrics,
     write_outputs,
 )
 
@@ -115,15 +116,18 @@ def _open(member: Member, force: bool) -> dict[str, Any] | None:
 
 
 def _checkpoint(member: Member, model: StackedIQL, k: int, step: int) -> None:
-    assert member.prepared is not None
+    assert member.prepared is not None and member.rows is not None
+    rows = member.rows
     state = {
         "config": _config_text(member.config),
         "step": step,
         "model": member_state(model, k),
         "sampler": member.prepared.sampler.gen.get_state(),
-        "rows": member.rows,
+        "rows": rows,
     }
     atomic_file(member.work / CHECKPOINT, lambda path: torch.save(state, path))
+    # the curve so far, readable while the run trains (the final one replaces it)
+    atomic_file(member.work / "metrics.csv", lambda path: write_metrics(path, rows))
 
 
 def evaluate_stack(

@@ -246,14 +246,19 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
     return Prepared(norm, sampler, entry.name if entry is not None else None)
 
 
+def write_metrics(path: Path, rows: list[dict[str, float]]) -> None:
+    """The evaluations so far as CSV, one row per evaluation (step, score, return, losses)."""
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
 def write_outputs(
     folder: Path, rows: list[dict[str, float]], actor: GaussianPolicy, norm: Normaliser
 ) -> None:
     """metrics.csv, policy.pt (tensors only) and curve.png."""
-    with open(folder / "metrics.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_metrics(folder / "metrics.csv", rows)
     torch.save(
         {**{f"actor.{k}": v for k, v in actor.state_dict().items()}, **norm.tensors()},
         folder / "policy.pt",
