@@ -48,7 +48,10 @@ def scores(runs: list[Path], full: list[Path], last: int, reference: str) -> lis
     tasks = {m.task for m in grid}
     if len(tasks) != 1:
         raise SystemExit(f"--runs must hold one task, got {sorted(tasks)}")
-    (whole,) = method_scores(full, last, reference)
+    whole_runs = method_scores(full, last, reference)
+    if len(whole_runs) != 1:
+        raise SystemExit(f"--full must hold one method's runs, got {len(whole_runs)} columns")
+    whole = whole_runs[0]
     return [*grid, MethodScores(whole.task, FULL, whole.seeds, whole.scores)]
 
 
