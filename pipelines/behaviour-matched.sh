@@ -6,7 +6,8 @@
 # return (`--medium-return-from`); both labelled with their true dynamics gap to Hopper-v5.
 # Then: the filter on both sources (judged against the labels), the gap sweep (behaviour-matched
 # labelled sources over the big-head and foot-mass families, every scorer judged against the
-# labels; pipelines/gap_sweep.py) and the IQL grid (METHODS on source A and target-only on 100%
+# labels; pipelines/gap_sweep.py, then its state-matched counterfactual probe,
+# pipelines/state_matched_probe.py) and the IQL grid (METHODS on source A and target-only on 100%
 # of the target data, per seed one stack), ending in `dynshift compare` and the grid's report
 # (pipelines/grid_report.py: final and last-3 scores, bootstrap intervals, orderings, curves).
 #
@@ -28,6 +29,10 @@ HEAD_LEVELS=${HEAD_LEVELS:-"0.0625 0.075 0.1 0.125 0.15"}  # torso radius, stock
 FOOT_LEVELS=${FOOT_LEVELS:-"0.9 0.75 0.5 0.25"}             # foot mass multiplier
 SWEEP_SEEDS=${SWEEP_SEEDS:-3}
 SWEEP_SCORERS=${SWEEP_SCORERS:-"igdf-tau,igdf,dara,random,oracle"}
+# The sweep's counterfactual probe: the target's own states re-stepped in a shifted env
+# (pipelines/state_matched_probe.py), FAMILY:LEVEL:SHIFT each.
+PROBE_LEVELS=${PROBE_LEVELS:-"foot-mass:0.5:mass:foot=0.5x head:0.075:geom-size:torso_geom=0.075"}
+PROBE_SEEDS=${PROBE_SEEDS:-2}
 IQL_STEPS=${IQL_STEPS:-300000}
 IQL_EVAL_EVERY=${IQL_EVAL_EVERY:-10000}
 SEEDS=${SEEDS:-"0 1 2"}
@@ -104,10 +109,17 @@ if want sweep; then
   mkdir -p "$RESULTS/sweep"
   # in the background: the grid's first stack trains beside it (JOBS counts both)
   throttle
-  $PY "$here/gap_sweep.py" --target $TARGET "${levels[@]}" --seeds "$SWEEP_SEEDS" \
+  probe=()
+  for level in $PROBE_LEVELS; do probe+=(--level "$level"); done
+  mkdir -p "$RESULTS/probe"
+  { $PY "$here/gap_sweep.py" --target $TARGET "${levels[@]}" --seeds "$SWEEP_SEEDS" \
       --scorers "$SWEEP_SCORERS" --results "$RESULTS/sweep/sweep.json" \
       --table "$RESULTS/sweep/sweep.md" --plot "$RESULTS/sweep/sweep.png" \
-      >"$WORK/logs/sweep.log" 2>&1 &
+      >"$WORK/logs/sweep.log" 2>&1 &&
+    $PY "$here/state_matched_probe.py" --target $TARGET --full $FULL "${probe[@]}" \
+      --size "$SWEEP_SIZE" --seeds "$PROBE_SEEDS" --scorers "$SWEEP_SCORERS" \
+      --results "$RESULTS/probe/probe.json" --table "$RESULTS/probe/probe.md" \
+      >"$WORK/logs/probe.log" 2>&1; } &
 fi
 
 if want grid; then
@@ -140,6 +152,7 @@ if want grid; then
   wait
   if want sweep; then
     [ -f "$RESULTS/sweep/sweep.png" ] || { echo "the sweep failed: $WORK/logs/sweep.log" >&2; exit 1; }
+    [ -f "$RESULTS/probe/probe.md" ] || { echo "the probe failed: $WORK/logs/probe.log" >&2; exit 1; }
   fi
   for seed in $SEEDS; do
     for run in $(for m in $METHODS; do echo "runs/$m-s$seed"; done) "runs-full/target-only-s$seed"; do
