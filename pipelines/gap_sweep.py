@@ -65,28 +65,34 @@ def run(args: argparse.Namespace, levels: list[tuple[str, float, str]]) -> list[
     have = {(r["family"], r["level"], r["scorer"], r["seed"]) for r in done}
     target = datasets.read_transitions(datasets.load(args.target))
     for family, level, dataset_id in levels:
-        missing = [
-            (name, seed)
-            for name in args.scorers.split(",")
-            for seed in range(args.seeds)
-            if (family, level, name, seed) not in have
-        ]
-        if not missing:
+        todo = missing(have, family, level, args.scorers.split(","), args.seeds)
+        if not todo:
             continue
         source = datasets.read_transitions(datasets.load(dataset_id))
         if source.gaps is None:
             raise SystemExit(f"{dataset_id} has no dynamics-gap labels: collect it labelled")
-        for name, seed in missing:
+        for name, seed in todo:
             row = {"family": family, "level": level, "source": dataset_id, "scorer": name}
             row |= {"seed": seed, "xi": args.xi, "n_source": len(source)}
             row |= {"mean_gap": float(source.gaps.mean())}
-            row |= measure(name, target, source, args.xi, seed)
-            print(json.dumps(row), flush=True)
-            done.append(row)
-            tmp = args.results.with_suffix(".tmp")
-            tmp.write_text(json.dumps(done, indent=1))
-            os.replace(tmp, args.results)
+            record(row | measure(name, target, source, args.xi, seed), done, args.results)
     return done
+
+
+def missing(
+    have: set[tuple], family: str, level: float, scorers: list[str], seeds: int
+) -> list[tuple[str, int]]:
+    """The (scorer, seed) pairs of a level the results file does not hold yet."""
+    return [(n, s) for n in scorers for s in range(seeds) if (family, level, n, s) not in have]
+
+
+def record(row: dict, done: list[dict], results: Path) -> None:
+    """Appends a finished measurement and rewrites the results file atomically (resumable)."""
+    print(json.dumps(row), flush=True)
+    done.append(row)
+    tmp = results.with_suffix(".tmp")
+    tmp.write_text(json.dumps(done, indent=1))
+    os.replace(tmp, results)
 
 
 def grouped(rows: list[dict]) -> dict[tuple[str, float, str], list[dict]]:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -32,7 +31,7 @@ from dynshift.data.minari_io import read_sim_states
 from dynshift.envs.build import make_env
 
 sys.path.insert(0, str(Path(__file__).parent))
-from gap_sweep import measure, table  # a sibling script, not a package
+from gap_sweep import measure, missing, record, table  # a sibling script, not a package
 
 SCORERS = ("igdf-tau", "igdf", "dara", "random", "oracle")
 
@@ -76,27 +75,17 @@ def main() -> None:
     have = {(r["family"], r["level"], r["scorer"], r["seed"]) for r in done}
     for text in args.level:
         family, level, shift = text.split(":", 2)
-        missing = [
-            (name, seed)
-            for name in args.scorers.split(",")
-            for seed in range(args.seeds)
-            if (family, float(level), name, seed) not in have
-        ]
-        if not missing:
+        todo = missing(have, family, float(level), args.scorers.split(","), args.seeds)
+        if not todo:
             continue
         source = state_matched_source(args.full, args.env, shift, rows)
         assert source.gaps is not None
-        for name, seed in missing:
+        for name, seed in todo:
             row = {"family": family, "level": float(level)}
             row |= {"source": f"{args.full}[{rows.start}:{rows.stop}]"}
             row |= {"shift": shift, "scorer": name, "seed": seed, "xi": args.xi}
             row |= {"n_source": len(source), "mean_gap": float(source.gaps.mean())}
-            row |= measure(name, target, source, args.xi, seed)
-            print(json.dumps(row), flush=True)
-            done.append(row)
-            tmp = args.results.with_suffix(".tmp")
-            tmp.write_text(json.dumps(done, indent=1))
-            os.replace(tmp, args.results)
+            record(row | measure(name, target, source, args.xi, seed), done, args.results)
     text = table(done, args.scorers.split(","))
     print(text)
     if args.table:
