@@ -26,7 +26,6 @@ from dynshift.offline.compare import (
     bootstrap_difference,
     evaluations,
     method_scores,
-    run_folders,
 )
 
 FULL = "target-only (100% target)"
@@ -52,7 +51,7 @@ def scores(runs: list[Path], full: list[Path], last: int, reference: str) -> lis
     if len(whole_runs) != 1:
         raise SystemExit(f"--full must hold one method's runs, got {len(whole_runs)} columns")
     whole = whole_runs[0]
-    return [*grid, MethodScores(whole.task, FULL, whole.seeds, whole.scores)]
+    return [*grid, MethodScores(whole.task, FULL, whole.seeds, whole.scores, whole.folders)]
 
 
 def score_table(rows: list[MethodScores]) -> str:
@@ -84,21 +83,15 @@ def ordering_table(rows: list[MethodScores]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def curves(runs: list[Path], full: list[Path]) -> dict[str, dict[str, list[float]]]:
-    """Per method: evaluation steps and the mean and std over seeds of the normalised score."""
-    per_method: dict[str, list[list[dict[str, float]]]] = {}
-    for name, folders in (("grid", runs), ("full", full)):
-        for folder in run_folders(folders):
-            method = json.loads((folder / "run.json").read_text())["method"]
-            per_method.setdefault(FULL if name == "full" else method, []).append(
-                evaluations(folder)
-            )
+def curves(rows: list[MethodScores]) -> dict[str, dict[str, list[float]]]:
+    """Per column: evaluation steps and the mean and std over seeds of the normalised score."""
     out = {}
-    for method, seeds in per_method.items():
-        n = min(len(rows) for rows in seeds)
-        values = np.array([[r["normalised_score"] for r in rows[:n]] for rows in seeds])
-        out[method] = {
-            "step": [r["step"] for r in seeds[0][:n]],
+    for r in rows:
+        seeds = [evaluations(folder) for folder in r.folders]
+        n = min(len(evals) for evals in seeds)
+        values = np.array([[e["normalised_score"] for e in evals[:n]] for evals in seeds])
+        out[r.method] = {
+            "step": [e["step"] for e in seeds[0][:n]],
             "mean": values.mean(0).tolist(),
             "std": values.std(0).tolist(),
         }
@@ -147,22 +140,19 @@ def plot(curve: dict[str, dict[str, list[float]]], path: Path) -> None:
 def report(runs: list[Path], full: list[Path], out: Path) -> str:
     """Writes grid.md, grid.json and curves.png under `out`; returns the Markdown."""
     out.mkdir(parents=True, exist_ok=True)
-    parts, record = [], {}
+    parts, record, tables = [], {}, {}
     for reference in REFERENCES:
         for name, last in SCORES.items():
-            rows = scores(runs, full, last, reference)
+            rows = tables[(name, reference)] = scores(runs, full, last, reference)
             parts.append(f"### {name} score, normalised with {REFERENCES[reference]}\n")
             parts.append(score_table(rows))
             record[f"{name}/{reference}"] = {
                 r.method: {"seeds": list(r.seeds), "scores": r.scores.tolist()} for r in rows
             }
-    rows = scores(runs, full, 3, "target")
+    rows = tables[("last-3", "target")]
     parts.append("### Orderings (last-3 score, measured expert), bootstrap over seeds\n")
     parts.append(ordering_table(rows))
-    curve = curves(runs, full)
-    order = [r.method for r in rows if r.method in curve]
-    curve = {m: curve[m] for m in order + sorted(set(curve) - set(order))}  # the tables' order
-    record["curves"] = curve
+    curve = record["curves"] = curves(rows)
     parts.append("### Mean learning curves (measured expert; mean over seeds per evaluation)\n")
     parts.append(curve_table(curve))
     text = "\n".join(parts)

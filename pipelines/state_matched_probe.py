@@ -31,9 +31,7 @@ from dynshift.data.minari_io import read_sim_states
 from dynshift.envs.build import make_env
 
 sys.path.insert(0, str(Path(__file__).parent))
-from gap_sweep import measure, missing, record, table  # a sibling script, not a package
-
-SCORERS = ("igdf-tau", "igdf", "dara", "random", "oracle")
+from gap_sweep import SCORERS, measure, missing, record, table  # a sibling script
 
 
 def state_matched_source(full_id: str, env: str, shift: str, rows: slice) -> Transitions:

@@ -41,6 +41,7 @@ class MethodScores:
     method: str
     seeds: tuple[int, ...]
     scores: np.ndarray
+    folders: tuple[Path, ...]  # the runs, in the same order
 
     @property
     def mean(self) -> float:
@@ -105,8 +106,13 @@ def evaluations(folder: Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def run_score(folder: Path, last: int = 1, reference: str = "target") -> float:
-    """The mean normalised score of a run's last `last` evaluations (1: the final one)."""
+def run_score(
+    folder: Path, last: int = 1, reference: str = "target", run: dict[str, Any] | None = None
+) -> float:
+    """The mean normalised score of a run's last `last` evaluations (1: the final one).
+
+    `run` is the folder's run.json when the caller has read it already.
+    """
     if reference not in REFERENCES:
         raise DynshiftError(f"unknown reference {reference!r}; valid: {', '.join(REFERENCES)}")
     rows = evaluations(folder)
@@ -117,7 +123,7 @@ def run_score(folder: Path, last: int = 1, reference: str = "target") -> float:
     tail = rows[-last:]
     if reference == "target":
         return float(np.mean([r["normalised_score"] for r in tail]))
-    low, high = d4rl_references(json.loads((folder / "run.json").read_text()))
+    low, high = d4rl_references(run or json.loads((folder / "run.json").read_text()))
     return float(np.mean(normalised_score(np.array([r["return"] for r in tail]), low, high)))
 
 
@@ -183,16 +189,18 @@ def method_scores(
     """
     folders = run_folders(run_dirs)
     runs = [json.loads((folder / "run.json").read_text()) for folder in folders]
-    scores: dict[tuple[str, str], list[tuple[int, float]]] = defaultdict(list)
+    cells: dict[tuple[str, str], list[tuple[int, float, Path]]] = defaultdict(list)
     for folder, run, label in zip(folders, runs, labels(runs), strict=True):
-        scores[(run["task"], label)].append((run["seed"], run_score(folder, last, reference)))
-    keys = sorted(scores, key=lambda k: (k[0], _order(k[1])))
+        score = run_score(folder, last, reference, run)
+        cells[(run["task"], label)].append((run["seed"], score, folder))
+    keys = sorted(cells, key=lambda k: (k[0], _order(k[1])))
     return [
         MethodScores(
             task,
             method,
-            tuple(s for s, _ in scores[(task, method)]),
-            np.array([v for _, v in scores[(task, method)]]),
+            tuple(seed for seed, _, _ in cells[(task, method)]),
+            np.array([score for _, score, _ in cells[(task, method)]]),
+            tuple(folder for _, _, folder in cells[(task, method)]),
         )
         for task, method in keys
     ]
