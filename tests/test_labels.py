@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -179,3 +180,15 @@ def test_oracle_needs_labels_and_trains_as_a_method(minari_root: Path, tmp_path:
     )
     record = train(config, tmp_path / "run")
     assert record["method"] == "oracle" and record["scorer"] == "oracle"
+    # --scorer and --scorer-model are for igdf's scorer: oracle keeps ranking by the labels
+    for bad, given in ({"scorer": "igdf"}, "--scorer igdf"), ({"scorer_model": tmp_path}, "model"):
+        with pytest.raises(DynshiftError, match=f"ranks by its own scorer.*{given}"):
+            TrainConfig(target="t", source="s", method="oracle", **bad)
+    stack = ["train", "--target", "test/lab/target-v0", "--source", "test/lab/mixed-v0"]
+    stack += ["--method", "igdf", "--method", "oracle", "--scorer", "random", "--xi", "0.5"]
+    stack += ["--steps", "10", "--eval-every", "10", "--eval-episodes", "1", "--iql", "batch=64"]
+    result = CliRunner().invoke(main, [*stack, "--out", str(tmp_path / "stack")])
+    assert result.exit_code == 0, result.output
+    for method, scorer in ("igdf", "random"), ("oracle", "oracle"):
+        run = json.loads((tmp_path / "stack" / f"{method}-s0" / "run.json").read_text())
+        assert run["scorer"] == scorer

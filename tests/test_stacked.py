@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -161,6 +162,34 @@ def test_bad_stacks_and_changed_resumes_are_refused(data_root: Path) -> None:
     with pytest.raises(DynshiftError, match="checkpoint of another config"):
         train_runs([_config(data_root, "mix", 0)], [data_root / "c"])
     assert (partial / "checkpoint.pt").exists() and not (data_root / "c").exists()
+
+
+class _Stop(Exception):
+    """Raised from the progress hook: a run stopped right after a checkpoint."""
+
+
+def _stop_at(step: int) -> Callable[[int, int, float | None], None]:
+    def hook(done: int, total: int, score: float | None) -> None:
+        if done >= step:
+            raise _Stop
+
+    return hook
+
+
+def test_a_stack_takes_a_run_it_lacked_and_resumes_the_others(data_root: Path) -> None:
+    """A run added to a stopped stack trains alone to the others' step, then with them."""
+    configs = [_config(data_root, m, 0, steps=200) for m in ("mix", "balanced", "target-only")]
+    outs = [data_root / "stack" / c.method for c in configs]
+    with pytest.raises(_Stop):
+        train_runs(configs[:2], outs[:2], progress=_stop_at(100))
+    assert [torch.load(partial_folder(o) / "checkpoint.pt")["step"] for o in outs[:2]] == [100] * 2
+    records = train_runs(configs, outs)
+    assert [r["stack"] for r in records] == [{"runs": 3, "resumed_from_step": 100}] * 3
+    for config, out in zip(configs, outs, strict=True):
+        train_runs([config], [data_root / "solo" / config.method])
+        solo = _rows(data_root / "solo" / config.method)
+        assert _rows(out)[:, 0].tolist() == [50, 100, 150, 200]
+        np.testing.assert_allclose(_rows(out)[:, 4:], solo[:, 4:], rtol=1e-4)  # losses
 
 
 def test_scorer_applies_to_the_methods_of_the_stack_that_use_its_kind(data_root: Path) -> None:

@@ -66,9 +66,11 @@ def train(
     evaluation when the same command is given again.
     """
     from dynshift.offline.runner import train_runs
+    from dynshift.scoring import SCORERS
 
     seed_list = _seeds(seeds, seed)
-    scorer = params.pop("scorer")
+    scorer, scorer_model = params.pop("scorer"), params.pop("scorer_model")
+    kind = SCORERS.get(scorer).estimates if scorer else None
     settings_map = read_settings(settings, "--iql", settings_file)
     scorer_settings = read_settings(scorer_items, "--scorer-set")
     configs = []
@@ -76,16 +78,19 @@ def train(
         iql = with_settings(
             IQLConfig(steps=steps, seed=s), settings_map, "IQL", fixed=("steps", "seed")
         )
-        mine = scorer if scorer and _scores_with(method, scorer) else None
-        learns = trained_scorer(method, mine, params["scorer_model"]) is not None
+        mine = scorer if scorer and _takes_scorer(method, kind) else None
+        model = scorer_model if _takes_scorer(method) else None
+        learns = trained_scorer(method, mine, model) is not None
         configs.append(
             config_from(
-                TrainConfig, params, method=method, scorer=mine, iql=iql,
+                TrainConfig, params, method=method, scorer=mine, scorer_model=model, iql=iql,
                 scorer_settings=scorer_settings if learns else {},
             )
         )  # fmt: skip
     if scorer and not any(c.scorer for c in configs):
         raise DynshiftError(f"no method of {list(methods)} uses a scorer like {scorer}")
+    if scorer_model and not any(c.scorer_model for c in configs):
+        raise DynshiftError(f"--scorer-model: no method of {list(methods)} takes a saved scorer")
     if scorer_settings and not any(c.scorer_settings for c in configs):
         raise DynshiftError(f"--scorer-set: no method of {list(methods)} trains a scorer")
     single = len(configs) == 1
@@ -106,12 +111,14 @@ def train(
         click.echo(f"{rate:.0f} steps/s per run, {rate * len(records):.0f} in all")
 
 
-def _scores_with(method: str, scorer: str) -> bool:
-    """Whether `method` ranks or relabels with scores of `scorer`'s kind (--scorer applies to
-    the methods of a stack that can use it)."""
-    from dynshift.scoring import SCORERS
-
-    return METHODS.get(method).scores == SCORERS.get(scorer).estimates
+def _takes_scorer(method: str, kind: str | None = None) -> bool:
+    """Whether --scorer (of estimate `kind`) or --scorer-model applies to `method` in a stack:
+    it ranks or relabels with scores of that kind and is not defined by its own scorer (oracle
+    ranks by the labels whatever the stack's igdf uses)."""
+    entry = METHODS.get(method)
+    if entry.scores is None or entry.fixed_scorer:
+        return False
+    return kind is None or entry.scores == kind
 
 
 def _seeds(text: str | None, seed: int) -> list[int]:

@@ -95,6 +95,8 @@ class Method:
         scores: The scorer estimate it needs per source transition: "similarity" (igdf's h),
             "delta" (DARA's correction) or None.
         default_scorer: The scorer trained per run when no saved one is given.
+        fixed_scorer: The method is defined by its scorer (oracle ranks by the ground-truth
+            labels): ``--scorer`` and ``--scorer-model`` cannot replace it.
         draw: One step's batch from the sampler's data, generator and settings.
         relabel: New source rewards from (rewards, scores, eta), or None to keep them.
     """
@@ -105,6 +107,7 @@ class Method:
     draw: Callable[[Sampler], Batch]
     scores: str | None = None
     default_scorer: str | None = None
+    fixed_scorer: bool = False
     relabel: Callable[[np.ndarray, np.ndarray, float], np.ndarray] | None = None
 
 
@@ -229,6 +232,7 @@ METHODS.add(
         _igdf,
         scores="similarity",
         default_scorer="oracle",
+        fixed_scorer=True,
     ),
 )
 METHODS.add(

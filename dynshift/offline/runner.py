@@ -163,15 +163,17 @@ def _train_stack(
     model: StackedIQL,
     start: int,
     progress: ProgressHook | None,
+    stop: int | None = None,
 ) -> None:
-    """The steps from `start` on: a stacked update, evaluations and checkpoints."""
+    """The steps from `start` to `stop` (default: the end): stacked updates, evaluations and
+    checkpoints."""
     config = members[0].config
     prepared = [m.prepared for m in members]
     assert all(p is not None for p in prepared)
     ready: list[Prepared] = [p for p in prepared if p is not None]
     envs = [[gymnasium.make(data.eval_spec) for _ in range(config.eval_episodes)] for _ in members]
     keys = ("s", "a", "r", "s_next", "done", "weight")
-    for step in range(start + 1, config.iql.steps + 1):
+    for step in range(start + 1, (stop or config.iql.steps) + 1):
         batches = [p.sampler.sample() for p in ready]
         if len({len(b["s"]) for b in batches}) > 1:
             raise DynshiftError(
@@ -215,31 +217,61 @@ def train_runs(
         Member(c, Path(o), partial_folder(Path(o))) for c, o in zip(configs, outs, strict=True)
     ]
     states = [_open(m, force) for m in members]
-    steps = {s["step"] if s else 0 for s in states}
-    if len(steps) > 1:
-        raise DynshiftError(
-            f"the runs of this stack stand at different steps {sorted(steps)}; resume them "
-            "one by one"
-        )
     users = [c for c in configs if METHODS.get(c.method).needs_source]
     data = read_data(users[0] if users else configs[0], with_source=bool(users))
     for m in members:
         m.work.mkdir(parents=True, exist_ok=True)
         m.prepared = prepare(m.config, data, m.work)
-        m.rows = []
+    states = _catch_up(members, states, data, force, progress)
     model = StackedIQL([c.iql for c in configs], *_dims(data))
-    start = 0
-    if all(states):
-        load_members(model, [s["model"] for s in states if s])
-        for m, s in zip(members, states, strict=True):
-            assert m.prepared is not None and s is not None
-            m.prepared.sampler.gen.set_state(s["sampler"])
-            m.rows = list(s["rows"])
-        start = states[0]["step"] if states[0] else 0
+    start = _resume(model, members, states)
     began = time.perf_counter()
     _train_stack(members, data, model, start, progress)
     seconds = time.perf_counter() - began
     return [_finish(m, k, model, data, seconds, start) for k, m in enumerate(members)]
+
+
+def _step(state: dict[str, Any] | None) -> int:
+    return state["step"] if state else 0
+
+
+def _resume(model: StackedIQL, members: list[Member], states: list[dict[str, Any] | None]) -> int:
+    """Loads every member's checkpoint (all at one step) into `model`; that step, 0 afresh."""
+    for m in members:
+        m.rows = []
+    if not all(states):
+        return 0
+    load_members(model, [s["model"] for s in states if s])
+    for m, s in zip(members, states, strict=True):
+        assert m.prepared is not None and s is not None
+        m.prepared.sampler.gen.set_state(s["sampler"])
+        m.rows = list(s["rows"])
+    return _step(states[0])
+
+
+def _catch_up(
+    members: list[Member],
+    states: list[dict[str, Any] | None],
+    data: RunData,
+    force: bool,
+    progress: ProgressHook | None,
+) -> list[dict[str, Any] | None]:
+    """Trains the members that stand behind the others, as a stack of their own, to the step
+    of the next ones, until all stand at one step; returns their checkpoints then.
+
+    So a stack can take a run it lacked (a method added, one run's folder removed to redo it)
+    and still resume the others. The leaders' step is an evaluation step of every member (one
+    --eval-every), so each catch-up ends on a checkpoint, read back as a resume would.
+    """
+    while len(steps := sorted({_step(s) for s in states})) > 1:
+        behind = [k for k, s in enumerate(states) if _step(s) == steps[0]]
+        group = [members[k] for k in behind]
+        model = StackedIQL([m.config.iql for m in group], *_dims(data))
+        start = _resume(model, group, [states[k] for k in behind])
+        _train_stack(group, data, model, start, progress, stop=steps[1])
+        for k in behind:
+            states[k] = _open(members[k], force)
+    return states
 
 
 def _dims(data: RunData) -> tuple[int, int]:

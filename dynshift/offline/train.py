@@ -99,6 +99,13 @@ class TrainConfig:
                 f"--source and --target are the same dataset ({self.target}); method "
                 f"{self.method} needs a source from other dynamics"
             )
+        replaced = self.scorer not in (None, method.default_scorer)
+        if method.fixed_scorer and (replaced or self.scorer_model):
+            given = f"--scorer {self.scorer}" if replaced else "--scorer-model"
+            raise DynshiftError(
+                f"method {self.method} ranks by its own scorer ({method.default_scorer}); "
+                f"{given} does not apply to it"
+            )
         if self.scorer:
             kind = SCORERS.get(self.scorer).estimates
             if method.scores != kind:
