@@ -154,6 +154,16 @@ CASES: tuple[Case, ...] = (
         "no method of ['mix'] trains a scorer",
     ),
     _c(
+        "another scorer for oracle, which ranks by the labels",
+        f"{TRAIN} --method oracle --scorer igdf",
+        "--scorer igdf: no method of ['mix', 'oracle'] takes it; valid: igdf",
+    ),
+    _c(
+        "a saved scorer for methods that take none",
+        f"{TRAIN} --method oracle --scorer-model {{badscorer}}",
+        "--scorer-model: no method of ['mix', 'oracle'] takes a saved scorer; valid: igdf, dara",
+    ),
+    _c(
         "an unknown setting of the scorer a run trains",
         f"{TRAIN} --method igdf --scorer-set nope=1",
         "unknown scorer setting 'nope'",

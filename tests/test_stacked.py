@@ -206,7 +206,7 @@ def test_scorer_applies_to_the_methods_of_the_stack_that_use_its_kind(data_root:
     result = CliRunner().invoke(
         main, [*args, "--method", "mix", "--scorer", "random", "--out", str(data_root / "y")]
     )
-    assert result.exit_code == 2 and "uses a scorer like random" in result.output
+    assert result.exit_code == 2 and "['mix'] takes it; valid: igdf" in result.output
     with pytest.raises(DynshiftError, match="needs delta"):
         TrainConfig(target="t", source="s", method="dara", scorer="igdf")
 

@@ -88,9 +88,15 @@ def train(
             )
         )  # fmt: skip
     if scorer and not any(c.scorer for c in configs):
-        raise DynshiftError(f"no method of {list(methods)} uses a scorer like {scorer}")
+        raise DynshiftError(
+            f"--scorer {scorer}: no method of {list(methods)} takes it; valid: "
+            + ", ".join(m for m in METHODS if _takes_scorer(m, kind))
+        )
     if scorer_model and not any(c.scorer_model for c in configs):
-        raise DynshiftError(f"--scorer-model: no method of {list(methods)} takes a saved scorer")
+        raise DynshiftError(
+            f"--scorer-model: no method of {list(methods)} takes a saved scorer; valid: "
+            + ", ".join(m for m in METHODS if _takes_scorer(m))
+        )
     if scorer_settings and not any(c.scorer_settings for c in configs):
         raise DynshiftError(f"--scorer-set: no method of {list(methods)} trains a scorer")
     single = len(configs) == 1
