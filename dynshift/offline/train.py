@@ -55,7 +55,8 @@ class TrainConfig:
             which ignores its data but records it, so that its runs share the task row.
         scorer_model: A scorer saved by `dynshift filter --save-model` (igdf, dara).
         scorer: The scorer to train per run instead of the method's default (igdf: the
-            filter's default, dara: dara, oracle: oracle), of the kind the method needs.
+            filter's default, dara: dara), of the kind the method needs; oracle always ranks
+            by the labels.
         xi: Kept fraction of each step's source sample (igdf).
         alpha: Weight scale of kept source rows in the Q loss (igdf).
         eta: DARA's reward-correction coefficient.
