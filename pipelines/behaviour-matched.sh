@@ -15,6 +15,8 @@
 # be killed and rerun (over several sittings: the grid at its default budget is about 10 hours
 # on 2 cores). Budgets are environment variables; docs/results.md was made with the defaults and
 #   JOBS=2 RESULTS=docs/results/matched bash pipelines/behaviour-matched.sh
+# (the grid's later sittings with JOBS=4: runs beyond the core count share the cores, so the
+# seeds' stacks finish together instead of the last one training alone for hours).
 set -euo pipefail
 SAC_STEPS=${SAC_STEPS:-150000}
 # The target's medium: D4RL's rule (about 1/3 of the expert's return) applied to D4RL's Hopper
