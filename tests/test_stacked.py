@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +19,10 @@ from click.testing import CliRunner
 
 from dynshift import DynshiftError
 from dynshift.cli import main
+from dynshift.offline import stacked as stacked_module
 from dynshift.offline.iql import IQL, IQLConfig
 from dynshift.offline.runner import partial_folder, train_runs
-from dynshift.offline.stacked import StackedIQL
+from dynshift.offline.stacked import StackedIQL, load_members, member_state
 from dynshift.offline.train import TrainConfig, prepare, read_data
 from dynshift.scoring import make_scorer
 from tests.helpers import random_data, write_random
@@ -225,3 +227,68 @@ def test_target_only_in_a_stack_normalises_as_its_solo_run(data_root: Path) -> N
     np.testing.assert_allclose(
         _rows(data_root / "s" / "target-only-s0")[:, 4:], _rows(data_root / "t")[:, 4:], rtol=1e-4
     )
+
+
+def _batches(steps: int, members: int, seed: int) -> list[dict[str, torch.Tensor]]:
+    """Hopper-shaped random batches (11-d states, 3-d actions), (members, 64, ...) each."""
+    g = torch.Generator().manual_seed(seed)
+    k, b = members, 64
+    return [
+        {
+            "s": torch.randn(k, b, 11, generator=g),
+            "a": torch.rand(k, b, 3, generator=g) * 2 - 1,
+            "r": torch.randn(k, b, generator=g),
+            "s_next": torch.randn(k, b, 11, generator=g),
+            "done": torch.zeros(k, b),
+            "weight": torch.ones(k, b),
+        }
+        for _ in range(steps)
+    ]
+
+
+def test_a_run_is_bitwise_the_same_in_any_place_of_any_stack() -> None:
+    # CPU fused Adam rounds a tensor's last numel % 8 floats in a scalar loop: with Hopper's
+    # 3-d actions the last member's log-std and output bias fell in it, and a copy of a run in
+    # the last place drifted from the same run elsewhere (seen in the grid; 20-60 steps here).
+    steps, run = 80, _batches(80, 1, seed=0)
+    finals = []
+    for members, place in ((2, 1), (3, 0), (6, 5)):
+        seeds = [10 + i for i in range(members)]
+        seeds[place] = 0
+        model = StackedIQL([IQLConfig(steps=steps, seed=s) for s in seeds], 11, 3)
+        others = _batches(steps, members, seed=members)
+        for own, batch in zip(run, others, strict=True):
+            batch = {key: value.clone() for key, value in batch.items()}
+            for key, value in own.items():
+                batch[key][place] = value[0]
+            model.update(batch)
+        finals.append([p[place] for p in (*model.actor.parameters(), model.log_std)])
+    for other in finals[1:]:
+        assert all(torch.equal(a, b) for a, b in zip(finals[0], other, strict=True))
+
+
+def test_a_checkpoint_with_one_optimiser_group_resumes() -> None:
+    # Checkpoints written before the tail group (0a923c3 and earlier) hold one fused group,
+    # indexed in network order; hidden (32, 256) puts tail tensors first and in the middle.
+    config = IQLConfig(steps=50, seed=0, hidden=(32, 256))
+    old = StackedIQL([config, replace(config, seed=1)], 11, 3)
+    for name, params in stacked_module._optimised(old).items():
+        setattr(old, name, torch.optim.Adam(params, lr=config.lr, fused=True))
+    old.actor_lr = torch.optim.lr_scheduler.CosineAnnealingLR(old.actor_opt, config.steps)
+    for batch in _batches(5, 2, seed=1):
+        old.update(batch)
+    new = StackedIQL([config, replace(config, seed=1)], 11, 3)
+    load_members(new, [member_state(old, k) for k in range(2)])
+    for name, params in stacked_module._optimised(old).items():
+        ours = stacked_module._optimised(new)[name]
+        theirs = getattr(old, name).state
+        for p, q in zip(params, ours, strict=True):
+            for key, value in theirs[p].items():
+                assert torch.equal(value, getattr(new, name).state[q][key]), (name, key)
+    assert [g["lr"] for g in new.actor_opt.param_groups] == [
+        old.actor_opt.param_groups[0]["lr"]
+    ] * 2
+    old.update(batch), new.update(batch)
+    assert [g["lr"] for g in new.actor_opt.param_groups] == [
+        old.actor_opt.param_groups[0]["lr"]
+    ] * 2

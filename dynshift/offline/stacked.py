@@ -8,8 +8,10 @@ layer, `torch.baddbmm`) pays that overhead once for all of them.
 Each member is exactly a solo `dynshift.offline.iql.IQL`: its networks are initialised by the
 same code under the same seed and copied into the stack; its losses are means over its own
 batch, and the stacked loss is their sum, so every member's gradient is its solo gradient;
-Adam, the soft update and the cosine schedule are elementwise. The only difference from solo
-is the summation order inside a batched matmul (a test holds the two to float tolerance).
+Adam, the soft update and the cosine schedule are elementwise. A member's numbers do not
+depend on its place in the stack or on the other members, to the bit, in any stack of two
+or more (a test trains one run in three stacks); a stack of one takes other matmul kernels
+and, like solo IQL, agrees to float tolerance (another test).
 """
 
 from __future__ import annotations
@@ -22,6 +24,9 @@ import torch
 
 from dynshift.core.errors import DynshiftError
 from dynshift.offline.iql import IQL, GaussianPolicy, IQLConfig
+
+VECTOR_SPAN = 64  # a member slice of a multiple of this many floats leaves no SIMD tail
+GROUP_OWN = ("params", "fused", "foreach")  # what each of `adam`'s groups sets for itself
 
 
 class StackedMLP(torch.nn.Module):
@@ -69,6 +74,24 @@ def check_stackable(configs: list[IQLConfig]) -> None:
             )
 
 
+def adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
+    """Fused Adam, but unfused for the tensors whose members its vector loop would split.
+
+    The CPU fused kernel runs a tensor's last (numel mod 8) elements through a scalar loop that
+    rounds differently from its vector body. A stacked tensor whose member slice is a multiple
+    of `VECTOR_SPAN` floats has no such tail; the others (output biases and log-std, a few
+    floats per member) would leave the last member in it, and a run's result would depend on
+    its place in the stack. Those go to a foreach group, which rounds every element alike.
+    The grouping depends on the members' shapes only, so any stack size has the same layout.
+    """
+    body = [p for p in params if p[0].numel() % VECTOR_SPAN == 0]
+    tail = [p for p in params if p[0].numel() % VECTOR_SPAN != 0]
+    groups: list[dict[str, Any]] = [{"params": body, "fused": True}]
+    if tail:
+        groups.append({"params": tail, "fused": False, "foreach": True})
+    return torch.optim.Adam(groups, lr=lr)
+
+
 class StackedIQL:
     """K IQL runs in lockstep; `update` takes batches stacked to (K, B, ...)."""
 
@@ -85,11 +108,9 @@ class StackedIQL:
         self.log_std = torch.nn.Parameter(torch.stack([s.actor.log_std.detach() for s in solos]))
         # Fused Adam: one kernel per parameter list instead of a dozen elementwise passes
         # (measured 16% faster per stacked step); the same update to float tolerance.
-        lr = self.config.lr
-        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=lr, fused=True)
-        self.v_opt = torch.optim.Adam(self.v.parameters(), lr=lr, fused=True)
-        params = [*self.actor.parameters(), self.log_std]
-        self.actor_opt = torch.optim.Adam(params, lr=lr, fused=True)
+        self.q_opt, self.v_opt, self.actor_opt = (
+            adam(params, self.config.lr) for params in _optimised(self).values()
+        )
         self.actor_lr = torch.optim.lr_scheduler.CosineAnnealingLR(
             self.actor_opt, self.config.steps
         )
@@ -187,6 +208,36 @@ def _optimisers(model: StackedIQL) -> dict[str, torch.optim.Optimizer]:
     return {"q_opt": model.q_opt, "v_opt": model.v_opt, "actor_opt": model.actor_opt}
 
 
+def _optimised(model: StackedIQL) -> dict[str, list[torch.nn.Parameter]]:
+    """Each optimiser's parameters in network order (a one-group checkpoint's index order)."""
+    return {
+        "q_opt": list(model.q.parameters()),
+        "v_opt": list(model.v.parameters()),
+        "actor_opt": [*model.actor.parameters(), model.log_std],
+    }
+
+
+def _regrouped(saved: dict[str, Any], opt: torch.optim.Optimizer, order: list[Any]) -> Any:
+    """A checkpoint's optimiser state in `opt`'s groups.
+
+    Checkpoints written before `adam` split off the tail group hold one group, indexed in
+    network order; their hyper-parameters apply to every group now, and each index moves to
+    its parameter's place in the groups.
+    """
+    if len(saved["param_groups"]) == len(opt.param_groups):
+        return saved
+    grouped = [p for group in opt.param_groups for p in group["params"]]
+    index = {id(p): i for i, p in enumerate(grouped)}
+    shared = {k: v for k, v in saved["param_groups"][0].items() if k not in GROUP_OWN}
+    groups = [
+        {**shared, **{k: g[k] for k in GROUP_OWN if k != "params"}}
+        | {"params": [index[id(p)] for p in g["params"]]}
+        for g in opt.param_groups
+    ]
+    state = {index[id(order[i])]: entry for i, entry in saved["state"].items()}
+    return {"state": state, "param_groups": groups}
+
+
 def member_state(model: StackedIQL, k: int) -> dict[str, Any]:
     """Member k's networks, optimiser states and schedule, as plain tensors and numbers."""
     nets = {
@@ -216,8 +267,9 @@ def load_members(model: StackedIQL, states: list[dict[str, Any]]) -> None:
             for i, p in enumerate(net.parameters()):
                 p.copy_(_stacked([s["nets"][f"{name}.{i}"] for s in states], name))
         model.log_std.copy_(_stacked([s["nets"]["log_std"] for s in states], "log_std"))
+    order = _optimised(model)
     for name, opt in _optimisers(model).items():
-        parts = [s["optimisers"][name] for s in states]
+        parts = [_regrouped(s["optimisers"][name], opt, order[name]) for s in states]
         opt.load_state_dict(
             {
                 "state": {
@@ -227,4 +279,7 @@ def load_members(model: StackedIQL, states: list[dict[str, Any]]) -> None:
                 "param_groups": parts[0]["param_groups"],
             }
         )
-    model.actor_lr.load_state_dict(states[0]["schedule"])
+    schedule = dict(states[0]["schedule"])
+    for key in ("base_lrs", "_last_lr"):  # one entry per group (one-group checkpoints: copied)
+        schedule[key] = schedule[key][:1] * len(model.actor_opt.param_groups)
+    model.actor_lr.load_state_dict(schedule)
