@@ -71,6 +71,15 @@ def test_write_read_round_trip_with_metadata(datasets_root: Path) -> None:
     assert [p.name for p in datasets_root.iterdir()] == ["dynshift"]  # no temp folders left
 
 
+def test_provenance_names_the_commit_of_the_checkout(datasets_root: Path) -> None:
+    root = Path(D.__file__).resolve().parents[2]
+    if not (root / ".git").exists():
+        pytest.skip("dynshift runs from an installed package here, not from a checkout")
+    head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True)
+    commit = D.provenance(write())["versions"]["dynshift_commit"]
+    assert commit.removesuffix("+dirty") == head.stdout.decode().strip()
+
+
 def test_recover_environment_in_a_fresh_process(datasets_root: Path, tmp_path: Path) -> None:
     write()
     code = (

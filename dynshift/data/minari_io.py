@@ -31,6 +31,7 @@ from minari.storage import get_dataset_path
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import check_replaceable, swap_dir, write_marker
+from dynshift.core.provenance import source_revision
 from dynshift.core.transitions import Transitions
 from dynshift.data.fast_writer import EPISODES_PER_OPEN, StepInfos, append_episodes, to_buffers
 from dynshift.data.sim_state import STATE_KEY, SimStates
@@ -175,9 +176,12 @@ REQUIREMENTS = ["dynshift", "mujoco", "gymnasium[mujoco]>=1.0"]
 
 
 def versions() -> dict[str, str]:
-    """The versions of every package that shapes a dataset, for provenance."""
+    """The versions of the packages that shape a dataset, and dynshift's commit if known."""
     names = ("dynshift", "mujoco", "gymnasium", "minari", "stable_baselines3", "torch", "numpy")
-    return {n: version(n.replace("_", "-")) for n in names}
+    found = {n: version(n.replace("_", "-")) for n in names}
+    if revision := source_revision():
+        found["dynshift_commit"] = revision
+    return found
 
 
 def write_dataset(
