@@ -68,7 +68,7 @@ class _Group(click.Group):
             sys.exit(2)
 
 
-def _quiet_settotalmass_warning() -> None:
+def quiet_settotalmass_warning() -> None:
     """Drops MuJoCo 4's deprecation warning for settotalmass, passing every other warning on.
 
     Gymnasium's stock HalfCheetah XML uses the attribute, so every load of the target env
@@ -87,7 +87,7 @@ def _quiet_settotalmass_warning() -> None:
 @click.version_option(package_name="dynshift")
 def main() -> None:
     """Cross-domain offline RL data: shifted MuJoCo envs, datasets, IGDF filtering."""
-    _quiet_settotalmass_warning()
+    quiet_settotalmass_warning()
 
 
 if __name__ == "__main__":
