@@ -194,6 +194,23 @@ def test_a_stack_takes_a_run_it_lacked_and_resumes_the_others(data_root: Path) -
         np.testing.assert_allclose(_rows(out)[:, 4:], solo[:, 4:], rtol=1e-4)  # losses
 
 
+def test_compare_names_the_runs_still_training(data_root: Path) -> None:
+    folder = data_root / "runs"
+    train_runs([_config(data_root, "mix", 0)], [folder / "mix-s0"])
+    with pytest.raises(_Stop):
+        balanced = _config(data_root, "balanced", 0, steps=200)
+        train_runs([balanced], [folder / "balanced-s0"], progress=_stop_at(100))
+    result = CliRunner().invoke(main, ["compare", str(folder)])
+    assert result.exit_code == 0 and "| mix |" in result.stdout and "balanced" not in result.stdout
+    assert result.stderr.startswith("note: still training, so not in the table: balanced-s0 at")
+    assert "step 100/200, last evaluation" in result.stderr
+    (folder / "mix-s0" / "run.json").unlink()
+    result = CliRunner().invoke(main, ["compare", str(folder)])
+    assert result.exit_code == 2 and "holds no finished run yet (training: balanced-s0 at" in (
+        result.output
+    )
+
+
 def test_scorer_applies_to_the_methods_of_the_stack_that_use_its_kind(data_root: Path) -> None:
     out = data_root / "runs"
     args = ["train", "--target", "test/hopper/random-v0", "--source", "test/hopper-morph/random-v0"]

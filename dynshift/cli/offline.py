@@ -169,8 +169,15 @@ def compare(run_dirs: tuple[Path, ...], baseline: str | None, last: int, referen
 
     A cell is mean +- std [95% bootstrap interval of the mean] (n=seeds).
 
-    RUN_DIRS are run folders or folders of them (a stacked train's --out).
+    RUN_DIRS are run folders or folders of them (a stacked train's --out). Runs of them
+    still training (or killed while training) are not in the table; a note names them, with
+    their step and last evaluation.
     """
     from dynshift.offline.compare import compare as table
+    from dynshift.offline.runner import in_progress
 
     click.echo(table(list(run_dirs), baseline, last, reference), nl=False)
+    training = [run for folder in run_dirs for run in in_progress(folder)]
+    if training:
+        runs = "; ".join(map(str, training))
+        click.echo(f"note: still training, so not in the table: {runs}", err=True)

@@ -21,6 +21,7 @@ from dynshift.core.errors import DynshiftError
 from dynshift.data.minari_io import normalised_score
 from dynshift.envs.base import get_base_env
 from dynshift.offline.methods import METHODS
+from dynshift.offline.runner import in_progress
 
 REFERENCES = {
     "target": "the target dataset's references (a random policy and a measured expert)",
@@ -64,6 +65,9 @@ def run_folders(paths: list[Path]) -> list[Path]:
             out.append(folder)
             continue
         inner = sorted(p.parent for p in folder.glob("*/run.json"))
+        if not inner and (training := in_progress(folder)):
+            runs = "; ".join(map(str, training))
+            raise DynshiftError(f"{folder} holds no finished run yet (training: {runs})")
         if not inner:
             raise DynshiftError(f"{folder} is not a run folder, nor a folder of runs (no run.json)")
         out += inner

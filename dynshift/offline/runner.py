@@ -64,6 +64,37 @@ def partial_folder(out: Path) -> Path:
     return out.parent / f".{out.name}.partial"
 
 
+@dataclass(frozen=True)
+class Progress:
+    """A run still training, as its last checkpoint has it."""
+
+    out: Path  # the run folder it becomes
+    step: int
+    steps: int
+    last_score: float | None  # its last evaluation's normalised score
+
+    def __str__(self) -> str:
+        last = "" if self.last_score is None else f", last evaluation {self.last_score:.1f}"
+        return f"{self.out.name} at step {self.step}/{self.steps}{last}"
+
+
+def in_progress(folder: Path) -> list[Progress]:
+    """The runs training (or killed while training) in `folder`, read from their checkpoints.
+
+    What `compare` reports beside its table, so a run that has not finished is never left out
+    of a table in silence.
+    """
+    found = []
+    for work in sorted(Path(folder).glob(f".*.partial/{CHECKPOINT}")):
+        state = torch.load(work, map_location="cpu", weights_only=True)
+        rows = state["rows"]
+        out = work.parent.with_name(work.parent.name[1 : -len(".partial")])
+        steps = json.loads(state["config"])["iql"]["steps"]
+        last = rows[-1]["normalised_score"] if rows else None
+        found.append(Progress(out, state["step"], steps, last))
+    return found
+
+
 def _config_text(config: TrainConfig) -> str:
     record = asdict(config)
     if not record["scorer_settings"]:  # as before the field existed: old checkpoints resume
