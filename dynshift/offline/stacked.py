@@ -26,7 +26,6 @@ from dynshift.core.errors import DynshiftError
 from dynshift.offline.iql import IQL, GaussianPolicy, IQLConfig
 
 VECTOR_SPAN = 64  # a member slice of a multiple of this many floats leaves no SIMD tail
-GROUP_OWN = ("params", "fused", "foreach")  # what each of `adam`'s groups sets for itself
 
 
 class StackedMLP(torch.nn.Module):
@@ -228,10 +227,15 @@ def _regrouped(saved: dict[str, Any], opt: torch.optim.Optimizer, order: list[An
         return saved
     grouped = [p for group in opt.param_groups for p in group["params"]]
     index = {id(p): i for i, p in enumerate(grouped)}
-    shared = {k: v for k, v in saved["param_groups"][0].items() if k not in GROUP_OWN}
+    own = ("params", "fused", "foreach")  # what each of `adam`'s groups sets for itself
+    shared = {k: v for k, v in saved["param_groups"][0].items() if k not in own}
     groups = [
-        {**shared, **{k: g[k] for k in GROUP_OWN if k != "params"}}
-        | {"params": [index[id(p)] for p in g["params"]]}
+        {
+            **shared,
+            "fused": g["fused"],
+            "foreach": g["foreach"],
+            "params": [index[id(p)] for p in g["params"]],
+        }
         for g in opt.param_groups
     ]
     state = {index[id(order[i])]: entry for i, entry in saved["state"].items()}
