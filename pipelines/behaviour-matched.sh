@@ -16,7 +16,9 @@
 # on 2 cores). Budgets are environment variables; docs/results.md was made with the defaults and
 #   JOBS=2 RESULTS=docs/results/matched bash pipelines/behaviour-matched.sh
 # (the grid's later sittings with JOBS=4: runs beyond the core count share the cores, so the
-# seeds' stacks finish together instead of the last one training alone for hours).
+# seeds' stacks finish together instead of the last one training alone for hours). Where the
+# grid stands meanwhile: `dynshift compare $WORK/runs/.stack-s0` names each run's step and last
+# evaluation (logs/train-*.log print a line per evaluation).
 set -euo pipefail
 SAC_STEPS=${SAC_STEPS:-150000}
 # The target's medium: D4RL's rule (about 1/3 of the expert's return) applied to D4RL's Hopper
