@@ -75,7 +75,12 @@ def test_provenance_names_the_commit_of_the_checkout(datasets_root: Path) -> Non
     root = Path(D.__file__).resolve().parents[2]
     if not (root / ".git").exists():
         pytest.skip("dynshift runs from an installed package here, not from a checkout")
-    head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True)
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True)
+    except FileNotFoundError:
+        pytest.skip("no git on this machine")
+    if head.returncode != 0:
+        pytest.skip(f"git cannot read this checkout: {head.stderr.decode().strip()}")
     commit = D.provenance(write())["versions"]["dynshift_commit"]
     assert commit.removesuffix("+dirty") == head.stdout.decode().strip()
 
