@@ -21,7 +21,7 @@ def source_revision() -> str | None:
         return None
     try:
         commit = _git("rev-parse", "HEAD")
-        changed = _git("status", "--porcelain", "--untracked-files=no")
+        changed = _git("--no-optional-locks", "status", "--porcelain", "--untracked-files=no")
     except (OSError, subprocess.SubprocessError):
         return None  # no git, or a checkout git refuses (another user's, say)
     return commit + ("+dirty" if changed else "")
