@@ -216,7 +216,9 @@ def _optimised(model: StackedIQL) -> dict[str, list[torch.nn.Parameter]]:
     }
 
 
-def _regrouped(saved: dict[str, Any], opt: torch.optim.Optimizer, order: list[Any]) -> Any:
+def _regrouped(
+    saved: dict[str, Any], opt: torch.optim.Optimizer, order: list[torch.nn.Parameter]
+) -> Any:
     """A checkpoint's optimiser state in `opt`'s groups.
 
     Checkpoints written before `adam` split off the tail group hold one group, indexed in
