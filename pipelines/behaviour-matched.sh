@@ -8,7 +8,7 @@
 # labelled sources over the big-head and foot-mass families, every scorer judged against the
 # labels; pipelines/gap_sweep.py, then its state-matched counterfactual probe,
 # pipelines/state_matched_probe.py) and the IQL grid (METHODS on source A and target-only on 100%
-# of the target data, per seed one stack), ending in `dynshift compare` and the grid's report
+# of the target data, per seed one stack; the paper's igdf objective for igdf and its control), ending in `dynshift compare` and the grid's report
 # (pipelines/grid_report.py: final and last-3 scores, bootstrap intervals, orderings, curves).
 #
 # Every stage is skipped when its output exists and SAC and IQL resume inside, so the script can
@@ -40,7 +40,8 @@ PROBE_SEEDS=${PROBE_SEEDS:-2}
 IQL_STEPS=${IQL_STEPS:-300000}
 IQL_EVAL_EVERY=${IQL_EVAL_EVERY:-10000}
 SEEDS=${SEEDS:-"0 1 2"}
-METHODS=${METHODS:-"target-only mix balanced dara igdf oracle"}
+# igdf-shuffled: igdf's weights with a uniform choice of rows, the control for igdf's filter
+METHODS=${METHODS:-"target-only mix balanced dara igdf igdf-shuffled oracle"}
 STAGES=${STAGES:-"data filter sweep grid"}
 JOBS=${JOBS:-1}
 WORK=${WORK:-workdir/behaviour}
@@ -127,12 +128,13 @@ if want sweep; then
 fi
 
 if want grid; then
-  # Per seed one stack of METHODS on source A (the paper's igdf objective for igdf), and
-  # target-only on 100% of the target data for the "X% of the 100% performance" figure.
+  # Per seed one stack of METHODS on source A (the paper's igdf objective for igdf and
+  # igdf-shuffled), and target-only on 100% of the target data for the "X% of the 100%
+  # performance" figure.
   train_stack() {  # seed, target, run folder parent, methods...
     local seed=$1 target=$2 parent=$3 args=() out
     for method in "${@:4}"; do args+=(--method "$method"); done
-    [[ " ${*:4} " == *" igdf "* ]] && args+=(--scorer igdf)
+    [[ " ${*:4} " =~ " igdf"(-shuffled)?" " ]] && args+=(--scorer igdf)
     out=$parent/.stack-s$seed
     [ $# -eq 4 ] && out=$parent/$4-s$seed  # one run: --out is its folder
     $D train --target "$target" --source $SOURCE "${args[@]}" --seeds "$seed" \

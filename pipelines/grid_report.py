@@ -37,6 +37,8 @@ ORDERINGS = (  # (better, worse): what the paper's tables claim
     ("mix", "target-only"),
     ("balanced", "mix"),
     ("oracle", "igdf"),
+    ("igdf", "igdf-shuffled"),  # the filter's choice of rows, at igdf's weights
+    ("igdf-shuffled", "balanced"),  # igdf's down-weighting of the source, without its filter
 )
 SCORES = {"final": 1, "last-3": 3}
 

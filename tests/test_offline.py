@@ -307,6 +307,37 @@ def test_igdf_binary_td_weights_are_exp_alpha_cosine_never_negative(data_root: P
         assert (batch["weight"] > 0).all()
 
 
+def test_igdf_shuffled_keeps_igdfs_weights_and_drops_its_choice(data_root: Path) -> None:
+    from dynshift.offline.train import TrainConfig, prepare, read_data
+
+    make_scorer("random", seed=3).save(data_root / "uniform")  # scores U(0, 1), known per row
+    samplers = {}
+    for method in ("igdf", "igdf-shuffled"):
+        config = TrainConfig(
+            target="test/hopper/random-v0",
+            source="test/hopper-morph/random-v0",
+            method=method,
+            scorer_model=data_root / "uniform",
+            iql=IQLConfig(steps=1, batch=64, seed=5),
+        )
+        samplers[method] = prepare(config, read_data(config), data_root / "unused").sampler
+    scores = samplers["igdf"].scores
+    assert scores is not None and samplers["igdf-shuffled"].scores is not None
+    # the same scores in another order: the kept weights keep their distribution
+    assert not torch.equal(samplers["igdf-shuffled"].scores, scores)
+    torch.testing.assert_close(samplers["igdf-shuffled"].scores.sort().values, scores.sort().values)
+    kept, weights = {}, {}
+    for method, sampler in samplers.items():
+        batches = [sampler.sample() for _ in range(300)]
+        kept[method] = torch.cat([b["source_index"] for b in batches])
+        weights[method] = torch.cat([b["weight"][32:] for b in batches])
+    # igdf keeps the rows its scorer ranks high (top quarter of U(0, 1): mean 7/8); the control
+    # keeps rows whatever their own score (mean 1/2), with weights of the same distribution
+    assert scores[kept["igdf"]].mean() > 0.85
+    assert abs(float(scores[kept["igdf-shuffled"]].mean()) - 0.5) < 0.02
+    assert abs(float(weights["igdf-shuffled"].mean() / weights["igdf"].mean()) - 1) < 0.01
+
+
 def test_balanced_draws_half_target_half_uniform_source() -> None:
     target, source = arrays(hopper_data(300)), arrays(hopper_data(900, "hopper-morph", 1))
     sampler = Sampler("balanced", target, source, batch=256, seed=0)

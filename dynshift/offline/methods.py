@@ -8,6 +8,9 @@
   with igdf's target share and no filter).
 * ``igdf`` (Algorithm 1): B/2 target transitions and B/(2 xi) source transitions, of which the
   top xi by the frozen scorer's h are kept and weighted alpha * h in the Q loss.
+* ``igdf-shuffled``: ``igdf`` with its scores shuffled over the source rows, so the kept rows
+  carry igdf's weights but are a uniform choice (the control that credits the filter's choice
+  of rows, apart from its down-weighting of the source).
 
 The scorer is frozen, so h of every source transition is computed once up front; a step's
 selection is then a top-k over the sampled rows' precomputed scores, identical to scoring them
@@ -77,6 +80,12 @@ def cat(parts: list[Batch]) -> Batch:
     return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
 
 
+def shuffled_scores(scores: np.ndarray, seed: int) -> np.ndarray:
+    """`scores` permuted over the rows: each row's weight is now another row's, so a top-xi
+    choice by them is uniform over the source while the kept weights keep their distribution."""
+    return scores[np.random.default_rng([seed, 0x5C0E]).permutation(len(scores))]
+
+
 def dara_rewards(
     rewards: np.ndarray, delta: np.ndarray, eta: float = 0.1, clip: float = 10.0
 ) -> np.ndarray:
@@ -99,6 +108,8 @@ class Method:
             labels): ``--scorer`` and ``--scorer-model`` cannot replace it.
         draw: One step's batch from the sampler's data, generator and settings.
         relabel: New source rewards from (rewards, scores, eta), or None to keep them.
+        shuffled: The source scores are permuted over the rows (seeded by the run's seed)
+            before training: the weights keep their distribution, the ranking its meaning lost.
     """
 
     name: str
@@ -109,6 +120,7 @@ class Method:
     default_scorer: str | None = None
     fixed_scorer: bool = False
     relabel: Callable[[np.ndarray, np.ndarray, float], np.ndarray] | None = None
+    shuffled: bool = False
 
 
 METHODS: Registry[Method] = Registry("method")
@@ -221,6 +233,18 @@ METHODS.add(
         _igdf,
         scores="similarity",
         default_scorer=DEFAULT_SCORER,
+    ),
+)
+METHODS.add(
+    "igdf-shuffled",
+    Method(
+        "igdf-shuffled",
+        "igdf with its scores shuffled over the source rows: its weights, a uniform choice",
+        True,
+        _igdf,
+        scores="similarity",
+        default_scorer=DEFAULT_SCORER,
+        shuffled=True,
     ),
 )
 METHODS.add(

@@ -37,7 +37,7 @@ from dynshift.data.minari_io import (
 )
 from dynshift.filtering.select import check_xi
 from dynshift.offline.iql import GaussianPolicy, IQLConfig
-from dynshift.offline.methods import METHODS, Arrays, Method, Sampler
+from dynshift.offline.methods import METHODS, Arrays, Method, Sampler, shuffled_scores
 from dynshift.scoring import SCORERS, ScorerEntry, load_scorer, make_scorer, scorer_entry
 from dynshift.scoring.base import check_data
 
@@ -230,6 +230,8 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
     method: Method = METHODS.get(config.method)
     scored = source_scores(config, data, folder)
     scores, entry = scored if scored is not None else (None, None)
+    if scores is not None and method.shuffled:
+        scores = shuffled_scores(scores, config.iql.seed)
     states = [data.target.observations]
     if data.source is not None and method.needs_source:  # as its solo run: a stack reads the
         states.append(data.source.observations)  # source for all, target-only ignores it
