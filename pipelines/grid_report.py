@@ -5,8 +5,9 @@ small target (+ source) and target-only trained on 100% of the target data. Writ
 final evaluation and the mean of the last three, against the measured expert and against
 D4RL's references: mean +- std, a 95% percentile-bootstrap interval over seeds and the share of
 the 100%-target score; the orderings the paper claims (IGDF >= DARA >= mix, curation above
-target-only) as bootstrap intervals of the differences with P(difference > 0); and the mean
-learning curve of every method, with a table of where it starts, peaks and ends.
+target-only) as bootstrap intervals of the differences with P(difference > 0); how much each
+method trains on the source (rows, Q-loss weight); and the mean learning curve of every
+method, with a table of where it starts, peaks and ends.
 
     python pipelines/grid_report.py --runs workdir/behaviour/runs/*/ \
         --full workdir/behaviour/runs-full/*/ --out docs/results/matched/grid
@@ -27,6 +28,7 @@ from dynshift.offline.compare import (
     evaluations,
     method_scores,
 )
+from dynshift.offline.train import run_source_shares
 
 FULL = "target-only (100% target)"
 ORDERINGS = (  # (better, worse): what the paper's tables claim
@@ -83,6 +85,20 @@ def ordering_table(rows: list[MethodScores]) -> str:
         diff = by[better].mean() - by[worse].mean()
         lines.append(f"| {better} >= {worse} | {diff:+.1f} | [{low:+.1f}, {high:+.1f}] | {p:.2f} |")
     return "\n".join(lines) + "\n"
+
+
+def share_table(rows: list[MethodScores]) -> tuple[str, dict[str, list[dict[str, float]]]]:
+    """How much each method trains on the source, per seed's run: rows (what V and the policy
+    see) and the Q loss's weight (`Sampler.source_shares`)."""
+    measured = {r.method: [run_source_shares(f) for f in r.folders] for r in rows}
+    lines = [
+        "| method | source share of the rows (V, policy) | source share of the Q-loss weight |",
+        "|---|---|---|",
+    ]
+    for method, shares in measured.items():
+        row, weight = (np.mean([s[key] for s in shares]) for key in ("rows", "q_weight"))
+        lines.append(f"| {method} | {row:.3f} | {weight:.3f} |")
+    return "\n".join(lines) + "\n", measured
 
 
 def curves(rows: list[MethodScores]) -> dict[str, dict[str, list[float]]]:
@@ -154,6 +170,9 @@ def report(runs: list[Path], full: list[Path], out: Path) -> str:
     rows = tables[("last-3", "target")]
     parts.append("### Orderings (last-3 score, measured expert), bootstrap over seeds\n")
     parts.append(ordering_table(rows))
+    parts.append("### What each method trains on (mean over seeds)\n")
+    table, record["source_shares"] = share_table(rows)
+    parts.append(table)
     curve = record["curves"] = curves(rows)
     parts.append("### Mean learning curves (measured expert; mean over seeds per evaluation)\n")
     parts.append(curve_table(curve))

@@ -124,6 +124,7 @@ def test_train_writes_a_run_scored_in_the_target_env(data_root: Path, method: st
     assert rows[0].startswith("step,normalised_score") and len(rows) == 3
     if method in ("igdf", "dara"):
         assert run["config"]["scorer_model"].endswith(f"scorer-{method}")
+    assert (run["source_shares"]["rows"] > 0) == (method != "target-only")
     table = CliRunner().invoke(main, ["compare", str(out)]).stdout
     assert method in table and "(n=1)" in table
 
@@ -338,6 +339,32 @@ def test_igdf_shuffled_keeps_igdfs_weights_and_drops_its_choice(data_root: Path)
     assert abs(float(weights["igdf-shuffled"].mean() / weights["igdf"].mean()) - 1) < 0.01
 
 
+def test_source_shares_measure_how_much_each_method_trains_on_the_source() -> None:
+    target, source = arrays(hopper_data(300)), arrays(hopper_data(900, "hopper-morph", 1))
+    h = np.full(len(source), np.exp(-1.0))  # a saturated paper scorer: every source h = e^-1
+
+    def sampler(method: str, seed: int = 0) -> Sampler:
+        scores = h if method.startswith("igdf") else None
+        return Sampler(
+            method, target, None if method == "target-only" else source, 256, seed, scores
+        )
+
+    expected = {  # (rows, Q-loss weight)
+        "target-only": (0.0, 0.0),
+        "mix": (0.75, 0.75),  # 900 of 1200 rows
+        "balanced": (0.5, 0.5),
+        "igdf": (0.5, np.exp(-1) / (1 + np.exp(-1))),  # kept rows weigh e^-1 against 1
+    }
+    for method, (rows, weight) in expected.items():
+        shares = sampler(method).source_shares(draws=400)
+        assert shares["rows"] == pytest.approx(rows, abs=0.01), method
+        assert shares["q_weight"] == pytest.approx(weight, abs=0.01), method
+    # measuring leaves the run's own batches as they were
+    measured, fresh = sampler("mix", seed=4), sampler("mix", seed=4)
+    measured.source_shares(draws=10)
+    torch.testing.assert_close(measured.sample(), fresh.sample())
+
+
 def test_balanced_draws_half_target_half_uniform_source() -> None:
     target, source = arrays(hopper_data(300)), arrays(hopper_data(900, "hopper-morph", 1))
     sampler = Sampler("balanced", target, source, batch=256, seed=0)
@@ -373,8 +400,16 @@ def test_grid_report_reads_the_runs_it_is_given(data_root: Path) -> None:
     assert CliRunner().invoke(main, [*stack, "--out", str(data_root / "grid")]).exit_code == 0
     full = [*ARGS, *three, "--method", "target-only", "--out", str(data_root / "full")]
     assert CliRunner().invoke(main, full).exit_code == 0
+    # a run recorded before run.json had its source shares: measured on its method again
+    old = data_root / "grid" / "mix-s1" / "run.json"
+    recorded = json.loads(old.read_text())
+    old.write_text(json.dumps({k: v for k, v in recorded.items() if k != "source_shares"}))
     text = grid_report.report([data_root / "grid"], [data_root / "full"], data_root / "report")
     record = json.loads((data_root / "report" / "grid.json").read_text())
+    mix_shares = record["source_shares"]["mix"]
+    assert mix_shares[1] == pytest.approx(recorded["source_shares"], abs=0.02)
+    assert 0 < mix_shares[0]["rows"] == mix_shares[0]["q_weight"] < 1
+    assert record["source_shares"]["target-only"][0] == {"rows": 0.0, "q_weight": 0.0}
     mix = record["last-3/target"]["mix"]
     assert mix["seeds"] == [0, 1]
     assert mix["scores"] == [run_score(data_root / "grid" / f"mix-s{s}", 3) for s in (0, 1)]

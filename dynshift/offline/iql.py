@@ -1,7 +1,7 @@
 """IQL (Kostrikov et al., 2022) with CORL's defaults, plus the IGDF TD weighting (Eq. 10).
 
 Readable top to bottom: config, networks, one update. The batch a step trains on (and the Q-loss
-weight of each row) comes from `dynshift.offline.sampling`; IQL itself only sees a weighted batch:
+weight of each row) comes from `dynshift.offline.methods`; IQL itself only sees a weighted batch:
 
 * V: expectile regression of min(Q_target) on the merged batch, unweighted;
 * Q: TD regression to r + gamma (1 - done) V(s'), each row's squared error times its weight

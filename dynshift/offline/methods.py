@@ -159,7 +159,30 @@ class Sampler:
         return torch.randint(len(data), (n,), generator=self.gen)
 
     def sample(self) -> Batch:
+        """One step's batch: target rows first, then the rows of the source at
+        ``source_index`` (absent for a batch of target rows only)."""
         return self.method.draw(self)
+
+    def source_shares(self, draws: int = 1000) -> dict[str, float]:
+        """How much of what IQL learns from comes from the source, averaged over `draws`
+        batches (the generator is left as it was, so the run's own batches do not change).
+
+        ``rows``: the source's share of the rows, which V's expectile loss and the policy's
+        AWR loss see unweighted; ``q_weight``: its share of the Q loss's weight. They tell
+        methods apart by how much source they train on, whatever rows they choose: with the
+        paper's h near e^-1, igdf's kept half of the rows carries about a quarter of the Q
+        loss.
+        """
+        state = self.gen.get_state()
+        rows = weight = 0.0
+        for _ in range(draws):
+            batch = self.sample()
+            n = len(batch.get("source_index", ()))
+            rows += n / len(batch["weight"])
+            source_weight = float(batch["weight"][len(batch["weight"]) - n :].sum())
+            weight += source_weight / float(batch["weight"].sum())
+        self.gen.set_state(state)
+        return {"rows": rows / draws, "q_weight": weight / draws}
 
 
 def _source(sampler: Sampler) -> Arrays:
@@ -178,8 +201,9 @@ def _uniform_union(sampler: Sampler) -> Batch:
     n_target, n_all = len(sampler.target), len(sampler.target) + len(source)
     index = torch.randint(n_all, (sampler.batch,), generator=sampler.gen)
     is_target = index < n_target
-    parts = [sampler.target.rows(index[is_target]), source.rows(index[~is_target] - n_target)]
-    return {**cat(parts), "weight": torch.ones(sampler.batch)}
+    source_index = index[~is_target] - n_target
+    parts = [sampler.target.rows(index[is_target]), source.rows(source_index)]
+    return {**cat(parts), "weight": torch.ones(sampler.batch), "source_index": source_index}
 
 
 def _balanced(sampler: Sampler) -> Batch:

@@ -13,7 +13,9 @@ module holds the steps; `dynshift.offline.runner` trains one run or a stack of t
 from __future__ import annotations
 
 import csv
+import json
 import math
+import tempfile
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -256,6 +258,30 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
     return Prepared(norm, sampler, entry.name if entry is not None else None)
 
 
+def config_of(record: Mapping[str, Any]) -> TrainConfig:
+    """The config a run.json's ``config`` holds, to prepare a finished run's method again."""
+    fields = dict(record)
+    fields["iql"] = IQLConfig(**fields["iql"])
+    fields["scorer_model"] = Path(fields["scorer_model"]) if fields["scorer_model"] else None
+    return TrainConfig(**fields)
+
+
+def run_source_shares(folder: Path, draws: int = 1000) -> dict[str, float]:
+    """A finished run's source shares (`Sampler.source_shares`): as its run.json records them,
+    or, for a run recorded before they were, measured on its method prepared again (its own
+    saved scorer, so the same scores; needs its datasets)."""
+    folder = Path(folder)
+    record = json.loads((folder / "run.json").read_text())
+    if "source_shares" in record:
+        return record["source_shares"]
+    config, saved = config_of(record["config"]), folder / "scorer"
+    if trained_scorer(config.method, config.scorer, config.scorer_model) and not saved.exists():
+        raise DynshiftError(f"{folder} has no saved scorer to measure its source shares with")
+    with tempfile.TemporaryDirectory() as scratch:  # a scorer that learns nothing saves there
+        where = folder if saved.exists() else Path(scratch)
+        return prepare(config, read_data(config), where).sampler.source_shares(draws)
+
+
 def write_metrics(path: Path, rows: list[dict[str, float]]) -> None:
     """The evaluations so far as CSV, one row per evaluation (step, score, return, losses)."""
     with open(path, "w", newline="") as f:
@@ -323,6 +349,8 @@ def run_record(
             "used": data.source is not None,
             "content_sha256": data.source.content_hash() if data.source is not None else None,
         },
+        # how much of the data IQL saw came from the source (rows; Q-loss weight)
+        "source_shares": prepared.sampler.source_shares(),
         "steps_per_second": steps_timed / seconds if seconds > 0 else None,
         "versions": versions(),
     }
