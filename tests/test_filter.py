@@ -15,11 +15,17 @@ from dynshift import DynshiftError
 from dynshift import data as D
 from dynshift.cli import main
 from dynshift.data.rollouts import random_policy, rollout
-from dynshift.filtering.report import saturation_note, separation_note
-from dynshift.filtering.select import label_agreement, roc_auc, segments, select_top
+from dynshift.filtering.report import composition_line, saturation_note, separation_note
+from dynshift.filtering.select import (
+    composition,
+    label_agreement,
+    roc_auc,
+    segments,
+    select_top,
+)
 from dynshift.scoring import SCORERS, load_scorer, make_scorer
 from dynshift.scoring.contrastive import TAU_RANGE, TAU_START, ContrastiveConfig, ContrastiveScorer
-from tests.helpers import step_info, write_random
+from tests.helpers import random_data, step_info, write_random
 
 
 def synthetic(n: int, shifted: bool, seed: int) -> D.Transitions:
@@ -207,7 +213,11 @@ def test_filter_segments_with_report_and_saved_model(real: Path) -> None:
         "summary.md",
         ".dynshift",
     }
-    assert "I_NCE" in (real / "report" / "summary.md").read_text()
+    summary = (real / "report" / "summary.md").read_text()
+    assert "I_NCE" in summary and "- the kept rows besides their dynamics: mean reward" in summary
+    assert prov["composition"]["kept"]["reward"] == pytest.approx(
+        float(np.mean(np.concatenate([e.rewards for e in curated.iterate_episodes()])))
+    )
     assert curated.recover_environment().unwrapped.model.geom("torso_geom").size[0] == 0.125
     again = CliRunner().invoke(
         main,
@@ -311,3 +321,16 @@ def test_near_perfect_separation_names_the_behaviour_gap_and_its_remedy() -> Non
     measured = label_agreement(scores, gaps=np.array([0.0, 0.3, 0.0, 0.2]), keep=scores > 0.4)
     assert measured["precision"] == 1.0 and measured["kept_mean_gap"] == 0.0
     assert measured["spearman_score_vs_negative_gap"] == pytest.approx(0.9486832980505138)
+
+
+def test_the_report_says_what_the_kept_rows_hold_besides_their_dynamics() -> None:
+    data = random_data(4, "hopper", 0)
+    data.rewards[:] = [1.0, 2.0, 3.0, 6.0]
+    data.terminals[:] = [False, False, True, True]
+    held = composition(data, np.array([False, False, True, True]), data)
+    assert held["kept"] == {"reward": 4.5, "terminal": 1.0}
+    assert held["source"] == held["target"] == {"reward": 3.0, "terminal": 0.5}
+    line = composition_line({"composition": held})
+    assert line is not None and "mean reward 4.5 (source 3, target 3)" in line
+    assert "terminal share 100.00% (source 50.00%, target 50.00%)" in line
+    assert composition_line({}) is None  # a record made before it was kept

@@ -31,6 +31,7 @@ from dynshift.data.minari_io import (
 from dynshift.filtering.layouts import LAYOUTS
 from dynshift.filtering.select import (
     check_xi,
+    composition,
     label_agreement,
     roc_auc,
     score_summary,
@@ -158,6 +159,7 @@ def _metadata(
         "target_scores_on": "held-out target" if scorer.held_out is not None else "all target data",
         "separation_auc": roc_auc(target_scores, scores),
         "labels": _label_metrics(inputs, scores, keep),
+        "composition": composition(inputs.source, keep, inputs.target),
         "fit": fit_info,
         "source": {"id": config.source, "content_sha256": inputs.source.content_hash()},
         "target": {"id": config.target, "content_sha256": inputs.target.content_hash()},

@@ -129,10 +129,25 @@ def label_lines(metadata: dict[str, Any]) -> list[str]:
     return lines
 
 
+def composition_line(metadata: dict[str, Any]) -> str | None:
+    """What the kept rows hold besides their dynamics: reward and terminal share against the
+    source's and the target's (None for a record made before they were kept)."""
+    held = metadata.get("composition")
+    if not held:
+        return None
+    kept, source, target = held["kept"], held["source"], held["target"]
+    return (
+        f"- the kept rows besides their dynamics: mean reward {kept['reward']:.3g} (source "
+        f"{source['reward']:.3g}, target {target['reward']:.3g}), terminal share "
+        f"{kept['terminal']:.2%} (source {source['terminal']:.2%}, target {target['terminal']:.2%})"
+    )
+
+
 def notes(metadata: dict[str, Any]) -> list[str]:
     """Every warning and label line a filter run deserves, for the CLI and the report."""
     found = [saturation_note(metadata), separation_note(metadata)]
-    return [n for n in found if n] + label_lines(metadata)
+    held = composition_line(metadata)
+    return [n for n in found if n] + label_lines(metadata) + ([held] if held else [])
 
 
 def _summary(outcome: FilterOutcome, fractions: np.ndarray) -> str:

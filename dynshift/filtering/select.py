@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
@@ -106,4 +108,27 @@ def label_agreement(scores: np.ndarray, gaps: np.ndarray, keep: np.ndarray) -> d
         "kept_mean_gap": float(gaps[keep].mean()),
         "source_mean_gap": float(gaps.mean()),
         "kept_over_source_gap": float(gaps[keep].mean() / gaps.mean()) if gaps.mean() else 1.0,
+    }
+
+
+def composition(source: Transitions, keep: np.ndarray, target: Transitions) -> dict[str, Any]:
+    """Mean reward and terminal share of the kept rows, the whole source and the target.
+
+    A selection meant to follow the dynamics also changes what offline RL learns from most
+    directly: the rewards, and how often a transition ends its episode. A filter that shifts
+    them (on the behaviour-matched Hopper foot-mass source the paper's scorer keeps rows with
+    less reward and more terminals than the source's, docs/results.md) changes a policy by
+    more than the dynamics it keeps.
+    """
+
+    def of(rows: Transitions, where: np.ndarray | slice) -> dict[str, float]:
+        return {
+            "reward": float(rows.rewards[where].mean()),
+            "terminal": float(rows.terminals[where].mean()),
+        }
+
+    return {
+        "kept": of(source, keep),
+        "source": of(source, slice(None)),
+        "target": of(target, slice(None)),
     }
