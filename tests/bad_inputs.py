@@ -161,7 +161,8 @@ CASES: tuple[Case, ...] = (
     _c(
         "a saved scorer for methods that take none",
         f"{TRAIN} --method oracle --scorer-model {{badscorer}}",
-        "--scorer-model: no method of ['mix', 'oracle'] takes a saved scorer; valid: igdf, igdf-shuffled, dara",
+        "--scorer-model: no method of ['mix', 'oracle'] takes a saved scorer; "
+        "valid: igdf, igdf-shuffled, dara",
     ),
     _c(
         "an unknown setting of the scorer a run trains",
