@@ -18,7 +18,7 @@
 # (the grid's later sittings with JOBS=4: runs beyond the core count share the cores, so the
 # seeds' stacks finish together instead of the last one training alone for hours). Where the
 # grid stands meanwhile: `dynshift compare $WORK/runs/.stack-s0` names each run's step and last
-# evaluation (logs/train-*.log print a line per evaluation).
+# evaluation (logs/train-*.log print a line per evaluation and every ten minutes).
 set -euo pipefail
 SAC_STEPS=${SAC_STEPS:-150000}
 # The target's medium: D4RL's rule (about 1/3 of the expert's return) applied to D4RL's Hopper

@@ -172,3 +172,11 @@ def test_progress_in_a_log_is_one_line_per_evaluation(capsys: pytest.CaptureFixt
     lines = capsys.readouterr().err.splitlines()
     assert [line.split("  ")[0] for line in lines] == ["IQL x2 100/200", "IQL x2 200/200"]
     assert lines[1].endswith("score 4.5  left 0:00:00"), lines
+    # between evaluations, a line whenever the heartbeat has passed and the steps moved on
+    often = ProgressBar(label="IQL", score_name="score", heartbeat_s=0.0)
+    for steps, score in ((50, None), (50, None), (80, None), (100, 3.0), (150, 3.0)):
+        often(steps, 200, score)
+    often.stop()
+    lines = capsys.readouterr().err.splitlines()
+    assert [line.split("  ")[0] for line in lines] == ["IQL 80/200", "IQL 100/200", "IQL 150/200"]
+    assert "score -" in lines[0] and "score 3.0" in lines[2]
