@@ -8,8 +8,9 @@
 # labelled sources over the big-head and foot-mass families, every scorer judged against the
 # labels; pipelines/gap_sweep.py, then its state-matched counterfactual probe,
 # pipelines/state_matched_probe.py) and the IQL grid (METHODS on source A and target-only on 100%
-# of the target data, per seed one stack; the paper's igdf objective for igdf and its control), ending in `dynshift compare` and the grid's report
-# (pipelines/grid_report.py: final and last-3 scores, bootstrap intervals, orderings, curves).
+# of the target data, per seed one stack; the paper's igdf objective for igdf and its control),
+# ending in `dynshift compare` and the grid's report (pipelines/grid_report.py: final and last-3
+# scores, bootstrap intervals, orderings, source shares, curves).
 #
 # Every stage is skipped when its output exists and SAC and IQL resume inside, so the script can
 # be killed and rerun (over several sittings: the grid at its default budget is about 10 hours
