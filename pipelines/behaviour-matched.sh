@@ -13,8 +13,8 @@
 # scores, bootstrap intervals, orderings, source shares, curves).
 #
 # Every stage is skipped when its output exists and SAC and IQL resume inside, so the script can
-# be killed and rerun (over several sittings: the grid at its default budget is about 10 hours
-# on 2 cores). Budgets are environment variables; docs/results.md was made with the defaults and
+# be killed and rerun (over several sittings on a WORK and MINARI_DATASETS_PATH that persist
+# between them: the grid at its default budget is about 13 hours on 2 cores). Budgets are environment variables; docs/results.md was made with the defaults and
 #   JOBS=2 RESULTS=docs/results/matched bash pipelines/behaviour-matched.sh
 # (the grid's later sittings with JOBS=4: runs beyond the core count share the cores, so the
 # seeds' stacks finish together instead of the last one training alone for hours). Where the

@@ -51,6 +51,7 @@ def test_every_quality_loads_with_the_right_size(collected: dict) -> None:
         assert meta["algorithm_name"].startswith("sb3/SAC") or quality == "random"
         assert meta["ref_min_score"] is not None and meta["ref_max_score"] is not None
         assert prov["d4rl_ref_max_score"] == 3234.3 and "torch" in prov["versions"]
+        assert prov["machine"]["cpu"] and prov["machine"]["cores"] >= 1
 
 
 def test_one_sac_run_serves_every_quality(collected: dict) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -66,6 +67,9 @@ def test_write_read_round_trip_with_metadata(datasets_root: Path) -> None:
     assert meta["algorithm_name"] == "random" and meta["ref_max_score"] == 3234.3
     prov = D.provenance(dataset)
     assert prov["content_sha256"] == data.content_hash() and "mujoco" in prov["versions"]
+    # the platform too: the same seed gives the same numbers only on the same arithmetic
+    assert prov["machine"]["cores"] == os.cpu_count() and prov["machine"]["cpu"]
+    assert prov["machine"]["torch_threads"] >= 1
     assert D.summary(ID)["shift"] == "geom-size:torso_geom=0.125"
     assert D.summary(ID)["eval_env"] == "Hopper-v5"
     assert [p.name for p in datasets_root.iterdir()] == ["dynshift"]  # no temp folders left

@@ -119,6 +119,7 @@ def test_train_writes_a_run_scored_in_the_target_env(data_root: Path, method: st
     assert result.exit_code == 0, result.output
     run = json.loads((out / "run.json").read_text())
     assert run["eval_env"] == "Hopper-v5" and run["method"] == method
+    assert run["machine"]["arch"] and run["machine"]["torch_threads"] >= 1
     assert {"metrics.csv", "policy.pt", "curve.png", "run.json"} <= {p.name for p in out.iterdir()}
     rows = (out / "metrics.csv").read_text().splitlines()
     assert rows[0].startswith("step,normalised_score") and len(rows) == 3

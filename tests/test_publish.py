@@ -62,7 +62,7 @@ def test_the_card_and_the_weights(bundle: tuple[Path, Path]) -> None:
     for key in ("license: cc-by-4.0", "size_categories:\n- n<1K", "- curated"):
         assert key in front, front
     for part in ("## Dynamics", "geom-size:torso_geom=0.125", "verified: over 500", "## Curation",
-                 "Kept 100 of 400", "## Provenance", "content `"):  # fmt: skip
+                 "Kept 100 of 400", "## Provenance", "content `", " torch threads)"):  # fmt: skip
         assert part in card, part
     from safetensors.torch import load_file
 

@@ -1,15 +1,23 @@
-"""Which code made an output: dynshift's git commit, when it runs from a checkout.
+"""Which code made an output, and on what: dynshift's git commit and the machine.
 
 A package version alone (0.1.0 over many commits) does not say which code wrote a dataset or
 trained a run; an editable install from a checkout can say exactly. An installed wheel has no
 checkout, and then only the version is recorded.
+
+The machine is recorded because the same seed gives the same numbers only on the same
+arithmetic: SAC and IQL amplify a one-ulp difference into another dataset or curve, and such
+differences come from a package release (MuJoCo 4.1.0 steps Hopper-v5 about 1e-14 away from
+4.0.1) as well as from another CPU's kernels or thread count.
 """
 
 from __future__ import annotations
 
 import functools
+import os
+import platform
 import subprocess
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[2]  # the checkout, if dynshift runs from one
 
@@ -32,3 +40,29 @@ def _git(*args: str) -> str:
         ["git", "-C", str(ROOT), *args], capture_output=True, text=True, timeout=30, check=True
     )
     return done.stdout.strip()
+
+
+def machine() -> dict[str, Any]:
+    """The platform an output was computed on (see module doc), for its provenance."""
+    import torch
+
+    return {
+        "python": platform.python_version(),
+        "system": f"{platform.system()} {platform.release()}",
+        "arch": platform.machine(),
+        "cpu": cpu_model(),
+        "cores": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+    }
+
+
+@functools.cache
+def cpu_model() -> str:
+    """The CPU's model name (Linux's /proc/cpuinfo), else what `platform` knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"

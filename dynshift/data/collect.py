@@ -16,6 +16,7 @@ import minari
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
+from dynshift.core.provenance import machine
 from dynshift.core.ranges import check_seed
 from dynshift.data.behaviour import behaviour_run, mean_return
 from dynshift.data.fast_writer import StepInfos
@@ -152,6 +153,7 @@ def collect(
         "sim_state": state_provenance(env) if collected.states else None,
         "labels": label_info,
         "versions": versions(),
+        "machine": machine(),
     }
     info = DatasetInfo(
         env_spec=env.spec,

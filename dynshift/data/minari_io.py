@@ -31,7 +31,7 @@ from minari.storage import get_dataset_path
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import check_replaceable, swap_dir, write_marker
-from dynshift.core.provenance import source_revision
+from dynshift.core.provenance import machine, source_revision
 from dynshift.core.transitions import Transitions
 from dynshift.data.fast_writer import EPISODES_PER_OPEN, StepInfos, append_episodes, to_buffers
 from dynshift.data.sim_state import STATE_KEY, SimStates
@@ -232,6 +232,7 @@ def write_dataset(
             dataset.storage.update_metadata({"dataset_size": dataset.storage.get_size()})
             provenance = {**info.provenance, "content_sha256": data.content_hash()}
             provenance.setdefault("versions", versions())
+            provenance.setdefault("machine", machine())
             dataset.storage.update_metadata({PROVENANCE_KEY: json.dumps(provenance)})
         write_marker(tmp / dataset_id, DATASET_KIND)
         swap_dir(tmp / dataset_id, root / dataset_id, tmp / "replaced")

@@ -28,6 +28,7 @@ from gymnasium.envs.registration import EnvSpec
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.nets import Normaliser
+from dynshift.core.provenance import machine
 from dynshift.core.ranges import check_seed
 from dynshift.core.transitions import Transitions
 from dynshift.data.minari_io import (
@@ -353,4 +354,5 @@ def run_record(
         "source_shares": prepared.sampler.source_shares(),
         "steps_per_second": steps_timed / seconds if seconds > 0 else None,
         "versions": versions(),
+        "machine": machine(),
     }

@@ -163,6 +163,11 @@ def provenance(summary: dict[str, Any]) -> list[str]:
     versions = ", ".join(f"{k} {v}" for k, v in prov.get("versions", {}).items())
     f = prov.get("filter") or {}
     lines = ["## Provenance", "", f"- made with {versions}"]
+    if m := prov.get("machine"):
+        lines.append(
+            f"- on {m['cpu']} ({m['arch']}, {m['cores']} cores, {m['torch_threads']} torch "
+            "threads): the same seed gives the same numbers with these versions on such a CPU"
+        )
     lines.append(f"- content SHA-256 (transitions): `{prov.get('content_sha256')}`")
     for role in ("source", "target"):
         if role in f:
