@@ -45,3 +45,21 @@ def test_results_md_quotes_the_tables_the_runs_wrote() -> None:
         rows = [line for line in table.read_text().splitlines() if line.startswith("|")]
         missing = [row for row in rows if row not in page]
         assert not missing, f"docs/results.md lacks {table.relative_to(ROOT)}'s rows: {missing}"
+
+
+def test_constraints_pin_the_versions_the_published_runs_recorded() -> None:
+    """pipelines/constraints.txt names the versions that made docs/results (their run.json)."""
+    pins = dict(
+        line.split("==")
+        for line in (ROOT / "pipelines" / "constraints.txt").read_text().splitlines()
+        if line and not line.startswith("#")
+    )
+    runs = sorted((ROOT / "docs" / "results" / "runs").glob("*/run.json"))
+    assert runs, "no published runs under docs/results/runs"
+    for run in runs:
+        recorded = json.loads(run.read_text())["versions"]
+        for package, pinned in pins.items():
+            got = recorded[package.replace("-", "_")].split("+")[0]  # torch's "+cpu"
+            assert got == pinned, (
+                f"{run.parent.name} was made with {package} {got}, pinned {pinned}"
+            )
