@@ -7,6 +7,7 @@ a test keeps it in sync). A case's arguments may name the prepared files below b
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import torch
 from click.testing import CliRunner
 
 from dynshift.cli import main
@@ -202,6 +204,12 @@ CASES: tuple[Case, ...] = (
     ),
     _c("compare against an unknown reference", "compare {run} --reference d5rl", "'d5rl'"),
     _c(
+        "resume a checkpoint trained on data the datasets no longer hold",
+        TRAIN_TO.replace("--steps 5", "--steps 6")
+        + " {stale} --eval-every 3 --eval-episodes 1 --iql hidden=8,8",
+        "trained on other data than target tt/hopper/random-v0 and source",
+    ),
+    _c(
         "import with a group where an array belongs",
         "import {groupfile} --env hopper --dataset-id tt/imp/x-v0",
         "rewards",
@@ -256,6 +264,7 @@ def prepare(root: Path) -> dict[str, str]:
     assert CliRunner().invoke(main, train.replace("--steps 5", "--steps 6").split()).exit_code == 0
     return {
         "run": str(run),
+        "stale": str(stale_checkpoint(run, files / "stale")),
         "quickstart": str(REPO / "pipelines" / "quickstart.yaml"),
         "foreign": str(foreign),
         "nonutf8": str(files / "nonutf8"),
@@ -263,6 +272,27 @@ def prepare(root: Path) -> dict[str, str]:
         "badscorer": str(scorer),
         "groupfile": str(files / "group.hdf5"),
     }
+
+
+def stale_checkpoint(run: Path, out: Path) -> Path:
+    """A run of `run`'s config stopped at its last checkpoint, which names other data (as if
+    the datasets had been written again since)."""
+    from dynshift.offline.runner import CHECKPOINT, partial_folder, train_runs
+    from dynshift.offline.train import config_of
+
+    class Stop(Exception):
+        pass
+
+    def stop(done: int, total: int, score: float | None) -> None:
+        raise Stop
+
+    config = config_of(json.loads((run / "run.json").read_text())["config"])
+    with contextlib.suppress(Stop):
+        train_runs([config], [out], progress=stop)
+    path = partial_folder(out) / CHECKPOINT
+    state = torch.load(path, weights_only=True)
+    torch.save({**state, "data": {"target": "0" * 64, "source": "1" * 64}}, path)
+    return out
 
 
 def snapshot(*roots: Path) -> set[str]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -192,6 +193,22 @@ def test_a_stack_takes_a_run_it_lacked_and_resumes_the_others(data_root: Path) -
         solo = _rows(data_root / "solo" / config.method)
         assert _rows(out)[:, 0].tolist() == [50, 100, 150, 200]
         np.testing.assert_allclose(_rows(out)[:, 4:], solo[:, 4:], rtol=1e-4)  # losses
+
+
+def test_a_checkpoint_resumes_only_on_the_data_it_trained_on(data_root: Path) -> None:
+    """A dataset written again under its id (another seed, another machine) is other data."""
+    configs = [_config(data_root, m, 0, steps=200) for m in ("mix", "target-only")]
+    outs = [data_root / "stack" / c.method for c in configs]
+    with pytest.raises(_Stop):
+        train_runs(configs, outs, progress=_stop_at(100))
+    shutil.rmtree(data_root / "minari" / "test" / "hopper-morph" / "random-v0")
+    write_random("test/hopper-morph/random-v0", "hopper-morph", 800, seed=1, refs=(-20.0, 3000.0))
+    with pytest.raises(DynshiftError, match="other data than source test/hopper-morph") as err:
+        train_runs(configs, outs)
+    assert "target" not in str(err.value).split("than")[1]  # the target did not change
+    # target-only never read the source: alone it resumes where it stopped
+    assert train_runs(configs[1:], outs[1:])[0]["stack"]["resumed_from_step"] == 100
+    assert train_runs(configs[:1], outs[:1], force=True)[0]["stack"]["resumed_from_step"] == 0
 
 
 def test_compare_names_the_runs_still_training(data_root: Path) -> None:

@@ -38,6 +38,7 @@ from dynshift.offline.train import (
     ProgressHook,
     RunData,
     TrainConfig,
+    content_hashes,
     prepare,
     read_data,
     run_record,
@@ -57,6 +58,7 @@ class Member:
     work: Path
     prepared: Prepared | None = None
     rows: list[dict[str, float]] | None = None
+    data: dict[str, str | None] | None = None  # content hashes of the data it trains on
 
 
 def partial_folder(out: Path) -> Path:
@@ -146,6 +148,29 @@ def _open(member: Member, force: bool) -> dict[str, Any] | None:
     return state
 
 
+def _uses_source(member: Member) -> bool:
+    return METHODS.get(member.config.method).needs_source
+
+
+def _same_data(member: Member, state: dict[str, Any] | None, force: bool) -> dict[str, Any] | None:
+    """The checkpoint, if it trained on the data the datasets hold now (checkpoints written
+    before the hashes were recorded resume as before); --force starts a changed one afresh."""
+    hashes = member.data
+    assert hashes is not None
+    if state is None or state.get("data", hashes) == hashes:
+        return state
+    if force:
+        shutil.rmtree(member.work)
+        return None
+    ids = {"target": member.config.target, "source": member.config.source}
+    changed = [f"{role} {ids[role]}" for role in hashes if state["data"].get(role) != hashes[role]]
+    raise DynshiftError(
+        f"{member.work} holds a checkpoint trained on other data than {' and '.join(changed)} "
+        f"now {'hold' if len(changed) > 1 else 'holds'} (written again since); pass --force "
+        "to start afresh"
+    )
+
+
 def _checkpoint(member: Member, model: StackedIQL, k: int, step: int) -> None:
     assert member.prepared is not None and member.rows is not None
     rows = member.rows
@@ -155,6 +180,7 @@ def _checkpoint(member: Member, model: StackedIQL, k: int, step: int) -> None:
         "model": member_state(model, k),
         "sampler": member.prepared.sampler.gen.get_state(),
         "rows": rows,
+        "data": member.data,
     }
     atomic_file(member.work / CHECKPOINT, lambda path: torch.save(state, path))
     # the curve so far, readable while the run trains (the final one replaces it)
@@ -250,6 +276,10 @@ def train_runs(
     states = [_open(m, force) for m in members]
     users = [c for c in configs if METHODS.get(c.method).needs_source]
     data = read_data(users[0] if users else configs[0], with_source=bool(users))
+    hashes = content_hashes(data)
+    for m in members:  # what each run reads: a target-only run's record names no source
+        m.data = {**hashes, "source": hashes["source"] if _uses_source(m) else None}
+    states = [_same_data(m, s, force) for m, s in zip(members, states, strict=True)]
     for m in members:
         m.work.mkdir(parents=True, exist_ok=True)
         m.prepared = prepare(m.config, data, m.work)

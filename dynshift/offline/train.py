@@ -179,6 +179,13 @@ def reference_scores(target_ds: minari.MinariDataset) -> dict[str, Any]:
     }
 
 
+def content_hashes(data: RunData) -> dict[str, str | None]:
+    """What a run trained on, exactly: a dataset regenerated under its id (another machine's
+    SAC gives other transitions from the same seed) is other data."""
+    source = data.source.content_hash() if data.source is not None else None
+    return {"target": data.target.content_hash(), "source": source}
+
+
 def read_data(config: TrainConfig, with_source: bool | None = None) -> RunData:
     """Both datasets (a given source id is checked even when the method ignores it).
 
@@ -335,6 +342,7 @@ def run_record(
     steps_timed: int,
 ) -> dict[str, Any]:
     """The content of run.json; `steps_timed` steps took `seconds` (a resumed run: fewer)."""
+    hashes = content_hashes(data)
     return {
         "config": {**asdict(config), "scorer_model": str(config.scorer_model or "")},
         "task": f"{task_source(config, data.source_ds) or '-'} -> {config.target}",
@@ -344,11 +352,11 @@ def run_record(
         "eval_env": data.eval_spec.id,
         "final_normalised_score": rows[-1]["normalised_score"],
         "reference_scores": reference_scores(data.target_ds),
-        "target": {"id": config.target, "content_sha256": data.target.content_hash()},
+        "target": {"id": config.target, "content_sha256": hashes["target"]},
         "source": {
             "id": config.source,
             "used": data.source is not None,
-            "content_sha256": data.source.content_hash() if data.source is not None else None,
+            "content_sha256": hashes["source"],
         },
         # how much of the data IQL saw came from the source (rows; Q-loss weight)
         "source_shares": prepared.sampler.source_shares(),
