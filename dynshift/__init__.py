@@ -6,6 +6,7 @@ Importing the package registers the ``dynshift/*`` Gymnasium ids (``dynshift/Hop
 
 from importlib.metadata import PackageNotFoundError, version
 
+from dynshift.core import provenance as _provenance  # noqa: F401 (pins the commit at start)
 from dynshift.core.errors import DynshiftError
 from dynshift.envs import (
     BASE_ENVS,

@@ -344,3 +344,14 @@ def test_import_refuses_arrays_that_do_not_fit_the_env(
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 2 and message in result.output, result.output
     assert result.output.count("\n") == 1 and not D.dataset_exists("dynshift/bad/x-v0")
+
+
+def test_the_commit_is_read_when_dynshift_is_imported() -> None:
+    """An output written after the checkout moved on names the code its process started from."""
+    code = (
+        "import dynshift\n"
+        "from dynshift.core.provenance import source_revision\n"
+        "print(source_revision.cache_info().currsize)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "1"  # already read: `import dynshift` read it

@@ -24,7 +24,11 @@ ROOT = Path(__file__).resolve().parents[2]  # the checkout, if dynshift runs fro
 
 @functools.cache
 def source_revision() -> str | None:
-    """The checkout's commit, "+dirty" if tracked files differ from it; None without git."""
+    """The checkout's commit, "+dirty" if tracked files differ from it; None without git.
+
+    Read once, when this module is imported (below): an output written hours later, after
+    the checkout moved on, names the commit its process started from, not the later one.
+    """
     if not (ROOT / ".git").exists() or not (ROOT / "pyproject.toml").is_file():
         return None
     try:
@@ -40,6 +44,9 @@ def _git(*args: str) -> str:
         ["git", "-C", str(ROOT), *args], capture_output=True, text=True, timeout=30, check=True
     )
     return done.stdout.strip()
+
+
+source_revision()  # pinned at import (see its docstring)
 
 
 def machine() -> dict[str, Any]:
