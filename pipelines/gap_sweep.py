@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from dynshift import data as datasets
+from dynshift.core.provenance import machine
 from dynshift.core.transitions import Transitions
 from dynshift.filtering.select import label_agreement, roc_auc, saturation, select_top
 from dynshift.scoring import make_scorer
@@ -36,6 +37,17 @@ def parse_level(text: str) -> tuple[str, float, str]:
     """FAMILY:LEVEL:DATASET_ID -> (family, level, id)."""
     family, level, dataset_id = text.split(":", 2)
     return family, float(level), dataset_id
+
+
+def made_with(target: Transitions, source: Transitions) -> dict:
+    """What a row was computed from and on: a resumed sweep can hold rows of several sittings,
+    commits and machines, and the same seed gives the same row only on the same of each."""
+    return {
+        "target_sha256": target.content_hash(),
+        "source_sha256": source.content_hash(),
+        "versions": datasets.versions(),
+        "machine": machine(),
+    }
 
 
 def measure(scorer_name: str, target: Transitions, source: Transitions, xi: float, seed: int):
@@ -71,11 +83,13 @@ def run(args: argparse.Namespace, levels: list[tuple[str, float, str]]) -> list[
         source = datasets.read_transitions(datasets.load(dataset_id))
         if source.gaps is None:
             raise SystemExit(f"{dataset_id} has no dynamics-gap labels: collect it labelled")
+        origin = made_with(target, source)
         for name, seed in todo:
             row = {"family": family, "level": level, "source": dataset_id, "scorer": name}
             row |= {"seed": seed, "xi": args.xi, "n_source": len(source)}
             row |= {"mean_gap": float(source.gaps.mean())}
-            record(row | measure(name, target, source, args.xi, seed), done, args.results)
+            row |= measure(name, target, source, args.xi, seed) | {"made_with": origin}
+            record(row, done, args.results)
     return done
 
 

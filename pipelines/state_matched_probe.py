@@ -31,7 +31,7 @@ from dynshift.data.minari_io import read_sim_states
 from dynshift.envs.build import make_env
 
 sys.path.insert(0, str(Path(__file__).parent))
-from gap_sweep import SCORERS, measure, missing, record, table  # a sibling script
+from gap_sweep import SCORERS, made_with, measure, missing, record, table  # a sibling script
 
 
 def state_matched_source(full_id: str, env: str, shift: str, rows: slice) -> Transitions:
@@ -78,12 +78,14 @@ def main() -> None:
             continue
         source = state_matched_source(args.full, args.env, shift, rows)
         assert source.gaps is not None
+        origin = made_with(target, source)
         for name, seed in todo:
             row = {"family": family, "level": float(level)}
             row |= {"source": f"{args.full}[{rows.start}:{rows.stop}]"}
             row |= {"shift": shift, "scorer": name, "seed": seed, "xi": args.xi}
             row |= {"n_source": len(source), "mean_gap": float(source.gaps.mean())}
-            record(row | measure(name, target, source, args.xi, seed), done, args.results)
+            row |= measure(name, target, source, args.xi, seed) | {"made_with": origin}
+            record(row, done, args.results)
     text = table(done, args.scorers.split(","))
     print(text)
     if args.table:
