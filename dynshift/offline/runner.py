@@ -289,7 +289,7 @@ def train_runs(
     began = time.perf_counter()
     _train_stack(members, data, model, start, progress)
     seconds = time.perf_counter() - began
-    return [_finish(m, k, model, data, seconds, start) for k, m in enumerate(members)]
+    return [_finish(m, k, model, data, seconds, start, hashes) for k, m in enumerate(members)]
 
 
 def _step(state: dict[str, Any] | None) -> int:
@@ -340,14 +340,22 @@ def _dims(data: RunData) -> tuple[int, int]:
 
 
 def _finish(
-    member: Member, k: int, model: StackedIQL, data: RunData, seconds: float, start: int
+    member: Member,
+    k: int,
+    model: StackedIQL,
+    data: RunData,
+    seconds: float,
+    start: int,
+    hashes: dict[str, str | None],
 ) -> dict[str, Any]:
     """Writes the member's outputs and record, then renames its folder into place."""
     assert member.prepared is not None and member.rows is not None
     actor = model.member_actor(k, *_dims(data))
     write_outputs(member.work, member.rows, actor, member.prepared.norm)
     steps_done = member.config.iql.steps - start
-    record = run_record(member.config, data, member.prepared, member.rows, seconds, steps_done)
+    record = run_record(
+        member.config, data, member.prepared, member.rows, seconds, steps_done, hashes
+    )
     record["stack"] = {"runs": model.k, "resumed_from_step": start}
     (member.work / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
     (member.work / CHECKPOINT).unlink()

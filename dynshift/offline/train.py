@@ -340,9 +340,12 @@ def run_record(
     rows: list[dict[str, float]],
     seconds: float,
     steps_timed: int,
+    hashes: Mapping[str, str | None] | None = None,
 ) -> dict[str, Any]:
-    """The content of run.json; `steps_timed` steps took `seconds` (a resumed run: fewer)."""
-    hashes = content_hashes(data)
+    """The content of run.json; `steps_timed` steps took `seconds` (a resumed run: fewer).
+    `hashes`: the data's `content_hashes`, if the caller has them (hashing 1e6 rows again per
+    run of a stack is a second of work each)."""
+    hashes = hashes or content_hashes(data)
     return {
         "config": {**asdict(config), "scorer_model": str(config.scorer_model or "")},
         "task": f"{task_source(config, data.source_ds) or '-'} -> {config.target}",
