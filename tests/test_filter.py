@@ -117,7 +117,7 @@ def test_dara_builds_the_sas_classifier_on_the_sa_one_with_the_gradient_stopped(
 @pytest.mark.parametrize("name", sorted(set(SCORERS) - {"oracle"}))
 def test_saved_scorers_reload_to_the_same_scores(task, name: str, tmp_path: Path) -> None:
     target, source, _ = task
-    overrides = {} if name == "random" else {"updates": "20"}
+    overrides = {"random": {}, "otdf": {"iterations": "5"}}.get(name, {"updates": "20"})
     scorer = make_scorer(name, overrides=overrides)
     scorer.fit(target, source)
     scorer.save(tmp_path / "model")

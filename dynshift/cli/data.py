@@ -162,6 +162,34 @@ def collect(
     )
 
 
+@click.command("export-policy")
+@click.argument("dataset_id")
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--workdir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default="workdir",
+    show_default=True,
+    help="Where the SAC run that recorded DATASET_ID lives.",
+)
+@click.option(
+    "--quality",
+    type=click.Choice(["medium", "expert"]),
+    default="medium",
+    show_default=True,
+    help="Which checkpoint: the dataset's medium one or the run's final (expert) one.",
+)
+def export_policy(dataset_id: str, file: Path, workdir: Path, quality: str) -> None:
+    """Write a policy of the SAC run that recorded DATASET_ID as a policy file (safetensors).
+
+    `dynshift collect --policy-file FILE` then records any env with it, without its SAC run.
+    """
+    from dynshift.data.policy_file import export_policy as export
+
+    digest = export(dataset_id, workdir, file, quality)
+    click.echo(f"wrote {file}: the {quality} policy of {dataset_id} (sha256 {digest[:16]})")
+
+
 @click.command()
 @click.argument("dataset_id")
 @click.option("--target-env", required=True, help="Label target: a preset or a stock env.")

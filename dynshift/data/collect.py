@@ -22,7 +22,8 @@ from dynshift.data.behaviour import behaviour_run, mean_return
 from dynshift.data.fast_writer import StepInfos
 from dynshift.data.labels import check_compatible, label_provenance
 from dynshift.data.minari_io import DatasetInfo, check_new_dataset, versions, write_dataset
-from dynshift.data.qualities import QUALITIES, Collected, label_target
+from dynshift.data.policy_file import check_acts_in, read_policy
+from dynshift.data.qualities import QUALITIES, Collected, label_target, policy_rollouts
 from dynshift.data.rollouts import episode_returns, random_policy
 from dynshift.data.sac import ProgressHook, SACConfig, SACRun
 from dynshift.data.sim_state import STATE_KEY, state_provenance
@@ -50,6 +51,9 @@ class CollectConfig:
         behaviour_from: Record with the policies of the SAC run that made this dataset (found
             in the workdir through its provenance) instead of training in `env`: the source
             then shares the target's behaviour policy, the paper's assumption.
+        policy_file: Record with this behaviour policy file (`dynshift.data.policy_file`, a
+            path or a shipped name like ``hopper-medium``) instead of a SAC run: minutes of
+            rollouts instead of hours of SAC, the same policy on every machine.
         seed: Seeds SAC, the envs and the rollouts.
         device: Torch device for SAC.
         label_target: Also label every transition with the dynamics gap to this env (a preset
@@ -66,6 +70,7 @@ class CollectConfig:
     medium_return: float | None = None
     medium_return_from: str = ""
     behaviour_from: str = ""
+    policy_file: str = ""
     seed: int = 0
     device: str = field(default="auto", metadata={"choices": ("auto", "cpu", "cuda")})
     label_target: str = ""
@@ -91,10 +96,31 @@ class CollectConfig:
                 f"--behaviour-from records fixed policies; quality {self.quality} is a replay "
                 "buffer (choose random, medium, expert or medium-expert)"
             )
+        if self.policy_file:
+            self._check_policy_file()
         if self.label_shift and not self.label_target:
             raise DynshiftError("--label-shift needs --label-target (the env it shifts)")
         if self.label_target:
             resolve(self.label_target, self.label_shift or None)
+
+    def _check_policy_file(self) -> None:
+        given = [
+            name
+            for name, value in (
+                ("--behaviour-from", self.behaviour_from),
+                ("--medium-return", self.medium_return is not None),
+                ("--medium-return-from", self.medium_return_from),
+            )
+            if value
+        ]
+        if given:
+            raise DynshiftError(f"--policy-file records its own policy; drop {', '.join(given)}")
+        policy = read_policy(self.policy_file)
+        if self.quality != policy.record["quality"]:
+            raise DynshiftError(
+                f"--policy-file {self.policy_file} holds a {policy.record['quality']} policy; "
+                f"use --quality {policy.record['quality']}"
+            )
 
 
 def reference_scores(base: BaseEnv, run: SACRun, workdir: Path, seed: int) -> dict[str, Any]:
@@ -134,12 +160,15 @@ def collect(
     """Collects a quality and writes it as a Minari dataset; returns the `MinariDataset`."""
     check_new_dataset(dataset_id, force)  # before any training
     base, spec = resolve(config.env, config.shift or None)
-    config, run, origin = _policy_source(config, Path(workdir))
-    _check_label_target(config, run)
-    collected = QUALITIES.get(config.quality).record(config, run, progress)
-    step_infos, label_info = _step_infos(config, collected)
-    refs = reference_scores(base, run, Path(workdir), config.seed)
     env = make_env(config.env, shift=config.shift or None)
+    if config.policy_file:
+        collected, refs, origin = _from_policy_file(config, base, env)
+    else:
+        config, run, origin = _policy_source(config, Path(workdir))
+        _check_label_target(config, run)
+        collected = QUALITIES.get(config.quality).record(config, run, progress)
+        refs = reference_scores(base, run, Path(workdir), config.seed)
+    step_infos, label_info = _step_infos(config, collected)
     provenance = {
         "quality": config.quality,
         "env": base.name,
@@ -165,6 +194,42 @@ def collect(
         algorithm_name=collected.algorithm,
     )
     return write_dataset(dataset_id, collected.data, info, force=force, step_infos=step_infos)
+
+
+def _from_policy_file(
+    config: CollectConfig, base: BaseEnv, env: gymnasium.Env
+) -> tuple[Collected, dict[str, Any], dict[str, Any]]:
+    """Rollouts of a policy file's actor, reference scores and the file's record.
+
+    ref_max is the policy's own run's expert evaluation when that run trained in the stock
+    target env, else D4RL's constant (the metadata says which).
+    """
+    policy = read_policy(config.policy_file)
+    check_acts_in(policy, *_sizes(env), config.env)
+    target = label_target(config)
+    if target is not None:
+        check_compatible(env, target)
+    collected = policy_rollouts(config, policy.actor, policy.provenance())
+    gym_target = gymnasium.make(base.gym_id)
+    ref_min = float(
+        np.mean(
+            episode_returns(gym_target, random_policy(gym_target, config.seed), 10, config.seed)
+        )
+    )
+    record, expert = policy.record, policy.record.get("expert_checkpoint") or {}
+    own = record["env"] == base.name and not record.get("shift") and expert.get("return")
+    refs = {
+        "ref_min_score": ref_min,
+        "ref_max_score": float(expert["return"]) if own else base.d4rl_expert,
+        "ref_max_source": f"measured: {record['sac_run']}" if own else "D4RL constant",
+        "d4rl_ref_min_score": base.d4rl_random,
+        "d4rl_ref_max_score": base.d4rl_expert,
+    }
+    return collected, refs, {"behaviour_from": None, "policy": policy.provenance()}
+
+
+def _sizes(env: gymnasium.Env) -> tuple[int, int]:
+    return env.observation_space.shape[0], env.action_space.shape[0]  # type: ignore[index]
 
 
 def _policy_source(
@@ -223,6 +288,8 @@ def _description(config: CollectConfig, spec: str, gym_id: str) -> str:
     what = QUALITIES.get(config.quality).describe(config)
     if config.behaviour_from:
         what += f", the policies of the SAC run that made {config.behaviour_from}"
+    if config.policy_file:
+        what = f"the {config.quality} policy of the policy file {Path(config.policy_file).name}"
     return (
         f"{config.quality} data of {gym_id} with shift {spec or 'none (stock dynamics)'}: "
         f"{what}. Scored on the stock {gym_id} (eval_env). Made by dynshift collect."

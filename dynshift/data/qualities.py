@@ -18,7 +18,7 @@ from dynshift.core.registry import Registry
 from dynshift.core.transitions import Transitions, concatenate
 from dynshift.data.labels import Labeller, Labels, label, target_env
 from dynshift.data.rollouts import random_policy, recorded_rollout
-from dynshift.data.sac import ProgressHook, RunState, SACRun, sampling
+from dynshift.data.sac import NumpyActor, ProgressHook, RunState, SACRun, sampling
 from dynshift.data.sim_state import SimStates, concatenate_states
 from dynshift.envs.build import make_env
 
@@ -168,6 +168,19 @@ def _rollouts(
         return Collected(data, info, "sb3/SAC", concatenate_states(states), labels)
 
     return record
+
+
+def policy_rollouts(
+    config: CollectConfig, actor: NumpyActor, provenance: dict[str, Any]
+) -> Collected:
+    """`config.size` transitions of a fixed actor's stochastic policy (a policy file's)."""
+    env = _env(config)
+    labeller = _labeller(config, env)
+    seed = config.seed + 1000  # as a medium rollout of a SAC run
+    data, states = recorded_rollout(env, sampling(actor, seed), config.size, seed, labeller)
+    labels = labeller.labels(data.next_observations) if labeller else None
+    info = {**provenance, "action_sampling": "stochastic (the SAC policy's squashed Gaussian)"}
+    return Collected(data, info, "sb3/SAC (policy file)", states, labels)
 
 
 QUALITIES.add("random", Quality("random", _random, lambda c: "uniform random actions"))

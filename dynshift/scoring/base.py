@@ -56,7 +56,6 @@ class Scorer(Protocol):
 
     def save(self, path: Path) -> None:
         """config.json (settings, sizes, metrics) and every network's tensors by name."""
-        """Writes config.json and the weights as tensors (never pickled code)."""
         ...
 
     def config_dict(self) -> dict[str, Any]:
@@ -192,6 +191,14 @@ class TorchScorer(ABC):
     def optimiser(self, params: list[torch.nn.Parameter]) -> torch.optim.Optimizer:
         return torch.optim.Adam(params, lr=self.config.lr)
 
+    def extra_tensors(self) -> dict[str, torch.Tensor]:
+        """Fitted tensors beside the networks and the normaliser (none by default)."""
+        return {}
+
+    def load_extra(self, tensors: dict[str, torch.Tensor]) -> None:
+        """Restores what `extra_tensors` saved (nothing by default)."""
+        del tensors
+
     # shared --------------------------------------------------------------------------------
 
     def _build(self, obs_dim: int, act_dim: int) -> None:
@@ -253,7 +260,7 @@ class TorchScorer(ABC):
         tensors = {
             f"{name}.{k}": v for name, net in self.nets.items() for k, v in net.state_dict().items()
         }
-        tensors |= self.norm.tensors()
+        tensors |= self.norm.tensors() | self.extra_tensors()
         config = {
             **self.config_dict(),
             "obs_dim": self.obs_dim,
@@ -273,5 +280,6 @@ class TorchScorer(ABC):
         for name, net in scorer.nets.items():
             net.load_state_dict(_prefixed(tensors, name))
         scorer._set_norm(Normaliser.from_tensors(tensors))
+        scorer.load_extra(tensors)
         scorer.metrics = raw.get("metrics", {})
         return scorer

@@ -1,0 +1,62 @@
+"""`dynshift leaderboard`: every scorer judged against ground-truth labels on a cached suite."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.command()
+@click.option(
+    "--suite",
+    type=click.Choice(["quick", "full"]),
+    default="quick",
+    show_default=True,
+    help="quick: Hopper, under 40 minutes on 2 cores; full: Hopper, Walker2d and HalfCheetah.",
+)
+@click.option(
+    "--scorer",
+    "scorers",
+    multiple=True,
+    help="A scorer to judge (repeatable): a registered name, an entry point of group "
+    "dynshift.scorers, or module:attr (a callable seed -> scorer). Default: every one.",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default="leaderboard",
+    show_default=True,
+    help="results.json (resumable), leaderboard.md and leaderboard.png go here.",
+)
+@click.option("--jobs", type=int, default=1, show_default=True, help="Rows measured at once.")
+@click.option("--size", type=int, help="Source transitions per case and seed (default: suite's).")
+@click.option("--seeds", type=int, help="Seeds per case (default: the suite's, 2).")
+@click.option("--case", "cases", multiple=True, help="Only this case (repeatable).")
+@click.option(
+    "--policies",
+    type=click.Path(file_okay=False, exists=True, path_type=Path),
+    help="Record with the policy files <env>-<quality>.safetensors here, not the shipped ones.",
+)
+def leaderboard(
+    suite: str,
+    scorers: tuple[str, ...],
+    out: Path,
+    jobs: int,
+    size: int | None,
+    seeds: int | None,
+    cases: tuple[str, ...],
+    policies: Path | None,
+) -> None:
+    """Judge scorers against the true dynamics gap on a labelled, behaviour-matched suite.
+
+    The suite's data is recorded with the shipped behaviour policies (minutes, no SAC) under
+    MINARI_DATASETS_PATH and reused; rows resume where a killed run stopped.
+    """
+    from dynshift.leaderboard.board import BoardConfig, run_board
+    from dynshift.leaderboard.judge import every_scorer
+
+    chosen = scorers or tuple(every_scorer())
+    config = BoardConfig(suite, chosen, out, jobs, size, seeds, cases, policies)
+    run_board(config, say=click.echo)
+    click.echo(f"wrote {out / 'leaderboard.md'} and {out / 'leaderboard.png'}")

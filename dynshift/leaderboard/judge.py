@@ -1,0 +1,188 @@
+"""Judging scorers on the labelled suite: rows, the resumable results file, the ranking.
+
+A row is one (case, scorer, seed): the scorer is made with its default settings and that seed,
+fitted on the case's target and source, and its top xi of the source is judged against the
+labels (precision against the best possible selection of that size, Spearman(score, -gap),
+the kept set's mean gap over the source's) with its fit-and-score time. Each row names the
+content hashes of its data, the versions and the machine, so a table assembled over several
+sittings says what every number came from.
+
+Scorers are ranked by their worst case first: skill = (precision - random) / (1 - random),
+0 for a random filter and 1 for the labels themselves, comparable between cases whose random
+precision differs (0.25 with xi = 0.25; 0.5 where half the source has gap 0); the lowest
+mean skill over a scorer's cases is its worst case, ties broken by the mean.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynshift.core.errors import DynshiftError
+from dynshift.core.files import atomic_write_text
+from dynshift.core.provenance import machine
+from dynshift.core.transitions import Transitions
+from dynshift.data.minari_io import versions
+from dynshift.filtering.select import label_agreement, select_top
+from dynshift.scoring import SCORERS, Scorer, make_scorer
+
+ENTRY_POINTS = "dynshift.scorers"
+
+
+def every_scorer() -> list[str]:
+    """The registered scorers and those other packages declare as entry points."""
+    plugins = [ep.name for ep in entry_points(group=ENTRY_POINTS)]
+    return [*SCORERS, *sorted(set(plugins) - set(SCORERS))]
+
+
+def scorer_factory(name: str) -> Callable[[int], Scorer]:
+    """seed -> a fresh scorer: a registered name, an entry point, or ``module:attr``.
+
+    An outside scorer is any callable taking ``seed`` and returning an object with the
+    `Scorer` protocol's `fit` and `score`; it is judged exactly like the package's own.
+    """
+    if name in SCORERS:
+        return lambda seed: make_scorer(name, seed=seed)
+    for ep in entry_points(group=ENTRY_POINTS):
+        if ep.name == name:
+            return _checked(ep.load(), name)
+    if ":" in name:
+        module, _, attr = name.partition(":")
+        try:
+            target = getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            raise DynshiftError(f"scorer {name}: cannot import it ({exc})") from None
+        return _checked(target, name)
+    raise DynshiftError(
+        f"unknown scorer {name!r}; valid: {', '.join(every_scorer())}, or module:attr"
+    )
+
+
+def _checked(factory: Any, name: str) -> Callable[[int], Scorer]:
+    if not callable(factory):
+        raise DynshiftError(f"scorer {name}: {factory!r} is not callable (seed -> scorer)")
+    return lambda seed: factory(seed=seed)
+
+
+def seeded(name: str) -> bool:
+    """Whether seeds change the scorer (a deterministic one is judged on seed 0 only)."""
+    return name not in ("oracle", "otdf")
+
+
+def measure(
+    name: str, target: Transitions, source: Transitions, xi: float, seed: int
+) -> dict[str, Any]:
+    """One scorer fitted with `seed` and judged against the source's labels."""
+    if source.gaps is None:
+        raise DynshiftError("the source has no dynamics-gap labels to judge against")
+    scorer = scorer_factory(name)(seed)
+    start = time.perf_counter()
+    scorer.fit(target, source)
+    scores = np.asarray(scorer.score(source), dtype=np.float64)
+    seconds = time.perf_counter() - start
+    if scores.shape != (len(source),) or not np.isfinite(scores).all():
+        raise DynshiftError(f"scorer {name} returned {scores.shape} scores, or NaN/inf")
+    keep, _ = select_top(scores, xi)
+    agreement = label_agreement(scores, source.gaps, keep)
+    return {
+        "precision": agreement["precision"],
+        "random_precision": agreement["random_precision"],
+        "spearman": agreement["spearman_score_vs_negative_gap"],
+        "kept_over_source_gap": agreement["kept_over_source_gap"],
+        "seconds": seconds,
+    }
+
+
+def made_with(target: Transitions, source: Transitions, ids: list[str]) -> dict[str, Any]:
+    return {
+        "datasets": ids,
+        "target_sha256": target.content_hash(),
+        "source_sha256": source.content_hash(),
+        "versions": versions(),
+        "machine": machine(),
+    }
+
+
+class Results:
+    """The rows so far, in one JSON file rewritten atomically after each (a killed run
+    resumes with the rows it had)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.rows: list[dict[str, Any]] = (
+            json.loads(self.path.read_text()) if self.path.exists() else []
+        )
+
+    def has(self, case: str, scorer: str, seed: int) -> bool:
+        return any((r["case"], r["scorer"], r["seed"]) == (case, scorer, seed) for r in self.rows)
+
+    def add(self, row: dict[str, Any]) -> None:
+        self.rows.append(row)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(self.path, json.dumps(self.rows, indent=1) + "\n")
+
+
+@dataclass(frozen=True)
+class Standing:
+    """A scorer's record over the suite.
+
+    Attributes:
+        scorer: Its name.
+        worst: Its lowest skill over the cases (mean over seeds per case).
+        worst_case: The case where that happened.
+        mean: Its mean skill over the cases.
+        cases: How many cases it has rows for.
+        seconds: Its mean fit-and-score time.
+    """
+
+    scorer: str
+    worst: float
+    worst_case: str
+    mean: float
+    cases: int
+    seconds: float
+
+
+def skill(row: dict[str, Any]) -> float:
+    """0 for a random filter, 1 for the best possible selection."""
+    chance = row["random_precision"]
+    return (row["precision"] - chance) / (1.0 - chance) if chance < 1 else 0.0
+
+
+def by_case(rows: Iterable[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    """(case, scorer) -> its rows over seeds."""
+    out: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        out.setdefault((r["case"], r["scorer"]), []).append(r)
+    return out
+
+
+def standings(rows: list[dict[str, Any]]) -> list[Standing]:
+    """Every scorer, best first: by worst case, then mean skill (the default's rule)."""
+    groups = by_case(rows)
+    out = []
+    for name in sorted({s for _, s in groups}):
+        per_case = {
+            c: float(np.mean([skill(r) for r in g])) for (c, s), g in groups.items() if s == name
+        }
+        worst_case = min(per_case, key=lambda c: per_case[c])
+        seconds = [r["seconds"] for (_, s), g in groups.items() if s == name for r in g]
+        out.append(
+            Standing(
+                name,
+                per_case[worst_case],
+                worst_case,
+                float(np.mean(list(per_case.values()))),
+                len(per_case),
+                float(np.mean(seconds)),
+            )
+        )
+    return sorted(out, key=lambda s: (-s.worst, -s.mean))

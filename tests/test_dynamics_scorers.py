@@ -1,0 +1,101 @@
+"""The scorers that read dynamics (residuals, ensembles, the domain model) and OTDF, on real
+MuJoCo data: random actions in stock Hopper against a source half stock, half big-headed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dynshift import DynshiftError
+from dynshift import data as D
+from dynshift.filtering.select import select_top
+from dynshift.scoring import make_scorer, scorer_entry
+from dynshift.scoring.otdf import OTDFConfig, transported_cost, unit_rows
+from tests.helpers import random_data
+
+DYNAMICS = ("model-delta", "model-ensemble", "model-domain", "model-domain-contrast")
+FEW = {"updates": "300"}
+
+
+@pytest.fixture(scope="module")
+def hopper() -> tuple[D.Transitions, D.Transitions, np.ndarray]:
+    target = random_data(1500, "hopper", 1)
+    source = D.concatenate([random_data(1000, "hopper", 2), random_data(1000, "hopper-morph", 3)])
+    return target, source, np.r_[np.ones(1000, dtype=bool), np.zeros(1000, dtype=bool)]
+
+
+def precision(scores: np.ndarray, truth: np.ndarray) -> float:
+    keep, _ = select_top(scores, 0.5)
+    return float((keep & truth).sum() / keep.sum())
+
+
+@pytest.mark.parametrize("name", DYNAMICS)
+def test_dynamics_scorers_keep_the_stock_half(hopper, name: str) -> None:
+    target, source, truth = hopper
+    scorer = make_scorer(name, overrides=FEW)
+    report = scorer.fit(target, source)
+    assert report.losses[-1] < report.losses[0]
+    assert precision(scorer.score(source), truth) > 0.6
+    assert report.metrics["held_out_residual_mean"] > 0  # a residual in label units
+
+
+def test_otdf_and_the_predicted_gap_beat_random(hopper) -> None:
+    target, source, truth = hopper
+    for name, settings in (("otdf", {"iterations": "50"}), ("model-domain-gap", FEW)):
+        scorer = make_scorer(name, overrides=settings)
+        scorer.fit(target, source)
+        assert precision(scorer.score(source), truth) > 0.52, name
+
+
+@pytest.mark.parametrize("name", [*DYNAMICS, "model-domain-gap", "otdf"])
+def test_td_weights_lie_in_zero_alpha(hopper, name: str) -> None:
+    target, source, _ = hopper
+    settings = {"iterations": "5"} if name == "otdf" else FEW
+    scorer = make_scorer(name, overrides=settings)
+    scorer.fit(target, source)
+    h = torch.as_tensor(scorer.score(source), dtype=torch.float32)
+    weight = scorer_entry(scorer).td_weight(h, 0.7)
+    assert float(weight.min()) > 0 and float(weight.max()) <= 0.7 + 1e-6
+
+
+def test_the_ensemble_disagrees_and_the_discount_lowers_residuals(hopper) -> None:
+    target, source, _ = hopper
+    plain = make_scorer("model-ensemble", overrides={**FEW, "discount": "none"})
+    plain.fit(target, source)
+    s, a = (
+        torch.as_tensor(x[:200], dtype=torch.float32) for x in (source.observations, source.actions)
+    )
+    with torch.no_grad():
+        spread = plain.predictions(s, a).std(dim=0)
+    assert float(spread.mean()) > 0  # members are trained apart
+    discounted = make_scorer("model-ensemble", overrides=FEW)
+    discounted.fit(target, source)
+    assert (discounted.score(source) >= plain.score(source) - 1e-6).all()
+
+
+def test_rows_near_the_target_set_pay_less_transport_cost() -> None:
+    gen = torch.Generator().manual_seed(0)
+    e1, e2 = torch.eye(4)[0], torch.eye(4)[1]
+    target = unit_rows(e1 + 0.2 * torch.randn(50, 4, generator=gen))
+    near = unit_rows(e1 + 0.2 * torch.randn(10, 4, generator=gen))
+    far = unit_rows(e1 + 2.0 * e2 + 0.2 * torch.randn(10, 4, generator=gen))
+    cost = transported_cost(torch.cat([near, far]), target, OTDFConfig(iterations=200))
+    assert cost[:10].max() < cost[10:].min()
+    assert torch.isfinite(cost).all() and (cost >= 0).all()
+
+
+@pytest.mark.parametrize(
+    ("name", "settings", "message"),
+    [
+        ("model-ensemble", {"discount": "bogus"}, "unknown discount 'bogus'; valid: none"),
+        ("model-delta", {"discount": "subtract"}, "discount subtract needs members >= 2"),
+        ("model-domain", {"batch": "1"}, "batch must be >= 2"),
+        ("otdf", {"epsilon": "0"}, "epsilon must be > 0"),
+        ("otdf", {"inputs": "pixels"}, "unknown inputs 'pixels'; valid: raw, normalised"),
+        ("model-ensemble", {"members": "3"}, "members"),
+    ],
+)
+def test_bad_settings_are_one_line(name: str, settings: dict, message: str) -> None:
+    with pytest.raises(DynshiftError, match=message.replace("(", r"\(")):
+        make_scorer(name, overrides=settings)
