@@ -18,7 +18,7 @@ from dynshift import data as D
 from dynshift.cli import main
 from dynshift.data.collect import CollectConfig, collect
 from dynshift.data.labels import TARGET_NEXT_KEY, label_dataset
-from dynshift.data.minari_io import GAP_KEY, read_sim_states
+from dynshift.data.minari_io import GAP_KEY, read_sim_states, read_step_info
 from dynshift.data.sim_state import STATE_KEY, set_state
 from tests.helpers import TINY_SAC, step_info, write_random
 
@@ -192,3 +192,32 @@ def test_oracle_needs_labels_and_trains_as_a_method(minari_root: Path, tmp_path:
     for method, scorer in ("igdf", "random"), ("oracle", "oracle"):
         run = json.loads((tmp_path / "stack" / f"{method}-s0" / "run.json").read_text())
         assert run["scorer"] == scorer
+
+
+@pytest.mark.parametrize("mode", ["segments", "annotate"])
+def test_labels_and_states_survive_curation(minari_root: Path, tmp_path: Path, mode: str) -> None:
+    source = _collect("test/lab/morph-v0", "hopper-morph", tmp_path, label_target="hopper")
+    _collect("test/lab/target-v0", "hopper", tmp_path, seed=5)
+    args = ["filter", "--source", "test/lab/morph-v0", "--target", "test/lab/target-v0"]
+    args += ["--output", f"test/lab/{mode}-v0", "--scorer", "random", "--mode", mode]
+    result = CliRunner().invoke(main, [*args, "--report", str(tmp_path / "report")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "report" / "score_vs_gap.png").stat().st_size > 0
+    curated = D.load(f"test/lab/{mode}-v0")
+    kept = read_step_info(curated, "keep").astype(bool)
+    rows = np.flatnonzero(kept) if mode == "annotate" else np.arange(len(kept))
+    full, states = D.read_transitions(source), read_sim_states(source)
+    index = rows if mode == "annotate" else None
+    mine = D.read_transitions(curated)
+    assert mine.gaps is not None
+    if index is None:  # segments: the kept rows in order, matched by their observations
+        index = np.array(
+            [np.flatnonzero((full.observations == o).all(axis=1))[0] for o in mine.observations]
+        )
+    np.testing.assert_array_equal(mine.gaps[rows], full.gaps[index])
+    np.testing.assert_array_equal(read_sim_states(curated).before[rows], states.before[index])
+    np.testing.assert_array_equal(
+        read_step_info(curated, TARGET_NEXT_KEY)[rows],
+        read_step_info(source, TARGET_NEXT_KEY)[index],
+    )
+    assert D.provenance(curated)["labels"] == D.provenance(source)["labels"]

@@ -20,14 +20,20 @@ from dynshift.core.files import check_replaceable, check_writable_dir
 from dynshift.core.ranges import check_seed
 from dynshift.core.timing import Phases
 from dynshift.core.transitions import Transitions
+from dynshift.data.fast_writer import StepInfos
+from dynshift.data.labels import TARGET_NEXT_KEY
 from dynshift.data.minari_io import (
+    GAP_KEY,
     check_new_dataset,
     derived_info,
     load,
     provenance,
+    read_sim_states,
+    read_step_info,
     read_transitions,
     write_dataset,
 )
+from dynshift.data.sim_state import STATE_KEY
 from dynshift.filtering.layouts import LAYOUTS
 from dynshift.filtering.select import (
     check_xi,
@@ -105,6 +111,21 @@ class Inputs:
     target_ds: minari.MinariDataset
     source: Transitions
     target: Transitions
+    carried: StepInfos
+
+
+def carried_infos(dataset: minari.MinariDataset, data: Transitions) -> StepInfos:
+    """The source's per-step infos a curated set keeps: labels and simulator states."""
+    infos: dict[str, Any] = {}
+    if data.gaps is not None:
+        infos[GAP_KEY] = data.gaps
+        target_next = read_step_info(dataset, TARGET_NEXT_KEY)
+        if target_next is not None:
+            infos[TARGET_NEXT_KEY] = target_next
+    if provenance(dataset).get("sim_state"):
+        states = read_sim_states(dataset)
+        infos[STATE_KEY] = (states.before, states.after)
+    return infos
 
 
 def check_request(config: FilterConfig, force: bool) -> None:
@@ -118,7 +139,9 @@ def check_request(config: FilterConfig, force: bool) -> None:
 def read_inputs(config: FilterConfig) -> Inputs:
     """Both datasets, checked for what a scorer cannot learn from."""
     source_ds, target_ds = load(config.source), load(config.target)
-    inputs = Inputs(source_ds, target_ds, read_transitions(source_ds), read_transitions(target_ds))
+    source = read_transitions(source_ds)
+    carried = carried_infos(source_ds, source)
+    inputs = Inputs(source_ds, target_ds, source, read_transitions(target_ds), carried)
     check_data(inputs.target, inputs.source)
     return inputs
 
@@ -194,14 +217,21 @@ def write_curated(
     force: bool,
 ) -> minari.MinariDataset:
     """The curated dataset in the config's layout, with the filter's metadata."""
-    curated = LAYOUTS.get(config.mode).build(inputs.source, scores, keep, config.xi)
+    curated = LAYOUTS.get(config.mode).build(inputs.source, scores, keep, config.xi, inputs.carried)
+    source_prov = provenance(inputs.source_ds)
     info = derived_info(
         inputs.source_ds,
         description=(
             f"{inputs.source_ds.spec.dataset_id} curated by dynshift filter "
             f"({metadata['scorer']['scorer']}, xi={config.xi:g}): {curated.description}."
         ),
-        provenance={"filter": metadata, "source_provenance": provenance(inputs.source_ds)},
+        provenance={
+            "filter": metadata,
+            "source_provenance": source_prov,
+            # what the kept steps still carry, where later stages look for it
+            "labels": source_prov.get("labels"),
+            "sim_state": source_prov.get("sim_state"),
+        },
     )
     return write_dataset(config.output, curated.data, info, force=force, step_infos=curated.infos)
 

@@ -2,7 +2,9 @@
 
 A folder with ``scores.png`` (source scores against held-out target scores, with the
 threshold), ``kept_per_episode.png`` and ``kept_per_episode.csv`` (the kept fraction of every
-source episode), and ``summary.md``. Written to a temp folder and renamed into place.
+source episode), for a labelled source ``score_vs_gap.png`` (every source row's score against
+its true dynamics gap, kept rows marked: the picture to look at before trusting a curated
+set), and ``summary.md``. Written to a temp folder and renamed into place.
 """
 
 from __future__ import annotations
@@ -53,6 +55,8 @@ def _plots(outcome: FilterOutcome, folder: Path, fractions: np.ndarray) -> None:
     fig.tight_layout()
     fig.savefig(folder / "scores.png", dpi=110)
     plt.close(fig)
+    if outcome.source.gaps is not None:
+        _score_vs_gap(outcome, folder / "score_vs_gap.png")
     fig, ax = plt.subplots(figsize=(7, 3))
     ax.bar(np.arange(len(fractions)), fractions, width=1.0)
     ax.set_xlabel("source episode")
@@ -60,6 +64,26 @@ def _plots(outcome: FilterOutcome, folder: Path, fractions: np.ndarray) -> None:
     ax.set_ylim(0, 1)
     fig.tight_layout()
     fig.savefig(folder / "kept_per_episode.png", dpi=110)
+    plt.close(fig)
+
+
+def _score_vs_gap(outcome: FilterOutcome, path: Path) -> None:
+    """Score against true gap (at most 20000 rows drawn evenly), kept rows in another colour."""
+    import matplotlib.pyplot as plt
+
+    assert outcome.source.gaps is not None
+    rows = np.linspace(0, len(outcome.scores) - 1, min(len(outcome.scores), 20000)).astype(int)
+    gaps, scores, keep = outcome.source.gaps[rows], outcome.scores[rows], outcome.keep[rows]
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    ax.scatter(gaps[~keep], scores[~keep], s=2, alpha=0.3, color="grey", label="dropped")
+    ax.scatter(gaps[keep], scores[keep], s=2, alpha=0.5, color="tab:green", label="kept")
+    ax.axhline(outcome.threshold, color="k", linestyle="--", linewidth=1)
+    ax.set_xscale("symlog", linthresh=max(1e-4, float(np.quantile(gaps, 0.05)) or 1e-4))
+    ax.set_xlabel("true dynamics gap (label)")
+    ax.set_ylabel(f"score ({outcome.metadata['scorer']['scorer']})")
+    ax.legend(markerscale=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
@@ -184,6 +208,8 @@ def _summary(outcome: FilterOutcome, fractions: np.ndarray) -> str:
         "![kept per episode](kept_per_episode.png)",
         "",
     ]
+    if outcome.source.gaps is not None:
+        lines += ["![score against true gap](score_vs_gap.png)", ""]
     return "\n".join(lines)
 
 
