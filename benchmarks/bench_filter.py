@@ -10,7 +10,14 @@ measurement:
 * scoring alone, in transitions/s, beside this machine's plain matmul throughput for the same
   layer sizes (the ceiling for two 2 x 256 MLPs), measured in the same process.
 
-    python benchmarks/bench_filter.py [--workdir bench-work] [--write docs/benchmarks.md]
+* with ``--fits``: every registered scorer's fit with its default settings (and its scoring
+  of the 1e6 source rows) in a child process of one torch thread each, two rounds in
+  alternating order, beside `igdf`'s (the goal: a new scorer fits within 2x of it), with the
+  CPU time other processes took during the measurement (from /proc/stat). OTDF's scoring is
+  one batch of its transport problems, extrapolated to the 1e6 rows (it holds a batch x
+  target cost matrix in float64).
+
+    python benchmarks/bench_filter.py [--workdir bench-work] [--fits] [--write docs/benchmarks.md]
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_envs import write_section
 
 SECTION = "## Filtering speed and memory (bench_filter.py)"
+FITS_SECTION = "## Scorer fit times (bench_filter.py --fits)"
 TARGET, SOURCE = "bench/hopper/small-noise-v0", "bench/hopper-mass/small-noise-v0"
 
 CHILD = r"""
@@ -82,6 +90,89 @@ else:
                       "gflops": flops * n / matmul_s / 1e9, "raw_mb": raw / 2**20,
                       "threads": torch.get_num_threads()}))
 """
+
+
+FIT_CHILD = r"""
+import json, sys, time
+import torch
+torch.set_num_threads(1)
+from dynshift import data as datasets
+from dynshift.scoring import make_scorer
+
+name = sys.argv[1]
+source = datasets.read_transitions(datasets.load(sys.argv[2]))
+target = datasets.read_transitions(datasets.load(sys.argv[3]))
+scorer = make_scorer(name)
+start = time.perf_counter()
+scorer.fit(target, source)
+fit = time.perf_counter() - start
+rows = source
+if name == "otdf":  # one transport problem's rows, extrapolated
+    rows = source.take(slice(0, round(scorer.config.batch_fraction * len(target))))
+start = time.perf_counter()
+scorer.score(rows)
+score = (time.perf_counter() - start) * len(source) / len(rows)
+print(json.dumps({"fit": fit, "score": score}))
+"""
+
+
+def busy_jiffies() -> tuple[int, int]:
+    """(busy, total) CPU jiffies of the whole machine, from /proc/stat."""
+    fields = [int(x) for x in Path("/proc/stat").read_text().split("\n")[0].split()[1:]]
+    idle = fields[3] + fields[4]
+    return sum(fields) - idle, sum(fields)
+
+
+def fit_times(workdir: Path, rounds: int = 2) -> list[dict]:
+    """Every scorer's fit and score seconds (median over rounds), alternating the order."""
+    from dynshift.scoring import SCORERS
+
+    names = [n for n in SCORERS if SCORERS.get(n).trains]
+    env = {**os.environ, "MINARI_DATASETS_PATH": str(workdir / "minari"), "OMP_NUM_THREADS": "1"}
+    times: dict[str, list[dict]] = {n: [] for n in names}
+    busy0, total0 = busy_jiffies()
+    for r in range(rounds):
+        for name in names if r % 2 == 0 else names[::-1]:
+            out = subprocess.run(
+                [sys.executable, "-c", FIT_CHILD, name, SOURCE, TARGET],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            times[name].append(json.loads(out.stdout.strip().splitlines()[-1]))
+            print(name, times[name][-1], file=sys.stderr, flush=True)
+    busy1, total1 = busy_jiffies()
+    cores = os.cpu_count() or 1
+    load = (busy1 - busy0) / (total1 - total0) * cores  # cores kept busy on average
+    rows = []
+    for name in names:
+        fit = float(sorted(t["fit"] for t in times[name])[len(times[name]) // 2])
+        score = float(sorted(t["score"] for t in times[name])[len(times[name]) // 2])
+        rows.append({"scorer": name, "fit": fit, "score": score, "cores_busy": load})
+    return rows
+
+
+def render_fits(rows: list[dict]) -> str:
+    igdf = next(r["fit"] for r in rows if r["scorer"] == "igdf")
+    lines = [
+        FITS_SECTION,
+        "",
+        f"{date.today()}, {platform.machine()}, {os.cpu_count()} cores, one torch thread per "
+        "scorer. Command: `python benchmarks/bench_filter.py --fits`. The data above (1e5 "
+        "target, 1e6 source rows), default settings, median of 2 rounds in alternating order; "
+        f"on average {rows[0]['cores_busy']:.2f} cores were busy during the measurement "
+        "(this benchmark itself keeps one busy).",
+        "",
+        "| scorer | fit (s) | fit / igdf's | scoring 1e6 rows (s) | goal |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| `{r['scorer']}` | {r['fit']:.1f} | {r['fit'] / igdf:.2f} | {r['score']:.1f} | "
+            "fit <= 2x igdf's |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def small_noise(seed: int):
@@ -168,10 +259,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--workdir", type=Path, default=Path("bench-work"))
     parser.add_argument("--write", type=Path, default=None)
+    parser.add_argument("--fits", action="store_true", help="Every scorer's fit time instead.")
     args = parser.parse_args()
     start = time.perf_counter()
     prepare(args.workdir)
     print(f"data ready in {time.perf_counter() - start:.0f} s", file=sys.stderr)
+    if args.fits:
+        text = render_fits(fit_times(args.workdir))
+        print(text)
+        if args.write:
+            write_section(args.write, text)
+        return
     text = render(child("filter", args.workdir), child("score", args.workdir))
     print(text)
     if args.write:

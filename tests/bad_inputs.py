@@ -219,6 +219,47 @@ CASES: tuple[Case, ...] = (
         "import {nonutf8} --env hopper --dataset-id tt/imp/x-v0",
         "cannot read",
     ),
+    _c(
+        "an ensemble discount that does not exist",
+        f"{FILTER} --scorer model-ensemble --set discount=median",
+        "unknown discount 'median'; valid: none, subtract, penalise",
+    ),
+    _c(
+        "a disagreement discount without an ensemble",
+        f"{FILTER} --scorer model-delta --set discount=subtract",
+        "discount subtract needs members >= 2",
+    ),
+    _c("a zero OTDF regularisation", f"{FILTER} --scorer otdf --set epsilon=0", "epsilon"),
+    _c(
+        "collect with a policy file that does not exist",
+        f"{COLLECT} --policy-file nowhere",
+        "--policy-file nowhere: no such file or shipped policy",
+    ),
+    _c(
+        "collect with a file that is not a policy file",
+        f"{COLLECT} --policy-file {{nonutf8}}",
+        "not a dynshift policy file",
+    ),
+    _c(
+        "export-policy of a dataset no SAC run recorded",
+        f"export-policy {TARGET} {{dir}}/p.safetensors --workdir {{dir}}/work",
+        "it has no recorded policy",
+    ),
+    _c(
+        "a leaderboard scorer that is not registered",
+        "leaderboard --scorer bogus --out {dir}/board",
+        "unknown scorer 'bogus'; valid: ",
+    ),
+    _c(
+        "a leaderboard scorer module that cannot be imported",
+        "leaderboard --scorer no_such_module:Scorer --out {dir}/board",
+        "scorer no_such_module:Scorer: cannot import it",
+    ),
+    _c(
+        "a leaderboard case that is not in the suite",
+        "leaderboard --case hopper/wings-paper --out {dir}/board",
+        "unknown case hopper/wings-paper; valid: ",
+    ),
 )
 
 

@@ -158,11 +158,13 @@ def export_policy(dataset_id: str, workdir: Path, out: Path, quality: str = "med
     if quality not in POLICY_QUALITIES:
         raise DynshiftError(f"unknown quality {quality!r}; valid: {', '.join(POLICY_QUALITIES)}")
     prov = provenance(load(dataset_id))
-    found = behaviour_run(dataset_id, Path(workdir), prov["env"], prov.get("shift", ""), "cpu")
+    made_by = prov.get("collect_config") or {}  # behaviour_run refuses a dataset without one
+    env, shift = made_by.get("env", ""), made_by.get("shift", "")
+    found = behaviour_run(dataset_id, Path(workdir), env, shift, "cpu")
     checkpoint = prov[f"{quality}_checkpoint"]
     record = {
-        "env": prov["env"],
-        "shift": prov.get("shift", ""),
+        "env": env,
+        "shift": shift,
         "quality": quality,
         "checkpoint": checkpoint,
         "medium_rule": prov.get("medium_rule"),
