@@ -31,6 +31,7 @@ nav:
   - Shift catalogue: shifts.md
   - Datasets: collect.md
   - Filtering: filter.md
+  - Scorer leaderboard: leaderboard.md
   - Offline RL: offline.md
   - Pipelines and Ray: pipelines.md
   - Publishing: publish.md

@@ -1,4 +1,5 @@
-"""Writes the shipped grid recipes (the paper's two grids, the gap sweep, the reduced reproduction).
+"""Writes the shipped grid recipes (the paper's two grids, the gap sweep, the reduced reproduction,
+the scorer leaderboard).
 
 The paper's grids are the same few steps repeated over envs, shifts and qualities; writing them
 out by hand would be hundreds of lines to keep consistent, so this script generates them and a
@@ -208,6 +209,26 @@ def reduced_reproduction() -> dict[str, Any]:
     }
 
 
+def leaderboard() -> dict[str, Any]:
+    """The full scorer leaderboard: a step per env (side by side on Ray), then the merged board."""
+    steps: list[dict[str, Any]] = [
+        _step(f"board_{env}", "leaderboard", suite="full", env=env, out=f"board/{env}")
+        for env in ENVS
+    ]
+    merged = [f"@board_{env}" for env in ENVS]
+    steps.append(_step("board", "leaderboard", suite="full", merge=merged, out="board/all"))
+    return {
+        "name": "leaderboard",
+        "description": "every scorer against the labels: 3 envs x 9 cases x 2 seeds",
+        "workdir": "workdir/leaderboard",
+        # recorded with the shipped policies: no SAC at any budget
+        "budgets": {
+            "smoke": {"leaderboard": {"size": 400, "seeds": 1, "scorer": ["random", "oracle"]}}
+        },
+        "steps": steps,
+    }
+
+
 def _step(
     step_id: str, run: str, args: list[str] | None = None, needs: list[str] | None = None,
     **options: Any
@@ -234,6 +255,7 @@ RECIPES = {
     ),
     "gap-sweep.yaml": gap_sweep,
     "reduced-reproduction.yaml": reduced_reproduction,
+    "leaderboard.yaml": leaderboard,
 }
 
 

@@ -63,3 +63,23 @@ def test_constraints_pin_the_versions_the_published_runs_recorded() -> None:
             assert got == pinned, (
                 f"{run.parent.name} was made with {package} {got}, pinned {pinned}"
             )
+
+
+def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() -> None:
+    """docs/leaderboard.md holds each committed board's table as `dynshift leaderboard` writes
+    it from results.json, and the default scorer is the quick board's first by its rule."""
+    import re
+
+    from dynshift.leaderboard.board import table
+    from dynshift.leaderboard.judge import best_filter
+    from dynshift.scoring import DEFAULT_SCORER
+
+    page = (ROOT / "docs" / "leaderboard.md").read_text()
+    blocks = re.findall(r"<!-- board: (\S+) -->\n(.*?)<!-- end board -->", page, re.S)
+    assert blocks, "docs/leaderboard.md quotes no board"
+    for folder, quoted in blocks:
+        rows = json.loads((ROOT / folder / "results.json").read_text())
+        assert quoted.strip() == table(rows).strip(), f"regenerate the {folder} table"
+        assert (ROOT / folder / "leaderboard.md").read_text() == table(rows)
+    quick = json.loads((ROOT / "docs/results/leaderboard/quick/results.json").read_text())
+    assert best_filter(quick).scorer == DEFAULT_SCORER

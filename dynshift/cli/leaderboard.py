@@ -33,6 +33,14 @@ import click
 @click.option("--size", type=int, help="Source transitions per case and seed (default: suite's).")
 @click.option("--seeds", type=int, help="Seeds per case (default: the suite's, 2).")
 @click.option("--case", "cases", multiple=True, help="Only this case (repeatable).")
+@click.option("--env", "envs", multiple=True, help="Only this env's cases (repeatable).")
+@click.option(
+    "--merge",
+    multiple=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Take in the rows of another leaderboard folder first (repeatable).",
+)
+@click.option("--force", is_flag=True, help="Drop the rows already in --out; measure afresh.")
 @click.option(
     "--policies",
     type=click.Path(file_okay=False, exists=True, path_type=Path),
@@ -47,6 +55,9 @@ def leaderboard(
     seeds: int | None,
     cases: tuple[str, ...],
     policies: Path | None,
+    envs: tuple[str, ...],
+    merge: tuple[Path, ...],
+    force: bool,
 ) -> None:
     """Judge scorers against the true dynamics gap on a labelled, behaviour-matched suite.
 
@@ -57,6 +68,6 @@ def leaderboard(
     from dynshift.leaderboard.judge import every_scorer
 
     chosen = scorers or tuple(every_scorer())
-    config = BoardConfig(suite, chosen, out, jobs, size, seeds, cases, policies)
+    config = BoardConfig(suite, chosen, out, jobs, size, seeds, cases, policies, envs, merge, force)
     run_board(config, say=click.echo)
     click.echo(f"wrote {out / 'leaderboard.md'} and {out / 'leaderboard.png'}")

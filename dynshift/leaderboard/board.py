@@ -48,6 +48,10 @@ class BoardConfig:
         seeds: Seeds per case (None: the suite's).
         cases: Only these cases (their names, e.g. hopper/morph-paper; empty: all).
         policies: A folder of policy files to record with instead of the shipped ones.
+        envs: Only the cases of these envs (empty: all).
+        merge: Other leaderboard folders whose rows are taken in first (measured elsewhere:
+            another machine, or a recipe's step per env).
+        force: Drop the rows already in `out` and measure afresh.
     """
 
     suite: str
@@ -58,6 +62,9 @@ class BoardConfig:
     seeds: int | None = None
     cases: tuple[str, ...] = field(default_factory=tuple)
     policies: Path | None = None
+    envs: tuple[str, ...] = field(default_factory=tuple)
+    merge: tuple[Path, ...] = field(default_factory=tuple)
+    force: bool = False
 
     def __post_init__(self) -> None:
         if self.suite not in SUITES:
@@ -70,7 +77,15 @@ class BoardConfig:
             raise DynshiftError(f"--size must be >= 20, got {self.size}")
         if self.seeds is not None and self.seeds < 1:
             raise DynshiftError(f"--seeds must be >= 1, got {self.seeds}")
-        names = {c.name for c in SUITES[self.suite][0]()}
+        every = SUITES[self.suite][0]()
+        bad_env = sorted(set(self.envs) - {c.env for c in every})
+        if bad_env:
+            valid = ", ".join(sorted({c.env for c in every}))
+            raise DynshiftError(f"no {bad_env[0]} case in suite {self.suite}; valid: {valid}")
+        for folder in self.merge:
+            if not (Path(folder) / "results.json").is_file():
+                raise DynshiftError(f"--merge {folder}: no results.json there")
+        names = {c.name for c in every}
         unknown = sorted(set(self.cases) - names)
         if unknown:
             raise DynshiftError(f"unknown case {unknown[0]}; valid: {', '.join(sorted(names))}")
@@ -87,7 +102,11 @@ class BoardConfig:
 
     def suite_cases(self) -> tuple[Case, ...]:
         cases = SUITES[self.suite][0]()
-        return tuple(c for c in cases if not self.cases or c.name in self.cases)
+        return tuple(
+            c
+            for c in cases
+            if (not self.cases or c.name in self.cases) and (not self.envs or c.env in self.envs)
+        )
 
 
 Task = tuple[Case, str, int, list[str]]
@@ -96,7 +115,11 @@ Task = tuple[Case, str, int, list[str]]
 def run_board(config: BoardConfig, say: Callable[[str], None] = print) -> list[dict[str, Any]]:
     """Records what is missing, measures what is missing; returns every row."""
     settings = config.settings()
-    results = Results(config.out / "results.json")
+    results = Results(config.out / "results.json", fresh=config.force)
+    for folder in config.merge:
+        for row in Results(Path(folder) / "results.json").rows:
+            if not results.has(row["case"], row["scorer"], row["seed"]):
+                results.add(row)
     tasks: list[Task] = []
     for case in config.suite_cases():
         for seed in range(settings.seeds):

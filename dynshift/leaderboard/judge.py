@@ -115,10 +115,10 @@ class Results:
     """The rows so far, in one JSON file rewritten atomically after each (a killed run
     resumes with the rows it had)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, fresh: bool = False) -> None:
         self.path = Path(path)
         self.rows: list[dict[str, Any]] = (
-            json.loads(self.path.read_text()) if self.path.exists() else []
+            json.loads(self.path.read_text()) if self.path.exists() and not fresh else []
         )
 
     def has(self, case: str, scorer: str, seed: int) -> bool:
@@ -149,6 +149,15 @@ class Standing:
     mean: float
     cases: int
     seconds: float
+
+
+# On the board to bound it, never a choice for data without labels.
+CONTROLS = ("oracle", "random")
+
+
+def best_filter(rows: list[dict[str, Any]]) -> Standing:
+    """The first scorer by the ranking that is not a control: the default's rule."""
+    return next(s for s in standings(rows) if s.scorer not in CONTROLS)
 
 
 def skill(row: dict[str, Any]) -> float:

@@ -152,10 +152,9 @@ def env_cases(env: str) -> tuple[Case, ...]:
 
 
 def quick_cases() -> tuple[Case, ...]:
-    """Hopper's paper shifts, the big head at radius 0.1, a mixture and the behaviour gap."""
-    keep = {"mass-paper", "broken-paper", "morph-paper", "morph-radius-0.1", "mixture-morph"}
+    """Hopper's three paper shifts and the behaviour gap (the rest is in the full suite)."""
     hopper = env_cases("hopper")
-    return tuple(c for c in hopper if f"{c.family}-{c.level}" in keep or c.family == "behaviour")
+    return tuple(c for c in hopper if c.level == "paper" or c.family == "behaviour")
 
 
 SUITES = {

@@ -55,6 +55,7 @@ OUTPUTS: dict[str, tuple[str | int, str]] = {
     "filter": ("output", "dataset"),
     "train": ("out", "folder"),
     "publish": ("out", "folder"),
+    "leaderboard": ("out", "folder"),
     "compare": ("", "file"),  # its table, written by the runner from the command's output
 }
 TOP_KEYS = ("name", "description", "workdir", "minari-root", "budgets", "steps")
