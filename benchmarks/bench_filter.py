@@ -11,11 +11,11 @@ measurement:
   layer sizes (the ceiling for two 2 x 256 MLPs), measured in the same process.
 
 * with ``--fits``: every registered scorer's fit with its default settings (and its scoring
-  of the 1e6 source rows) in a child process of one torch thread each, two rounds in
-  alternating order, beside `igdf`'s (the goal: a new scorer fits within 2x of it), with the
-  CPU time other processes took during the measurement (from /proc/stat). OTDF's scoring is
-  one batch of its transport problems, extrapolated to the 1e6 rows (it holds a batch x
-  target cost matrix in float64).
+  of the 1e6 source rows) in a child process of one torch thread each, rounds in alternating
+  order (``--rounds``, 2 by default), beside `igdf`'s (the goal: a new scorer fits within 2x
+  of it), with the CPU time other processes took during the measurement (from /proc/stat).
+  OTDF's scoring is one batch of its transport problems, extrapolated to the 1e6 rows (it
+  holds a batch x target cost matrix in float64).
 
     python benchmarks/bench_filter.py [--workdir bench-work] [--fits] [--write docs/benchmarks.md]
 """
@@ -153,14 +153,15 @@ def fit_times(workdir: Path, rounds: int = 2) -> list[dict]:
     return rows
 
 
-def render_fits(rows: list[dict]) -> str:
+def render_fits(rows: list[dict], rounds: int) -> str:
     igdf = next(r["fit"] for r in rows if r["scorer"] == "igdf")
     lines = [
         FITS_SECTION,
         "",
         f"{date.today()}, {platform.machine()}, {os.cpu_count()} cores, one torch thread per "
         "scorer. Command: `python benchmarks/bench_filter.py --fits`. The data above (1e5 "
-        "target, 1e6 source rows), default settings, median of 2 rounds in alternating order; "
+        f"target, 1e6 source rows), default settings, median of {rounds} round(s) in "
+        "alternating order; "
         f"on average {rows[0]['cores_busy']:.2f} cores were busy during the measurement "
         "(this benchmark itself keeps one busy).",
         "",
@@ -260,12 +261,13 @@ def main() -> None:
     parser.add_argument("--workdir", type=Path, default=Path("bench-work"))
     parser.add_argument("--write", type=Path, default=None)
     parser.add_argument("--fits", action="store_true", help="Every scorer's fit time instead.")
+    parser.add_argument("--rounds", type=int, default=2, help="Rounds of --fits (median).")
     args = parser.parse_args()
     start = time.perf_counter()
     prepare(args.workdir)
     print(f"data ready in {time.perf_counter() - start:.0f} s", file=sys.stderr)
     if args.fits:
-        text = render_fits(fit_times(args.workdir))
+        text = render_fits(fit_times(args.workdir, args.rounds), args.rounds)
         print(text)
         if args.write:
             write_section(args.write, text)

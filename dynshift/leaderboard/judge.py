@@ -98,7 +98,16 @@ def measure(
         "spearman": agreement["spearman_score_vs_negative_gap"],
         "kept_over_source_gap": agreement["kept_over_source_gap"],
         "seconds": seconds,
+        "config": _config(scorer),
     }
+
+
+def _config(scorer: Scorer) -> dict[str, Any]:
+    """Every setting of the scorer (an outside one may have none to report)."""
+    try:
+        return dict(scorer.config_dict())
+    except AttributeError:
+        return {"scorer": getattr(scorer, "name", type(scorer).__name__)}
 
 
 def made_with(target: Transitions, source: Transitions, ids: list[str]) -> dict[str, Any]:
