@@ -2,7 +2,7 @@
 
 make-env (the paper's big-head Hopper, verified) -> a SAC run in the stock Hopper and one in the
 shifted Hopper -> target = medium data of the stock env, source = the shifted run's replay
-buffer -> IGDF filter at xi = 0.25 -> curated dataset and report. The budgets are far below the
+buffer -> the filter (the default scorer) at xi = 0.25 -> curated dataset and report. The budgets are far below the
 paper's (1e6 SAC steps): the point is a working pipeline with real components, not scores.
 """
 
@@ -20,6 +20,7 @@ from dynshift.envs.presets import PRESETS
 from dynshift.envs.variants import build_variant, write_variant
 from dynshift.filtering.filter import FilterConfig, FilterOutcome, filter_datasets
 from dynshift.filtering.report import write_report
+from dynshift.scoring import DEFAULT_SCORER
 
 TARGET_ID = "dynshift-demo/hopper/medium-v0"
 SOURCE_ID = "dynshift-demo/hopper-morph/replay-v0"
@@ -35,7 +36,7 @@ class DemoConfig:
         sac_steps: SAC steps of each of the two runs (at least 400).
         target_size: Transitions of the target (medium) dataset.
         xi: Fraction of source transitions the filter keeps.
-        filter_updates: Adam updates of the IGDF encoders (the paper's 7000).
+        filter_updates: Adam updates of the scorer (the paper's 7000).
         seed: Seeds everything.
     """
 
@@ -85,7 +86,7 @@ def run_demo(
         "labelled with the true gap to Hopper-v5's dynamics"
     )
     collect(source, SOURCE_ID, work / "sac", force=True, progress=progress)
-    echo(f"[4/4] IGDF filter, xi = {config.xi:g}")
+    echo(f"[4/4] filter with the default scorer ({DEFAULT_SCORER}), xi = {config.xi:g}")
     request = FilterConfig(
         source=SOURCE_ID,
         target=TARGET_ID,

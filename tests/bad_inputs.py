@@ -229,7 +229,11 @@ CASES: tuple[Case, ...] = (
         f"{FILTER} --scorer model-delta --set discount=subtract",
         "discount subtract needs members >= 2",
     ),
-    _c("a zero OTDF regularisation", f"{FILTER} --scorer otdf --set epsilon=0", "epsilon"),
+    _c(
+        "a zero OTDF regularisation",
+        f"filter --source {SOURCE} --target {TARGET} --output {NEW} --scorer otdf --set epsilon=0",
+        "scorer setting epsilon must be > 0, got 0.0",
+    ),
     _c(
         "collect with a policy file that does not exist",
         f"{COLLECT} --policy-file nowhere",

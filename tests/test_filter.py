@@ -23,7 +23,7 @@ from dynshift.filtering.select import (
     segments,
     select_top,
 )
-from dynshift.scoring import SCORERS, load_scorer, make_scorer
+from dynshift.scoring import DEFAULT_SCORER, SCORERS, load_scorer, make_scorer
 from dynshift.scoring.contrastive import TAU_RANGE, TAU_START, ContrastiveConfig, ContrastiveScorer
 from tests.helpers import random_data, step_info, write_random
 
@@ -204,8 +204,8 @@ def test_filter_segments_with_report_and_saved_model(real: Path) -> None:
     prov = D.provenance(curated)["filter"]
     assert len(scores) == 375 and scores.min() >= prov["threshold"]
     assert prov["kept"] == 375 and prov["source"]["id"] == "test/hopper-morph/random-v0"
-    assert prov["scorer"]["scorer"] == "igdf-tau" and prov["scorer"]["updates"] == 50
-    assert "I_NCE" in prov["fit"] and len(prov["target"]["content_sha256"]) == 64
+    assert prov["scorer"]["scorer"] == DEFAULT_SCORER and prov["scorer"]["updates"] == 50
+    assert prov["fit"]["fit_seconds"] > 0 and len(prov["target"]["content_sha256"]) == 64
     assert {p.name for p in (real / "report").iterdir()} == {
         "scores.png",
         "kept_per_episode.png",

@@ -1,10 +1,14 @@
-"""A reference point: the likelihood of s' under a dynamics model of the target.
+"""The default scorer: the likelihood of s' under a dynamics model of the target.
 
 A Gaussian MLP p(s' | s, a) is fitted to the target transitions (maximum likelihood, the mean
 a residual on s, per-dimension log-std bounded by a tanh); a source transition scores the log
 likelihood of its s'. It estimates the dynamics gap directly, but only where the target data
 covers (s, a): under a behaviour gap the source's states lie off that support and the model
 extrapolates. Kept rows weigh alpha in the TD loss (a log likelihood is no weight).
+
+It was written as a reference point and is the default because it leads the ground-truth
+leaderboard (docs/leaderboard.md) by its worst case: on behaviour-matched Hopper sources its
+likelihood follows the true gap where the contrastive scorers follow the states.
 """
 
 from __future__ import annotations
@@ -109,7 +113,7 @@ SCORERS.add(
         _make,
         DynamicsModelScorer.load,
         "similarity",
-        "log p(s' | s, a) under a Gaussian MLP of the target dynamics (a reference point)",
+        "log p(s' | s, a) under a Gaussian MLP of the target dynamics (the default)",
         td_weight=lambda h, alpha: alpha * torch.ones_like(h),
     ),
 )

@@ -19,10 +19,11 @@ from dynshift.core.registry import Registry
 from dynshift.scoring.base import Scorer, read_config
 
 C = TypeVar("C")
-# Chosen by measurement against ground-truth labels (docs/filter.md, docs/benchmarks.md): the
-# paper's objective saturates and can prefer the wrong dynamics when target and source come
-# from different behaviour policies; a learned temperature keeps the ranking informative.
-DEFAULT_SCORER = "igdf-tau"
+# Chosen by the ground-truth leaderboard (docs/leaderboard.md): the first scorer that needs no
+# labels by its worst case over the quick suite, then its mean (a test holds the two together).
+# The contrastive scorers rank by where a transition is under a behaviour-matched state shift;
+# a likelihood under a model of the target's dynamics reads how it moves.
+DEFAULT_SCORER = "model"
 
 
 @dataclass(frozen=True)
