@@ -2,8 +2,9 @@
 
 make-env (the paper's big-head Hopper, verified) -> a SAC run in the stock Hopper and one in the
 shifted Hopper -> target = medium data of the stock env, source = the shifted run's replay
-buffer -> the filter (the default scorer) at xi = 0.25 -> curated dataset and report. The budgets are far below the
-paper's (1e6 SAC steps): the point is a working pipeline with real components, not scores.
+buffer -> the filter (the default scorer) at xi = 0.25 -> curated dataset and report. The
+budgets are far below the paper's (1e6 SAC steps): the point is a working pipeline with real
+components, not scores.
 """
 
 from __future__ import annotations
