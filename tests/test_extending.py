@@ -21,6 +21,7 @@ from click.testing import CliRunner
 from dynshift.cli import main
 from dynshift.core.text import format_number
 from dynshift.core.transitions import Transitions
+from dynshift.data.fast_writer import StepInfos
 from dynshift.data.qualities import QUALITIES, Collected, Quality
 from dynshift.data.rollouts import rollout
 from dynshift.envs.kinds import KINDS, ShiftKind
@@ -95,7 +96,9 @@ def _zero_actions(config: Any, run: Any, progress: Any) -> Collected:
     return Collected(rollout(env, lambda _obs: zero, config.size, seed=config.seed), {}, "zeros")
 
 
-def _kept_only(source: Transitions, scores: np.ndarray, keep: np.ndarray, xi: float) -> Curated:
+def _kept_only(
+    source: Transitions, scores: np.ndarray, keep: np.ndarray, xi: float, carried: StepInfos
+) -> Curated:
     index = np.flatnonzero(keep)
     data = source.take(index)
     data.timeouts[:] = ~data.terminals  # every kept transition an episode of its own

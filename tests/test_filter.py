@@ -214,7 +214,10 @@ def test_filter_segments_with_report_and_saved_model(real: Path) -> None:
         ".dynshift",
     }
     summary = (real / "report" / "summary.md").read_text()
-    assert "I_NCE" in summary and "- the kept rows besides their dynamics: mean reward" in summary
+    assert (
+        "- training: " in summary
+        and "- the kept rows besides their dynamics: mean reward" in summary
+    )
     assert prov["composition"]["kept"]["reward"] == pytest.approx(
         float(np.mean(np.concatenate([e.rewards for e in curated.iterate_episodes()])))
     )
