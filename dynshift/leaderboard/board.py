@@ -20,8 +20,6 @@ import numpy as np
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_write_text
-from dynshift.core.transitions import concatenate
-from dynshift.data.minari_io import load, read_transitions
 from dynshift.leaderboard.judge import (
     Results,
     by_case,
@@ -32,7 +30,7 @@ from dynshift.leaderboard.judge import (
     skill,
     standings,
 )
-from dynshift.leaderboard.suite import SUITES, Case, SuiteConfig, case_data
+from dynshift.leaderboard.suite import SUITES, Case, SuiteConfig, read_case, record_case
 
 
 @dataclass(frozen=True)
@@ -130,7 +128,7 @@ def run_board(config: BoardConfig, say: Callable[[str], None] = print) -> list[d
             ]
             if todo:
                 say(f"data: {case.name} seed {seed}")
-                _, _, ids = case_data(case, settings, seed)
+                ids = record_case(case, settings, seed)
                 tasks += [(case, s, seed, ids) for s in todo]
     say(f"{len(tasks)} rows to measure, {config.jobs} at a time")
     for row in _measure_all(tasks, settings, config.jobs):
@@ -162,8 +160,7 @@ def _row(task: Task, settings: SuiteConfig) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     case, name, seed, ids = task
-    target = read_transitions(load(ids[0]))
-    source = concatenate([read_transitions(load(i)) for i in ids[1:]])
+    target, source = read_case(ids)
     assert source.gaps is not None
     row: dict[str, Any] = {"case": case.name, **asdict(case), "scorer": name, "seed": seed}
     row |= {"xi": settings.xi, "n_target": len(target), "n_source": len(source)}

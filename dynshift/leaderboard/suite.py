@@ -190,10 +190,9 @@ def part_id(case: Case, part: str, cfg: SuiteConfig, seed: int, size: int) -> st
     return f"{NAMESPACE}/{case.env}-{part}/{policy}n{size}-s{seed}-v0"
 
 
-def case_data(
-    case: Case, cfg: SuiteConfig, seed: int
-) -> tuple[Transitions, Transitions, list[str]]:
-    """The case's target and labelled source for one seed (recorded if missing), and their ids.
+def record_case(case: Case, cfg: SuiteConfig, seed: int) -> list[str]:
+    """Records what is missing of a case's data for one seed; returns the target's id, then
+    the source parts' (`read_case` reads them).
 
     Rollout seeds: the target uses `seed`, the source's parts seed + 100 and seed + 200, so
     no part repeats another's episodes.
@@ -209,6 +208,10 @@ def case_data(
         pid = part_id(case, part, cfg, seed, size)
         _collect(cfg, case.env, shift, case.behaviour, size, seed + 100 * k, pid)
         ids.append(pid)
-    target = read_transitions(load(tid))
-    source = concatenate([read_transitions(load(i)) for i in ids])
-    return target, source, [tid, *ids]
+    return [tid, *ids]
+
+
+def read_case(ids: list[str]) -> tuple[Transitions, Transitions]:
+    """The target and the labelled source (its parts in order) that `record_case` named."""
+    target = read_transitions(load(ids[0]))
+    return target, concatenate([read_transitions(load(i)) for i in ids[1:]])

@@ -28,9 +28,9 @@ from dynshift.core.errors import DynshiftError
 from dynshift.core.nets import as_tensor, mlp
 from dynshift.core.ranges import OPEN_UNIT, check_ranges
 from dynshift.core.transitions import Transitions
-from dynshift.scoring.base import SCORER_RANGES, TorchScorer, target_rows
+from dynshift.scoring.base import SCORER_RANGES, target_rows
 from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
-from dynshift.scoring.residual import LabelScale, residual_weight, rms
+from dynshift.scoring.residual import LabelScale, LabelUnitScorer, residual_weight, rms
 
 SCORE_BY = ("residual", "predicted-gap", "contrast")
 
@@ -80,7 +80,7 @@ NAMES = {
 }
 
 
-class DomainModelScorer(TorchScorer):
+class DomainModelScorer(LabelUnitScorer):
     """f(s, a, domain) of the state change, trained on both datasets."""
 
     config_class = DomainModelConfig
@@ -89,7 +89,6 @@ class DomainModelScorer(TorchScorer):
         self, config: DomainModelConfig, obs_dim: int | None = None, act_dim: int | None = None
     ) -> None:
         self.name = NAMES[config.score_by]
-        self.scale: LabelScale | None = None
         super().__init__(config, obs_dim, act_dim)
 
     def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
@@ -120,12 +119,6 @@ class DomainModelScorer(TorchScorer):
         y = torch.cat([data["target_y"][t], data["source_y"][s]])
         return (self.nets["model"](x) - y).pow(2).mean()
 
-    def after_fit(self, data: dict[str, Any], source: Transitions) -> dict[str, float]:
-        self.held_out = data["held_out"]
-        if self.held_out is None:
-            return {}
-        return {"held_out_residual_mean": float(-self.score(self.held_out).mean())}
-
     def _predict(self, s: torch.Tensor, a: torch.Tensor, domain: float) -> torch.Tensor:
         """The predicted next state in label units."""
         assert self.scale is not None
@@ -143,13 +136,6 @@ class DomainModelScorer(TorchScorer):
             return -r_target
         r_source = rms(observed - self._predict(s, a, 0.0))
         return -(r_target.pow(2) - r_source.pow(2)).clamp(min=0).sqrt()
-
-    def extra_tensors(self) -> dict[str, torch.Tensor]:
-        assert self.scale is not None
-        return self.scale.tensors()
-
-    def load_extra(self, tensors: dict[str, torch.Tensor]) -> None:
-        self.scale = LabelScale.from_tensors(tensors)
 
 
 def _maker(score_by: str) -> Any:

@@ -148,7 +148,27 @@ def rms(x: torch.Tensor) -> torch.Tensor:
     return x.pow(2).mean(dim=-1).sqrt()
 
 
-class ResidualScorer(TorchScorer):
+class LabelUnitScorer(TorchScorer):
+    """A scorer of minus a residual in the label's units: its `LabelScale` (fitted in
+    `training_data`, saved beside the networks) and the held-out target's mean residual."""
+
+    scale: LabelScale | None = None
+
+    def after_fit(self, data: dict[str, Any], source: Transitions) -> dict[str, float]:
+        self.held_out = data["held_out"]
+        if self.held_out is None:
+            return {}
+        return {"held_out_residual_mean": float(-self.score(self.held_out).mean())}
+
+    def extra_tensors(self) -> dict[str, torch.Tensor]:
+        assert self.scale is not None
+        return self.scale.tensors()
+
+    def load_extra(self, tensors: dict[str, torch.Tensor]) -> None:
+        self.scale = LabelScale.from_tensors(tensors)
+
+
+class ResidualScorer(LabelUnitScorer):
     """Minus the residual of s' under a (possibly ensembled) model of the target's state change."""
 
     config_class = ResidualConfig
@@ -157,7 +177,6 @@ class ResidualScorer(TorchScorer):
         self, config: ResidualConfig, obs_dim: int | None = None, act_dim: int | None = None
     ) -> None:
         self.name = "model-ensemble" if config.members > 1 else "model-delta"
-        self.scale: LabelScale | None = None
         super().__init__(config, obs_dim, act_dim)
 
     def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
@@ -178,13 +197,6 @@ class ResidualScorer(TorchScorer):
         rows = torch.randint(len(data["x"]), (cfg.members, cfg.batch), generator=gen)
         return (self.nets["model"](data["x"][rows]) - data["delta"][rows]).pow(2).mean()
 
-    def after_fit(self, data: dict[str, Any], source: Transitions) -> dict[str, float]:
-        self.held_out = data["held_out"]
-        if self.held_out is None:
-            return {}
-        held = self.score(self.held_out)
-        return {"held_out_residual_mean": float(-held.mean())}
-
     def predictions(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         """(members, rows, obs_dim) predicted next states."""
         assert self.scale is not None
@@ -201,13 +213,6 @@ class ResidualScorer(TorchScorer):
         if self.config.discount == "subtract":
             return -(r.pow(2) - u.pow(2)).clamp(min=0).sqrt()
         return -(r + u)
-
-    def extra_tensors(self) -> dict[str, torch.Tensor]:
-        assert self.scale is not None
-        return self.scale.tensors()
-
-    def load_extra(self, tensors: dict[str, torch.Tensor]) -> None:
-        self.scale = LabelScale.from_tensors(tensors)
 
 
 def residual_weight(score: torch.Tensor, alpha: float) -> torch.Tensor:
