@@ -10,10 +10,11 @@ components, not scores.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from dynshift.core.errors import DynshiftError
+from dynshift.core.ranges import SEED
 from dynshift.data.collect import CollectConfig, collect
 from dynshift.data.sac import ProgressHook, SACConfig
 from dynshift.envs.base import BASE_ENVS
@@ -46,7 +47,7 @@ class DemoConfig:
     target_size: int = 4000
     xi: float = 0.25
     filter_updates: int = 7000
-    seed: int = 0
+    seed: int = field(default=0, metadata={"range": SEED})
 
     def __post_init__(self) -> None:
         if self.sac_steps < 400:

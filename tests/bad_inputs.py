@@ -77,7 +77,17 @@ CASES: tuple[Case, ...] = (
         f"{MAKE_ENV} {{foreign}} --force",
         "not a folder dynshift wrote",
     ),
-    _c("output name too long", f"{MAKE_ENV} {{dir}}/{'a' * 300}", "longer than 255 bytes"),
+    _c(
+        "output name too long",
+        f"{MAKE_ENV} {{dir}}/{'a' * 300}",
+        "is 300 bytes; this file system allows 255 a name",
+    ),
+    _c("a negative seed", f"{MAKE_ENV} {{dir}}/v --seed -1", "-1 is not in the range 0<=x<="),
+    _c(
+        "a seed past NumPy's 2**32 - 1",
+        f"{MAKE_ENV} {{dir}}/v --seed 1099511627776",
+        "1099511627776 is not in the range 0<=x<=4294967295",
+    ),
     _c(
         "output under an unwritable parent",
         f"{MAKE_ENV} /proc/dynshift-out",
@@ -93,7 +103,7 @@ CASES: tuple[Case, ...] = (
         "make-env hopper --shift mass:foot=2x --base-xml {nonutf8} --out {dir}/m",
         "not well-formed XML",
     ),
-    _c("a negative seed", f"{COLLECT} --seed -1", "--seed must be in [0, 4294967295], got -1"),
+    _c("a negative seed", f"{COLLECT} --seed -1", "-1 is not in the range 0<=x<=4294967295"),
     _c("a NaN return band", f"{COLLECT} --medium-return nan", "--medium-return must be a finite"),
     _c(
         "a zero-width SAC network",
@@ -105,7 +115,7 @@ CASES: tuple[Case, ...] = (
         f"{COLLECT} --sac learning_rate=nan",
         "SAC setting learning_rate must be in (0, 1]",
     ),
-    _c("a non-UTF-8 config file", f"{COLLECT} --sac-config {{nonutf8}}", "cannot read config file"),
+    _c("a non-UTF-8 config file", f"{COLLECT} --sac-config {{nonutf8}}", "is not valid JSON"),
     _c(
         "a config file of the wrong shape",
         f"{COLLECT} --sac-config {{listjson}}",
@@ -134,7 +144,7 @@ CASES: tuple[Case, ...] = (
         f"filter --source {TARGET} --target {TARGET} --output {NEW}",
         "the same dataset",
     ),
-    _c("a negative filter seed", f"{FILTER} --seed -3", "--seed must be in"),
+    _c("a negative filter seed", f"{FILTER} --seed -3", "-3 is not in the range 0<=x<="),
     _c(
         "a report under an unwritable parent",
         f"{FILTER} --report /proc/dynshift-report",
@@ -148,7 +158,7 @@ CASES: tuple[Case, ...] = (
     _c("a corrupt scorer folder", f"{FILTER} --load-model {{badscorer}}", "cannot read a scorer"),
     _c("a NaN IQL learning rate", f"{TRAIN} --iql lr=nan", "IQL setting lr must be > 0"),
     _c("an IQL batch of 0", f"{TRAIN} --iql batch=0", "IQL setting batch must be >= 1"),
-    _c("a negative IQL seed", f"{TRAIN} --seed -1", "IQL setting seed must be >= 0"),
+    _c("a negative IQL seed", f"{TRAIN} --seed -1", "-1 is not in the range 0<=x<="),
     _c("a NaN alpha", f"{TRAIN} --alpha nan", "--alpha must be a finite number >= 0"),
     _c(
         "scorer settings for a method that trains no scorer",
@@ -264,6 +274,41 @@ CASES: tuple[Case, ...] = (
         "leaderboard --case hopper/wings-paper --out {dir}/board",
         "unknown case hopper/wings-paper; valid: ",
     ),
+    _c(
+        "a recipe whose aliases expand to 1e8 values",
+        "pipeline run {aliasbomb} --dry-run",
+        "its aliases expand to more than 200000 values",
+    ),
+    _c(
+        "a recipe nested 5000 levels deep",
+        "pipeline run {deepyaml} --dry-run",
+        "nests deeper than 32 levels",
+    ),
+    _c(
+        "a recipe with an alias inside itself",
+        "pipeline run {selfalias} --dry-run",
+        "an alias refers to a value that contains it",
+    ),
+    _c(
+        "a settings file nested 5000 levels deep",
+        f"{FILTER} --scorer-config {{deepjson}}",
+        "nests deeper than 32 levels",
+    ),
+    _c(
+        "a dataset id longer than a file name may be",
+        f"collect --env hopper --quality random --dataset-id tt/x/{'a' * 4000}-v0",
+        "bytes; this file system allows 255 a name",
+    ),
+    _c(
+        "an output folder whose path is longer than the file system allows",
+        f"{MAKE_ENV} {{dir}}/{'/'.join(['d' * 200] * 25)}",
+        "this file system allows 4096",
+    ),
+    _c(
+        "a recipe step whose output id is longer than a file name may be",
+        "pipeline run {longid} --dry-run",
+        "step data: dataset id",
+    ),
 )
 
 
@@ -295,6 +340,7 @@ def prepare(root: Path) -> dict[str, str]:
     (foreign / "thesis.tex").write_text("years of work")
     (files / "nonutf8").write_bytes(b"\xff\xfe{bad")
     (files / "list.json").write_text(json.dumps([1, 2]))
+    _hostile_documents(files)
     scorer = files / "scorer"
     scorer.mkdir()
     (scorer / "config.json").write_text("{broken")
@@ -316,7 +362,29 @@ def prepare(root: Path) -> dict[str, str]:
         "listjson": str(files / "list.json"),
         "badscorer": str(scorer),
         "groupfile": str(files / "group.hdf5"),
+        **{name: str(files / f"{name}.{kind}") for name, kind in HOSTILE.items()},
     }
+
+
+HOSTILE = {"aliasbomb": "yaml", "deepyaml": "yaml", "selfalias": "yaml", "deepjson": "json"}
+HOSTILE["longid"] = "yaml"  # a recipe whose one step writes an id too long for a file name
+
+
+def _hostile_documents(files: Path) -> None:
+    """Recipes and a settings file that would hang or crash a naive reader, and a recipe whose
+    output id only fails at the file system."""
+    levels = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    levels += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 10)}]" for i in range(1, 9)]
+    step = "steps:\n  - id: s\n    run: collect\n    with: {env: hopper, sac: *a8}\n"
+    (files / "aliasbomb.yaml").write_text("\n".join(levels) + "\n" + step)
+    (files / "deepyaml.yaml").write_text("steps: " + "[" * 5000 + "]" * 5000 + "\n")
+    (files / "selfalias.yaml").write_text("loop: &a [*a]\nsteps: [1]\n")
+    (files / "deepjson.json").write_text("[" * 5000 + "]" * 5000)
+    long_id = f"tt/x/{'a' * 240}-v0"
+    (files / "longid.yaml").write_text(
+        "steps:\n  - id: data\n    run: collect\n"
+        f"    with: {{env: hopper, quality: random, dataset-id: {long_id}}}\n"
+    )
 
 
 def stale_checkpoint(run: Path, out: Path) -> Path:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import click
 import h5py
 import numpy as np
 import pytest
@@ -143,3 +144,132 @@ def _broken(array: np.ndarray, change: str) -> np.ndarray:
     if change == "text":
         return np.array([b"x"] * len(array))
     return array
+
+
+def _alias_bomb(width: int, levels: int) -> bytes:
+    lines = [f"a0: &a0 [{', '.join(['x'] * width)}]"]
+    lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * width)}]" for i in range(1, levels)]
+    lines.append(
+        f"steps:\n  - id: s\n    run: collect\n    with: {{env: hopper, sac: *a{levels - 1}}}"
+    )
+    return "\n".join(lines).encode()
+
+
+def _nested(depth: int, style: str) -> bytes:
+    if style == "flow":
+        return b"steps: " + b"[" * depth + b"]" * depth
+    if style == "map":
+        return b"steps: " + b"{a: " * depth + b"1" + b"}" * depth
+    return b"".join(b"  " * i + b"- \n" for i in range(depth)) + b"  " * depth + b"- 1\n"
+
+
+HOSTILE_YAML = st.one_of(
+    st.builds(_alias_bomb, st.integers(2, 12), st.integers(1, 9)),
+    st.builds(_nested, st.integers(1, 6000), st.sampled_from(["flow", "map", "block"])),
+    st.integers(1, 2**20 + 64).map(lambda n: b"name: " + b"x" * n + b"\nsteps: [1]\n"),
+    st.binary(max_size=300).map(lambda b: b"steps:\n  - " + b),
+    st.sampled_from([b"a: &a [*a]\nsteps: [1]\n", b"steps: *nowhere\n", b"\x00\xff", b""]),
+)
+
+
+@settings(
+    max_examples=60,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+@given(document=HOSTILE_YAML)
+@example(document=_alias_bomb(10, 9))  # 1e8 values once walked: hung `pipeline run` until killed
+@example(document=_nested(5000, "flow"))  # a RecursionError traceback of ~1000 lines
+def test_a_hostile_recipe_is_one_line_exit_2_within_a_second(
+    document: bytes, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import time
+
+    monkeypatch.chdir(tmp_path)
+    recipe = tmp_path / "hostile.yaml"
+    recipe.write_bytes(document)
+    before = set(tmp_path.rglob("*"))
+    start = time.perf_counter()
+    result = CliRunner().invoke(main, ["pipeline", "run", str(recipe), "--dry-run"])
+    seconds = time.perf_counter() - start
+    assert result.exit_code == 2, result.output
+    assert len(result.output.strip().splitlines()) == 1, result.output[:500]
+    assert seconds < 1.0
+    assert set(tmp_path.rglob("*")) == before
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(depth=st.integers(0, 6000), opener=st.sampled_from(["[", '{"a": ']))
+def test_a_json_settings_file_nested_past_the_cap_is_refused_before_parsing(
+    depth: int, opener: str
+) -> None:
+    from dynshift.core.documents import MAX_DEPTH, parse_json
+
+    closer = "]" if opener == "[" else "}"
+    text = (opener * depth + "1" + closer * depth).encode()
+    try:
+        value = parse_json(text, "config file x")
+    except DynshiftError as exc:
+        assert depth > MAX_DEPTH and "nests deeper than" in str(exc)
+        return
+    assert depth <= MAX_DEPTH
+    for _ in range(depth):
+        value = value[0] if opener == "[" else value["a"]
+    assert value == 1
+
+
+def _integer_options() -> list[tuple[tuple[str, ...], click.Option]]:
+    """Every integer option of every command, with the command's path."""
+    ctx = click.Context(main)
+    found = []
+
+    def walk(command: click.Command, path: tuple[str, ...]) -> None:
+        if isinstance(command, click.Group):
+            for name in command.list_commands(ctx):
+                walk(command.get_command(ctx, name), (*path, name))  # type: ignore[arg-type]
+            return
+        for param in command.params:
+            if isinstance(param, click.Option) and isinstance(param.type, click.types.IntParamType):
+                found.append((path, param))
+
+    walk(main, ())
+    return found
+
+
+INTEGER_OPTIONS = _integer_options()
+
+
+def test_every_integer_option_declares_a_bounded_range() -> None:
+    assert len(INTEGER_OPTIONS) >= 15
+    for path, option in INTEGER_OPTIONS:
+        where = f"{' '.join(path)} {option.opts[0]}"
+        assert isinstance(option.type, click.IntRange), where
+        assert option.type.min is not None and option.type.max is not None, where
+
+
+@settings(
+    max_examples=80,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+@given(
+    index=st.integers(0, len(INTEGER_OPTIONS) - 1),
+    side=st.sampled_from(["below", "above"]),
+    distance=st.integers(1, 2**70),
+)
+@example(index=0, side="below", distance=1)
+def test_an_integer_option_out_of_its_range_is_one_line_exit_2_before_any_work(
+    index: int, side: str, distance: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path, option = INTEGER_OPTIONS[index]
+    assert isinstance(option.type, click.IntRange)
+    value = option.type.min - distance if side == "below" else option.type.max + distance
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    # the bad option first: click converts what the command line gives in its order
+    result = CliRunner().invoke(main, [*path, option.opts[0], str(value)])
+    assert result.exit_code == 2, result.output
+    assert result.output.count("\n") == 1 and option.opts[0] in result.output, result.output
+    assert not any(tmp_path.iterdir())

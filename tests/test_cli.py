@@ -140,27 +140,6 @@ def test_cli_choices_match_the_library() -> None:
     assert choices("filter", "scorer") == SCORERS.names()
 
 
-def test_a_config_file_that_is_not_utf8_json_is_one_line(tmp_path: Path) -> None:
-    bad = tmp_path / "bad.json"
-    bad.write_bytes(b"\xff\xfe{")
-    result = CliRunner().invoke(
-        main,
-        [
-            "collect",
-            "--env",
-            "hopper",
-            "--quality",
-            "random",
-            "--dataset-id",
-            "t/x-v0",
-            "--sac-config",
-            str(bad),
-        ],
-    )
-    assert result.exit_code == 2 and result.output.startswith("error: cannot read config file")
-    assert result.output.count("\n") == 1
-
-
 def test_progress_in_a_log_is_one_line_per_evaluation(capsys: pytest.CaptureFixture) -> None:
     from dynshift.cli.progress import ProgressBar
 

@@ -19,6 +19,11 @@ def test_demo_runs_every_stage(tmp_path: Path, minari_root: Path) -> None:
     assert result.exit_code == 0, result.output
     for stage in ("[1/4]", "[2/4]", "[3/4]", "[4/4]", "where everything is", "kept"):
         assert stage in result.output
+    assert "Warning" not in result.output  # no library's warning between the demo's lines
+    last = result.output.strip().splitlines()[-4:]
+    assert last[0].startswith(f"you now have {CURATED_ID}: 100 source transitions kept")
+    assert "precision against the true gap labels" in last[1] and "the oracle 1.000" in last[1]
+    assert last[3].startswith(f"next: dynshift train --target {TARGET_ID} --source {SOURCE_ID}")
     source = minari.load_dataset(SOURCE_ID)
     curated = minari.load_dataset(CURATED_ID)
     assert source.total_steps == 400 and curated.total_steps == 100

@@ -8,9 +8,10 @@ from typing import Any
 
 import click
 
-from dynshift.cli.options import config_from, config_options, given, settings_options
+from dynshift.cli.options import config_from, config_options, given, int_type, settings_options
 from dynshift.cli.progress import ProgressBar
 from dynshift.core.overrides import read_settings
+from dynshift.core.ranges import COUNT
 from dynshift.data.collect import CollectConfig
 from dynshift.data.sac import SACConfig
 
@@ -95,7 +96,9 @@ def info(dataset_id: str, as_json: bool) -> None:
 @click.option(
     "--fraction", type=float, help="Keep this fraction of the transitions, from the start."
 )
-@click.option("--transitions", type=int, help="Keep this many transitions from the start.")
+@click.option(
+    "--transitions", type=int_type(COUNT), help="Keep this many transitions from the start."
+)
 @click.option("--head-tail", is_flag=True, help="Keep the first and the last N (medium-expert).")
 @click.option("--dataset-id", "new_id", required=True, help="Id of the subset.")
 @click.option("--force", is_flag=True, help="Replace an existing dataset.")

@@ -95,3 +95,26 @@ def demo(**params: Any) -> None:
         click.echo(f"  {label:15s} {dataset_id} ({root / dataset_id})")
     click.echo(f"  scorer          {workdir / 'scorer'}")
     click.echo(f"  report          {workdir / 'report' / 'summary.md'}")
+    for line in demo_summary(outcome.metadata, workdir):
+        click.echo(line)
+
+
+def demo_summary(metadata: dict[str, Any], workdir: Path) -> list[str]:
+    """The demo's last lines: what the user now has, how good it is against the ground truth
+    (beside what a random subset and the labels themselves would keep) and what to run next."""
+    from dynshift.demo import CURATED_ID, SOURCE_ID, TARGET_ID
+
+    labels = metadata.get("labels") or {}
+    lines = [f"you now have {CURATED_ID}: {metadata['kept']} source transitions kept"]
+    if "precision" in labels:
+        lines.append(
+            f"  precision against the true gap labels {labels['precision']:.3f} "
+            f"(a random subset {labels['random_precision']:.3f}, the oracle 1.000); "
+            f"kept/source mean gap {labels['kept_over_source_gap']:.2f}"
+        )
+    lines.append(f"  see {workdir / 'report' / 'summary.md'} (score against true gap plotted)")
+    lines.append(
+        f"next: dynshift train --target {TARGET_ID} --source {SOURCE_ID} --method balanced "
+        f"--method igdf --method oracle --steps 20000 --out {workdir / 'runs'}"
+    )
+    return lines

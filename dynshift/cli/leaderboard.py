@@ -6,6 +6,9 @@ from pathlib import Path
 
 import click
 
+from dynshift.cli.options import int_type
+from dynshift.core.ranges import COUNT
+
 
 @click.command()
 @click.option(
@@ -29,9 +32,13 @@ import click
     show_default=True,
     help="results.json (resumable), leaderboard.md and leaderboard.png go here.",
 )
-@click.option("--jobs", type=int, default=1, show_default=True, help="Rows measured at once.")
-@click.option("--size", type=int, help="Source transitions per case and seed (default: suite's).")
-@click.option("--seeds", type=int, help="Seeds per case (default: the suite's, 2).")
+@click.option(
+    "--jobs", type=int_type(COUNT), default=1, show_default=True, help="Rows measured at once."
+)
+@click.option(
+    "--size", type=int_type(COUNT), help="Source transitions per case and seed (default: suite's)."
+)
+@click.option("--seeds", type=int_type(COUNT), help="Seeds per case (default: the suite's, 2).")
 @click.option("--case", "cases", multiple=True, help="Only this case (repeatable).")
 @click.option("--env", "envs", multiple=True, help="Only this env's cases (repeatable).")
 @click.option(

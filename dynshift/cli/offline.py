@@ -8,10 +8,18 @@ from typing import Any
 
 import click
 
-from dynshift.cli.options import NamesChoice, config_from, config_options, given, settings_options
+from dynshift.cli.options import (
+    NamesChoice,
+    config_from,
+    config_options,
+    given,
+    int_type,
+    settings_options,
+)
 from dynshift.cli.progress import ProgressBar
 from dynshift.core.errors import DynshiftError
 from dynshift.core.overrides import read_settings, with_settings
+from dynshift.core.ranges import COUNT
 from dynshift.offline.compare import REFERENCES
 from dynshift.offline.iql import IQLConfig
 from dynshift.offline.methods import METHODS
@@ -154,7 +162,7 @@ def _seeds(text: str | None, seed: int) -> list[int]:
     "--last",
     default=1,
     show_default=True,
-    type=click.IntRange(min=1),
+    type=int_type(COUNT),
     help="Score a run by the mean of its last N evaluations (1: the final one).",
 )
 @click.option(

@@ -19,6 +19,8 @@ from typing import Any, TypeVar
 
 import click
 
+from dynshift.core.ranges import COUNT, Range
+
 F = TypeVar("F", bound=Callable[..., Any])
 C = TypeVar("C")
 
@@ -108,6 +110,14 @@ def config_options(
     return decorate
 
 
+def int_type(valid: Range) -> click.IntRange:
+    """An integer option checked by click against `valid` (a count unless the field's metadata
+    says otherwise), so an out-of-range value is one line before any work or import."""
+    low = None if valid.low is None else int(valid.low) + int(valid.low_open)
+    high = None if valid.high is None else int(valid.high) - int(valid.high_open)
+    return click.IntRange(low, high)
+
+
 def _option(
     f: dataclasses.Field[Any], hint: Any, doc: str, required: bool, flags: Mapping[str, str]
 ) -> Callable[[F], F]:
@@ -123,7 +133,9 @@ def _option(
         kwargs["type"] = NamesChoice(f.metadata["choices"])
     elif base is Path:
         kwargs["type"] = click.Path(path_type=Path)
-    elif base in (int, float, str):
+    elif base is int:
+        kwargs["type"] = int_type(f.metadata.get("range", COUNT))
+    elif base in (float, str):
         kwargs["type"] = base
     if default is dataclasses.MISSING or required:
         kwargs["required"] = True

@@ -6,7 +6,9 @@ from pathlib import Path
 
 import click
 
+from dynshift.cli.options import int_type
 from dynshift.core.errors import DynshiftError
+from dynshift.core.ranges import COUNT
 
 RECIPE = click.argument("recipe_file", type=click.Path(dir_okay=False, path_type=Path))
 BUDGET = click.option(
@@ -27,7 +29,7 @@ def pipeline() -> None:
               help="Where steps run: processes on this machine, or Ray tasks.")  # fmt: skip
 @click.option("--address", help="With --executor ray: the cluster (ray start --head's address); "
               "default: a local Ray instance.")  # fmt: skip
-@click.option("--max-parallel", type=int, default=1, show_default=True,
+@click.option("--max-parallel", type=int_type(COUNT), default=1, show_default=True,
               help="Steps that may run at once (independent ones only).")  # fmt: skip
 @click.option("--dry-run", is_flag=True, help="Validate and plan: steps, state, CPU-hours.")
 @BUDGET

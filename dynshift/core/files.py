@@ -64,7 +64,7 @@ def read_marker(folder: Path) -> str | None:
         return None
     try:
         kind = json.loads(path.read_bytes()[:4096]).get("kind")
-    except (OSError, ValueError, AttributeError):
+    except (OSError, ValueError, AttributeError, RecursionError):  # a hostile marker too
         return None
     return kind if isinstance(kind, str) else None
 
@@ -77,6 +77,7 @@ def check_replaceable(path: Path, force: bool) -> None:
     alone, with its name in the error.
     """
     path = Path(path)
+    check_path_fits(path, f"cannot write {clipped(str(path))}")  # before exists(), which raises
     if not path.exists() and not path.is_symlink():
         return
     if not force:
@@ -91,18 +92,57 @@ def check_replaceable(path: Path, force: bool) -> None:
         )
 
 
+TEMP_NAME_ROOM = 32  # what a temp name adds to a name (".<name>.tmp-XXXXXXXX"), with room
+
+
+def check_path_fits(path: Path, what: str, extra: str = "") -> None:
+    """Fails before any work when `path` (plus the `extra` tail its writer adds inside it)
+    breaks the file system's name or path length, the limits named in the message.
+
+    Each name keeps `TEMP_NAME_ROOM` bytes spare, as the atomic writers put a temp name beside
+    it; without this check the OS error comes at the end of the work, naming a temp path.
+    """
+    full = Path(path).absolute()
+    anchor = next(p for p in (full, *full.parents) if os.path.exists(p))  # never raises
+    try:
+        name_max = os.pathconf(anchor, "PC_NAME_MAX")
+        path_max = os.pathconf(anchor, "PC_PATH_MAX")
+    except (OSError, ValueError):
+        name_max, path_max = 255, 4096
+    longest = max((name for name in full.parts), key=lambda n: len(n.encode()))
+    if len(longest.encode()) > name_max - TEMP_NAME_ROOM:
+        raise DynshiftError(
+            f"{what}: the name {clipped(longest)} is {len(longest.encode())} bytes; this file "
+            f"system allows {name_max} a name, {name_max - TEMP_NAME_ROOM} with room for "
+            "dynshift's temp name"
+        )
+    length = len(str(full).encode()) + len(extra.encode()) + TEMP_NAME_ROOM
+    if length > path_max:
+        raise DynshiftError(
+            f"{what}: its path would be {length} bytes with the files written inside it; this "
+            f"file system allows {path_max}"
+        )
+
+
+def clipped(name: str, keep: int = 24) -> str:
+    """A name or path for an error line, quoted: each long part cut in its middle and a path of
+    many parts shortened to its ends, so the folder it lies in stays readable."""
+    parts = [p if len(p) <= 2 * keep else f"{p[:keep]}...{p[-keep:]}" for p in name.split("/")]
+    if len(parts) > 8:
+        parts = [*parts[:5], f"...({len(parts) - 7} more)...", *parts[-2:]]
+    return repr("/".join(parts))
+
+
 def check_writable_dir(path: Path) -> None:
     """Fails before any work when `path` could not be created (an OS error as one line)."""
-    parent, missing = Path(path).absolute().parent, [Path(path).name]
+    check_path_fits(path, f"cannot write {clipped(str(path))}")
+    parent = Path(path).absolute().parent
     while not parent.exists():
-        parent, missing = parent.parent, [parent.name, *missing]
+        parent = parent.parent
     try:
         Path(tempfile.mkdtemp(dir=parent, prefix=".dynshift-probe-")).rmdir()
-        longest = os.pathconf(parent, "PC_NAME_MAX")
     except OSError as exc:
         raise DynshiftError(f"cannot write {path}: {exc.strerror} ({parent})") from None
-    if any(len(name.encode()) > longest for name in missing):
-        raise DynshiftError(f"cannot write {path}: a name in it is longer than {longest} bytes")
 
 
 def swap_dir(new: Path, final: Path, trash: Path) -> None:

@@ -8,13 +8,12 @@ bad key or value is one error naming the valid fields.
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections.abc import Collection, Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
+from dynshift.core.documents import load_json
 from dynshift.core.errors import DynshiftError, choices
-from dynshift.core.files import read_bounded
 
 T = TypeVar("T")
 
@@ -76,11 +75,7 @@ def read_settings(
     """
     values: dict[str, str] = {}
     if config_file is not None:
-        raw = read_bounded(Path(config_file), MAX_CONFIG_BYTES, "config file")
-        try:
-            data = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise DynshiftError(f"cannot read config file {config_file}: {exc}") from None
+        data = load_json(Path(config_file), "config file", MAX_CONFIG_BYTES)
         if not isinstance(data, dict):
             raise DynshiftError(f"config file {config_file} must hold a JSON object")
         values.update({k: _text(v) for k, v in data.items()})

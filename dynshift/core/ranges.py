@@ -75,6 +75,9 @@ def check_ranges(config: Any, what: str, ranges: Mapping[str, Range]) -> None:
 
 
 MAX_SEED = 2**32 - 1  # NumPy's and SB3's seed range
+MAX_COUNT = 2**31 - 1  # sizes, steps and counts index torch and h5py arrays as int32 at most
+SEED = Range(0, MAX_SEED)
+COUNT = Range(1, MAX_COUNT)
 
 
 def check_seed(seed: int, option: str = "--seed") -> None:

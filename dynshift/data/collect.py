@@ -16,8 +16,9 @@ import minari
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
+from dynshift.core.files import check_writable_dir
 from dynshift.core.provenance import machine
-from dynshift.core.ranges import check_seed
+from dynshift.core.ranges import SEED, check_seed
 from dynshift.data.behaviour import behaviour_run, mean_return
 from dynshift.data.fast_writer import StepInfos
 from dynshift.data.labels import check_compatible, label_provenance
@@ -71,7 +72,7 @@ class CollectConfig:
     medium_return_from: str = ""
     behaviour_from: str = ""
     policy_file: str = ""
-    seed: int = 0
+    seed: int = field(default=0, metadata={"range": SEED})
     device: str = field(default="auto", metadata={"choices": ("auto", "cpu", "cuda")})
     label_target: str = ""
     label_shift: str = ""
@@ -159,6 +160,8 @@ def collect(
 ) -> minari.MinariDataset:
     """Collects a quality and writes it as a Minari dataset; returns the `MinariDataset`."""
     check_new_dataset(dataset_id, force)  # before any training
+    if not config.policy_file:
+        check_writable_dir(Path(workdir))  # its SAC runs go there
     base, spec = resolve(config.env, config.shift or None)
     env = make_env(config.env, shift=config.shift or None)
     if config.policy_file:

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import atomic_file
+from dynshift.core.files import atomic_file, check_path_fits, clipped
 from dynshift.core.transitions import Transitions
 from dynshift.data.minari_io import DatasetInfo, check_new_dataset, write_dataset
 
@@ -143,6 +143,7 @@ def check_export_path(path: Path, force: bool) -> None:
     """An export writes a regular file only: an existing path needs `force`, and a symlink,
     device, folder or other special file is never replaced (a rename would replace it)."""
     path = Path(path)
+    check_path_fits(path, f"cannot write {clipped(str(path))}")
     if path.is_symlink() or (path.exists() and not path.is_file()):
         raise DynshiftError(f"{path} exists and is not a regular file; refusing to replace it")
     if path.exists() and not force:

@@ -30,7 +30,13 @@ from minari.dataset.minari_dataset import parse_dataset_id
 from minari.storage import get_dataset_path
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import check_replaceable, swap_dir, write_marker
+from dynshift.core.files import (
+    check_path_fits,
+    check_replaceable,
+    clipped,
+    swap_dir,
+    write_marker,
+)
 from dynshift.core.provenance import machine, source_revision
 from dynshift.core.transitions import Transitions
 from dynshift.data.fast_writer import EPISODES_PER_OPEN, StepInfos, append_episodes, to_buffers
@@ -65,6 +71,13 @@ def validate_dataset_id(dataset_id: str) -> None:
         )
 
 
+def check_dataset_path(root: Path, dataset_id: str, what: str) -> None:
+    """The id's folders and files fit the file system's limits under `root`, as `write_dataset`
+    makes them: under a temp root beside the datasets, then moved into place."""
+    temp = Path(root) / ".dynshift-tmp-0000000-00000000" / dataset_id
+    check_path_fits(temp, what, extra="/replaced/data/main_data.hdf5")
+
+
 def dataset_exists(dataset_id: str) -> bool:
     """Whether a local dataset of that id exists (under $MINARI_DATASETS_PATH)."""
     return (get_dataset_path() / dataset_id).exists()
@@ -73,6 +86,7 @@ def dataset_exists(dataset_id: str) -> bool:
 def check_new_dataset(dataset_id: str, force: bool) -> None:
     """Fails before any work when `dataset_id` is invalid or taken (without `force`)."""
     validate_dataset_id(dataset_id)
+    check_dataset_path(get_dataset_path(), dataset_id, f"dataset id {clipped(dataset_id)}")
     if dataset_exists(dataset_id) and not force:
         raise DynshiftError(f"dataset {dataset_id!r} exists; pass --force to replace it")
     check_replaceable(get_dataset_path() / dataset_id, force)
@@ -207,7 +221,10 @@ def write_dataset(
     _remove_stale_temp_dirs(root)
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".dynshift-tmp-{os.getpid()}-"))
     try:
-        with datasets_root(tmp):
+        with datasets_root(tmp), warnings.catch_warnings():
+            # Minari warns of every dataset without a contact, in the middle of a command's
+            # output; a contact is set by $DYNSHIFT_AUTHOR_EMAIL (`DatasetInfo`)
+            warnings.filterwarnings("ignore", message="`author_email` is set to None")
             dataset = minari.create_dataset_from_buffers(
                 dataset_id=dataset_id,
                 buffer=to_buffers(data, step_infos, limit=1),  # Minari writes the layout

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import atomic_file
+from dynshift.core.files import atomic_file, check_path_fits, clipped
 from dynshift.data.sac import NumpyActor
 
 RECORD_KEY = "dynshift_policy"
@@ -155,6 +155,7 @@ def export_policy(dataset_id: str, workdir: Path, out: Path, quality: str = "med
     from dynshift.data.behaviour import behaviour_run
     from dynshift.data.minari_io import load, provenance, versions
 
+    check_path_fits(Path(out), f"cannot write {clipped(str(out))}")
     if quality not in POLICY_QUALITIES:
         raise DynshiftError(f"unknown quality {quality!r}; valid: {', '.join(POLICY_QUALITIES)}")
     prov = provenance(load(dataset_id))

@@ -11,13 +11,14 @@ from __future__ import annotations
 import hashlib
 import json
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_dir, check_replaceable, check_writable_dir, read_marker
+from dynshift.core.ranges import MAX_COUNT, SEED, Range
 from dynshift.envs.base import BASE_ENVS, ENV_TITLES, BaseEnv
 from dynshift.envs.mjcf import PatchedXml
 from dynshift.envs.patch import check_compiles, patch_base
@@ -38,8 +39,8 @@ class VariantConfig:
         allow_noop: Write a shift even if it changes nothing.
     """
 
-    n_states: int = 500
-    seed: int = 0
+    n_states: int = field(default=500, metadata={"range": Range(2, MAX_COUNT)})
+    seed: int = field(default=0, metadata={"range": SEED})
     allow_noop: bool = False
 
     def __post_init__(self) -> None:

@@ -17,7 +17,7 @@ import numpy as np
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import check_replaceable, check_writable_dir
-from dynshift.core.ranges import check_seed
+from dynshift.core.ranges import SEED, check_seed
 from dynshift.core.timing import Phases
 from dynshift.core.transitions import Transitions
 from dynshift.data.fast_writer import StepInfos
@@ -72,7 +72,7 @@ class FilterConfig:
     mode: str = field(default="segments", metadata={"choices": LAYOUTS})
     save_model: Path | None = None
     load_model: Path | None = None
-    seed: int = 0
+    seed: int = field(default=0, metadata={"range": SEED})
     settings: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:

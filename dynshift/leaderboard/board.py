@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import atomic_write_text
+from dynshift.core.files import atomic_write_text, check_writable_dir
 from dynshift.leaderboard.judge import (
     Results,
     by_case,
@@ -113,6 +113,7 @@ Task = tuple[Case, str, int, list[str]]
 def run_board(config: BoardConfig, say: Callable[[str], None] = print) -> list[dict[str, Any]]:
     """Records what is missing, measures what is missing; returns every row."""
     settings = config.settings()
+    check_writable_dir(config.out)
     results = Results(config.out / "results.json", fresh=config.force)
     for folder in config.merge:
         for row in Results(Path(folder) / "results.json").rows:

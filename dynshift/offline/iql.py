@@ -13,7 +13,7 @@ weight of each row) comes from `dynshift.offline.methods`; IQL itself only sees 
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
@@ -24,6 +24,7 @@ from dynshift.core.ranges import (
     NON_NEGATIVE,
     OPEN_UNIT,
     POSITIVE,
+    SEED,
     check_ranges,
 )
 
@@ -54,7 +55,7 @@ class IQLConfig:
     max_adv_weight: float = 100.0
     lr: float = 3e-4
     hidden: tuple[int, ...] = (256, 256)
-    seed: int = 0
+    seed: int = field(default=0, metadata={"range": SEED})
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import MARKER, atomic_dir, check_replaceable
+from dynshift.core.files import MARKER, atomic_dir, check_replaceable, check_writable_dir
 from dynshift.data.minari_io import (
     datasets_root,
     get_dataset_path,
@@ -133,6 +133,7 @@ def score_histogram(dataset_id: str, info: dict[str, Any], out: Path) -> str | N
 def publish(config: PublishConfig, out: Path, force: bool = False) -> Path:
     """Writes the bundle of `config.dataset_id` as the folder `out` (atomically)."""
     check_replaceable(out, force)
+    check_writable_dir(out)
     dataset = load(config.dataset_id)
     info = summary(config.dataset_id)
     info["env_kwargs"] = dataset.spec.env_spec.kwargs if dataset.spec.env_spec else {}

@@ -42,8 +42,9 @@ from typing import Any
 
 import click
 
+from dynshift.core.documents import load_yaml
 from dynshift.core.errors import DynshiftError, choices
-from dynshift.core.files import read_bounded
+from dynshift.core.files import check_path_fits, clipped
 
 # command -> the option (or positional index) that names its output, and the output's kind
 OUTPUTS: dict[str, tuple[str | int, str]] = {
@@ -240,14 +241,7 @@ def _ordered(steps: list[Step]) -> tuple[Step, ...]:
 
 def load_recipe(path: Path, budget: str | None = None) -> Recipe:
     """Reads and validates a recipe file (before anything runs), at one of its budgets."""
-    import yaml
-
-    text = read_bounded(Path(path), MAX_RECIPE_BYTES, "recipe")
-    try:
-        raw = yaml.safe_load(text.decode("utf-8"))
-    except (UnicodeDecodeError, yaml.YAMLError) as exc:
-        reason = " ".join(str(exc).split())
-        raise DynshiftError(f"recipe {path} is not valid YAML: {reason}") from None
+    raw = load_yaml(Path(path), "recipe", MAX_RECIPE_BYTES)
     if not isinstance(raw, dict) or not isinstance(raw.get("steps"), list) or not raw["steps"]:
         raise DynshiftError(f"recipe {path} needs a name and a non-empty list of steps")
     unknown = sorted(set(raw) - set(TOP_KEYS))
@@ -274,7 +268,25 @@ def load_recipe(path: Path, budget: str | None = None) -> Recipe:
     if budget is not None:
         workdir = workdir.with_name(f"{workdir.name}-{budget}")
         minari_root = workdir / "minari"
-    return Recipe(name, str(raw.get("description") or ""), workdir, minari_root, _ordered(steps))
+    recipe = Recipe(name, str(raw.get("description") or ""), workdir, minari_root, _ordered(steps))
+    _check_output_paths(recipe)
+    return recipe
+
+
+def _check_output_paths(recipe: Recipe) -> None:
+    """Every folder a step will write fits the file system's limits, checked before any step
+    runs (a long id or path otherwise fails at the end of that step's work)."""
+    check_path_fits(recipe.workdir, "the recipe's workdir", "/.pipeline")
+    for step in recipe.steps:
+        out = output_of(recipe, step)
+        if OUTPUTS[step.run][1] == "dataset":
+            from dynshift.data.minari_io import check_dataset_path
+
+            check_dataset_path(
+                recipe.minari_root, out, f"step {step.id}: dataset id {clipped(out)}"
+            )
+        else:
+            check_path_fits(Path(out), f"step {step.id}: its output {clipped(out)}")
 
 
 def output_of(recipe: Recipe, step: Step) -> str:
