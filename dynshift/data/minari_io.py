@@ -29,6 +29,7 @@ from gymnasium.envs.registration import EnvSpec
 from minari.dataset.minari_dataset import parse_dataset_id
 from minari.storage import get_dataset_path
 
+from dynshift.core.documents import parse_json
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import (
     check_path_fits,
@@ -104,7 +105,8 @@ def load(dataset_id: str) -> minari.MinariDataset:
         )
     try:
         return minari.load_dataset(dataset_id)
-    except (OSError, ValueError, KeyError, TypeError) as exc:  # a damaged folder or metadata
+    # a damaged folder or metadata (RecursionError: Minari's json.load of hostile nesting)
+    except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise DynshiftError(f"cannot read dataset {dataset_id!r}: {reason}") from None
 
@@ -419,7 +421,10 @@ def eval_env_spec(dataset: minari.MinariDataset) -> EnvSpec | None:
 def provenance(dataset: minari.MinariDataset) -> dict[str, Any]:
     """What dynshift recorded about how `dataset` was made ({} for a foreign dataset)."""
     raw = dataset.storage.metadata.get(PROVENANCE_KEY)
-    return json.loads(raw) if raw else {}
+    if not raw:
+        return {}
+    # a dataset someone sent is untrusted input too: bounded like a recipe (core.documents)
+    return parse_json(raw.encode(), f"dataset {dataset.spec.dataset_id!r}'s provenance")
 
 
 def normalised_score(returns: np.ndarray, ref_min: float, ref_max: float) -> np.ndarray:
