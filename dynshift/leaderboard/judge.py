@@ -184,7 +184,11 @@ def by_case(rows: Iterable[dict[str, Any]]) -> dict[tuple[str, str], list[dict[s
 
 
 def standings(rows: list[dict[str, Any]]) -> list[Standing]:
-    """Every scorer, best first: by worst case, then mean skill (the default's rule)."""
+    """Every scorer, best first: by worst case, then mean skill (the default's rule).
+
+    A scorer judged on fewer cases than another ranks below it whatever its skill: its worst
+    case is over less of the suite, so a partial board cannot crown a partially run scorer.
+    """
     groups = by_case(rows)
     out = []
     for name in sorted({s for _, s in groups}):
@@ -203,4 +207,4 @@ def standings(rows: list[dict[str, Any]]) -> list[Standing]:
                 float(np.mean(seconds)),
             )
         )
-    return sorted(out, key=lambda s: (-s.worst, -s.mean))
+    return sorted(out, key=lambda s: (-s.cases, -s.worst, -s.mean))
