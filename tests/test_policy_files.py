@@ -141,6 +141,12 @@ def test_the_leaderboard_judges_every_kind_of_scorer_and_resumes(made: Path) -> 
     assert (out / "leaderboard.png").stat().st_size > 0
     again = CliRunner().invoke(main, args)
     assert "0 rows to measure" in again.output
+    merged = made / "merged"  # boards measured elsewhere, shown as one, nothing measured
+    only = ["leaderboard", "--table-only", "--merge", str(out), "--out", str(merged)]
+    shown = CliRunner().invoke(main, [*only, "--case", "hopper/mass-paper"])
+    assert shown.exit_code == 0 and "rows to measure" not in shown.output, shown.output
+    assert (merged / "leaderboard.md").read_text() == table
+    assert json.loads((merged / "results.json").read_text()) == rows
 
 
 def test_leaderboard_bad_input_is_one_line(made: Path) -> None:

@@ -49,6 +49,12 @@ from dynshift.core.ranges import COUNT
 )
 @click.option("--force", is_flag=True, help="Drop the rows already in --out; measure afresh.")
 @click.option(
+    "--table-only",
+    is_flag=True,
+    help="Measure nothing: write the table of the rows in --out and --merge (boards run "
+    "elsewhere or at other sizes, shown as one).",
+)
+@click.option(
     "--policies",
     type=click.Path(file_okay=False, exists=True, path_type=Path),
     help="Record with the policy files <env>-<quality>.safetensors here, not the shipped ones.",
@@ -65,6 +71,7 @@ def leaderboard(
     envs: tuple[str, ...],
     merge: tuple[Path, ...],
     force: bool,
+    table_only: bool,
 ) -> None:
     """Judge scorers against the true dynamics gap on a labelled, behaviour-matched suite.
 
@@ -75,6 +82,8 @@ def leaderboard(
     from dynshift.leaderboard.judge import every_scorer
 
     chosen = scorers or tuple(every_scorer())
-    config = BoardConfig(suite, chosen, out, jobs, size, seeds, cases, policies, envs, merge, force)
+    config = BoardConfig(
+        suite, chosen, out, jobs, size, seeds, cases, policies, envs, merge, force, table_only
+    )
     run_board(config, say=click.echo)
     click.echo(f"wrote {out / 'leaderboard.md'} and {out / 'leaderboard.png'}")

@@ -50,6 +50,9 @@ class BoardConfig:
         merge: Other leaderboard folders whose rows are taken in first (measured elsewhere:
             another machine, or a recipe's step per env).
         force: Drop the rows already in `out` and measure afresh.
+        table_only: Measure nothing: the table and plot of the rows in `out` and `merge`
+            (boards run on several machines, or at several sizes, shown as one; rows are
+            grouped by case name, so a case measured at two sizes is averaged over both).
     """
 
     suite: str
@@ -63,6 +66,7 @@ class BoardConfig:
     envs: tuple[str, ...] = field(default_factory=tuple)
     merge: tuple[Path, ...] = field(default_factory=tuple)
     force: bool = False
+    table_only: bool = False
 
     def __post_init__(self) -> None:
         if self.suite not in SUITES:
@@ -119,6 +123,9 @@ def run_board(config: BoardConfig, say: Callable[[str], None] = print) -> list[d
         for row in Results(Path(folder) / "results.json").rows:
             if not results.has(row["case"], row["scorer"], row["seed"]):
                 results.add(row)
+    if config.table_only:
+        write_report(results.rows, config.out)
+        return results.rows
     tasks: list[Task] = []
     for case in config.suite_cases():
         for seed in range(settings.seeds):
