@@ -67,7 +67,8 @@ def test_constraints_pin_the_versions_the_published_runs_recorded() -> None:
 
 def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() -> None:
     """docs/leaderboard.md holds each committed board's table as `dynshift leaderboard` writes
-    it from results.json, and the default scorer is the quick board's first by its rule."""
+    it from results.json; the combined board is exactly the union of the others' rows, and the
+    default scorer is its first by the rule (worst case over every committed case)."""
     import re
 
     from dynshift.leaderboard.board import table
@@ -81,5 +82,16 @@ def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() 
         rows = json.loads((ROOT / folder / "results.json").read_text())
         assert quoted.strip() == table(rows).strip(), f"regenerate the {folder} table"
         assert (ROOT / folder / "leaderboard.md").read_text() == table(rows)
-    quick = json.loads((ROOT / "docs/results/leaderboard/quick/results.json").read_text())
-    assert best_filter(quick).scorer == DEFAULT_SCORER
+    boards = ROOT / "docs" / "results" / "leaderboard"
+    union = [
+        row
+        for part in COMBINED_BOARDS
+        for row in json.loads((boards / part / "results.json").read_text())
+    ]
+    combined = json.loads((boards / "all" / "results.json").read_text())
+    assert sorted(map(json.dumps, combined)) == sorted(map(json.dumps, union))
+    assert best_filter(combined).scorer == DEFAULT_SCORER
+
+
+# the boards `dynshift leaderboard --table-only --merge ...` combines into docs/.../all
+COMBINED_BOARDS = ("quick", "full-hopper", "walker2d", "halfcheetah")

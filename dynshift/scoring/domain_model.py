@@ -14,6 +14,9 @@ transition scores, in the units of the ground-truth labels (`dynshift.scoring.re
   less the one under the source's, which is the model's own error where it knows the row.
 
 A kept row's Q-loss weight is alpha * exp(score), as for the other residual scorers.
+
+`model-domain` (the residual) is the default scorer: it has the best worst case over the
+three-env leaderboard (docs/leaderboard.md), level with `model-delta` within the seeds' spread.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The default scorer: the likelihood of s' under a dynamics model of the target.
+"""The likelihood of s' under a dynamics model of the target.
 
 A Gaussian MLP p(s' | s, a) is fitted to the target transitions (maximum likelihood, the mean
 a residual on s, per-dimension log-std bounded by a tanh); a source transition scores the log
@@ -6,9 +6,11 @@ likelihood of its s'. It estimates the dynamics gap directly, but only where the
 covers (s, a): under a behaviour gap the source's states lie off that support and the model
 extrapolates. Kept rows weigh alpha in the TD loss (a log likelihood is no weight).
 
-It was written as a reference point and is the default because it leads the ground-truth
-leaderboard (docs/leaderboard.md) by its worst case: on behaviour-matched Hopper sources its
-likelihood follows the true gap where the contrastive scorers follow the states.
+It led the quick (Hopper) leaderboard and was the default until the three-env board: there it
+is below random on Walker2d's broken joints, because the likelihood divides each dimension's
+residual by the model's own predicted spread, and the dimensions a broken joint moves are the
+ones it is least sure of (docs/leaderboard.md). The residual scorers measure in the label's
+units instead (`dynshift.scoring.residual`).
 """
 
 from __future__ import annotations

@@ -20,10 +20,11 @@ from dynshift.scoring.base import Scorer, read_config
 
 C = TypeVar("C")
 # Chosen by the ground-truth leaderboard (docs/leaderboard.md): the first scorer that needs no
-# labels by its worst case over the quick suite, then its mean (a test holds the two together).
-# The contrastive scorers rank by where a transition is under a behaviour-matched state shift;
-# a likelihood under a model of the target's dynamics reads how it moves.
-DEFAULT_SCORER = "model"
+# labels by its worst case over every committed board (three envs, 25 cases), then its mean; a
+# test holds the two together. The contrastive scorers rank by where a transition is under a
+# behaviour-matched state shift; a dynamics model's residual in the label's units reads how it
+# moves, and the domain-conditioned one has the best worst case (Walker2d's mass shift).
+DEFAULT_SCORER = "model-domain"
 
 
 @dataclass(frozen=True)
