@@ -42,14 +42,18 @@ def parse_yaml(data: bytes, where: str) -> Any:
     """Parses YAML bytes within the depth and expansion bounds (see the module's docstring)."""
     import yaml
 
+    # libyaml where PyYAML has it: a 1 MB document parses in 0.02 s instead of 2 s
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     try:
         text = data.decode("utf-8")
-        aliases = _scan_events(yaml.parse(text, Loader=yaml.SafeLoader), where)
+        aliases = _scan_events(yaml.parse(text, Loader=loader), where)
         if aliases:
-            _check_expansion(yaml.compose(text, Loader=yaml.SafeLoader), where)
-        return yaml.safe_load(text)
+            _check_expansion(yaml.compose(text, Loader=loader), where)
+        return yaml.load(text, Loader=loader)
     except (UnicodeDecodeError, yaml.YAMLError) as exc:
         reason = " ".join(str(exc).split())
+        if "exceeded maximum nesting depth" in reason:  # libyaml's own cap (1000), met first
+            raise DynshiftError(f"{where} nests deeper than {MAX_DEPTH} levels") from None
         raise DynshiftError(f"{where} is not valid YAML: {reason}") from None
 
 

@@ -119,10 +119,7 @@ def run_board(config: BoardConfig, say: Callable[[str], None] = print) -> list[d
     settings = config.settings()
     check_writable_dir(config.out)
     results = Results(config.out / "results.json", fresh=config.force)
-    for folder in config.merge:
-        for row in Results(Path(folder) / "results.json").rows:
-            if not results.has(row["case"], row["scorer"], row["seed"]):
-                results.add(row)
+    results.take_in(row for f in config.merge for row in Results(Path(f) / "results.json").rows)
     if config.table_only:
         write_report(results.rows, config.out)
         return results.rows

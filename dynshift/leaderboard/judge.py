@@ -131,12 +131,27 @@ class Results:
         )
 
     def has(self, case: str, scorer: str, seed: int) -> bool:
-        return any((r["case"], r["scorer"], r["seed"]) == (case, scorer, seed) for r in self.rows)
+        return any(_key(r) == (case, scorer, seed) for r in self.rows)
 
     def add(self, row: dict[str, Any]) -> None:
-        self.rows.append(row)
+        self.take_in([row])
+
+    def take_in(self, rows: Iterable[dict[str, Any]]) -> None:
+        """Adds the rows whose (case, scorer, seed) it lacks, in order, and writes the file once
+        (a merge of several boards is one write, not one per row)."""
+        keys, before = {_key(r) for r in self.rows}, len(self.rows)
+        for row in rows:
+            if _key(row) not in keys:
+                keys.add(_key(row))
+                self.rows.append(row)
+        if len(self.rows) == before:
+            return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.path, json.dumps(self.rows, indent=1) + "\n")
+
+
+def _key(row: dict[str, Any]) -> tuple[str, str, int]:
+    return row["case"], row["scorer"], row["seed"]
 
 
 @dataclass(frozen=True)

@@ -115,7 +115,8 @@ SCORERS.add(
         _make,
         DynamicsModelScorer.load,
         "similarity",
-        "log p(s' | s, a) under a Gaussian MLP of the target dynamics (the default)",
+        "log p(s' | s, a) under a Gaussian MLP of the target dynamics (the default until the "
+        "three-env board)",
         td_weight=lambda h, alpha: alpha * torch.ones_like(h),
     ),
 )
