@@ -1,22 +1,27 @@
-"""The IQL grid's report (issue 12): tables with bootstrap intervals, orderings and curves.
+"""The IQL grid's report: tables with bootstrap intervals, orderings and curves.
 
 Reads finished run folders (`train`'s run.json and metrics.csv): the methods trained on the
-small target (+ source) and target-only trained on 100% of the target data. Writes, for the
-final evaluation and the mean of the last three, against the measured expert and against
-D4RL's references: mean +- std, a 95% percentile-bootstrap interval over seeds and the share of
-the 100%-target score; the orderings the paper claims (IGDF >= DARA >= mix, curation above
-target-only) as bootstrap intervals of the differences with P(difference > 0); how much each
-method trains on the source (rows, Q-loss weight); and the mean learning curve of every
-method, with a table of where it starts, peaks and ends.
+small target (+ source) and target-only trained on 100% of the target data, either as folders
+(``--runs``/``--full``) or as the units `dynshift unit` landed at one budget (``--units``).
+Writes, for the final evaluation and the mean of the last three, against the measured expert
+and against D4RL's references: mean +- std, a 95% percentile-bootstrap interval over seeds and
+the share of the 100%-target score; the orderings the paper claims as bootstrap intervals of
+the differences with P(difference > 0); how much each method trains on the source (rows,
+Q-loss weight); and the mean learning curve of every method, with a table of where it starts,
+peaks and ends.
 
     python pipelines/grid_report.py --runs workdir/behaviour/runs/*/ \
         --full workdir/behaviour/runs-full/*/ --out docs/results/matched/grid
+    python pipelines/grid_report.py --units docs/results/grid --budget 150000 \
+        --out docs/results/grid/report-b150000
+    python pipelines/grid_report.py --units docs/results/grid --update docs/results.md
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -27,8 +32,11 @@ from dynshift.offline.compare import (
     bootstrap_difference,
     evaluations,
     method_scores,
+    run_score,
 )
 from dynshift.offline.train import run_source_shares
+from dynshift.offline.units import FULL_RUN, RUN_NAMES, budgets, landed_units
+from dynshift.scoring.registry import DEFAULT_SCORER
 
 FULL = "target-only (100% target)"
 ORDERINGS = (  # (better, worse): what the paper's tables claim
@@ -42,7 +50,21 @@ ORDERINGS = (  # (better, worse): what the paper's tables claim
     ("igdf", "igdf-shuffled"),  # the filter's choice of rows, at igdf's weights
     ("igdf-shuffled", "balanced"),  # igdf's down-weighting of the source, without its filter
 )
+DEFAULT_IGDF = f"igdf-{DEFAULT_SCORER}"  # the units' igdf run with the leaderboard's scorer
+UNIT_ORDERINGS = (  # curation against its controls, and the paper's claims
+    (DEFAULT_IGDF, "balanced"),
+    ("igdf", "balanced"),
+    ("oracle", "balanced"),
+    (DEFAULT_IGDF, "target-only"),
+    ("igdf", "target-only"),
+    ("oracle", "target-only"),
+    ("dara", "mix"),
+    (DEFAULT_IGDF, "igdf"),
+    ("balanced", "target-only"),
+    ("mix", "target-only"),
+)
 SCORES = {"final": 1, "last-3": 3}
+Rows = Callable[[int, str], list[MethodScores]]  # (last, reference) -> the table's rows
 
 
 def scores(runs: list[Path], full: list[Path], last: int, reference: str) -> list[MethodScores]:
@@ -56,6 +78,40 @@ def scores(runs: list[Path], full: list[Path], last: int, reference: str) -> lis
         raise SystemExit(f"--full must hold one method's runs, got {len(whole_runs)} columns")
     whole = whole_runs[0]
     return [*grid, MethodScores(whole.task, FULL, whole.seeds, whole.scores, whole.folders)]
+
+
+def unit_scores(units: list[Path], last: int, reference: str) -> list[MethodScores]:
+    """Every run of the landed units by its run name (each seed drew its own data, so the
+    runs of one method share no dataset id), target-only on 100% last."""
+    rows = []
+    for name in (*RUN_NAMES, FULL_RUN):
+        folders = tuple(unit / name for unit in units)
+        records = [json.loads((f / "run.json").read_text()) for f in folders]
+        values = np.array(
+            [run_score(f, last, reference, r) for f, r in zip(folders, records, strict=True)]
+        )
+        seeds = tuple(r["seed"] for r in records)
+        rows.append(
+            MethodScores("grid", FULL if name == FULL_RUN else name, seeds, values, folders)
+        )
+    return rows
+
+
+def landed_table(units: list[Path]) -> str:
+    """Which units the report is built from: seed, budget, when and where each landed."""
+    lines = [
+        "| seed | budget | landed | machine | target (sha256) | source (sha256) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for unit in units:
+        u = json.loads((unit / "unit.json").read_text())
+        m, data = u["machine"], u["data"]
+        where = f"{m['cpu']}, {m['cores']} cores"
+        lines.append(
+            f"| {u['config']['seed']} | {u['config']['budget']} | {u['ended'][:10]} | {where} "
+            f"| {data['target']['content_sha256'][:12]} | {data['source']['content_sha256'][:12]} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def score_table(rows: list[MethodScores]) -> str:
@@ -74,11 +130,13 @@ def score_table(rows: list[MethodScores]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def ordering_table(rows: list[MethodScores]) -> str:
+def ordering_table(
+    rows: list[MethodScores], orderings: tuple[tuple[str, str], ...] = ORDERINGS
+) -> str:
     """Each claimed ordering: the difference of means, its 95% interval, P(difference > 0)."""
     by = {r.method: r.scores for r in rows}
     lines = ["| ordering | difference | 95% interval | P(> 0) |", "|---|---|---|---|"]
-    for better, worse in ORDERINGS:
+    for better, worse in orderings:
         if better not in by or worse not in by:
             continue
         low, high, p = bootstrap_difference(by[better], by[worse])
@@ -157,11 +215,66 @@ def plot(curve: dict[str, dict[str, list[float]]], path: Path) -> None:
 
 def report(runs: list[Path], full: list[Path], out: Path) -> str:
     """Writes grid.md, grid.json and curves.png under `out`; returns the Markdown."""
+    return write_report(lambda last, ref: scores(runs, full, last, ref), ORDERINGS, out)
+
+
+def units_report(results: Path, budget: int, out: Path) -> str:
+    """The report of every unit landed under `results` at `budget` (saying which)."""
+    units = landed_units(results, budget)
+    if not units:
+        raise SystemExit(f"no unit has landed at {budget} steps under {results}")
+    header = f"### The units this report is built from ({len(units)} seeds)\n\n" + landed_table(
+        units
+    )
+    rows: Rows = lambda last, ref: unit_scores(units, last, ref)  # noqa: E731
+    return write_report(rows, UNIT_ORDERINGS, out, header)
+
+
+BLOCK = ("<!-- grid units: {} -->", "<!-- end grid units -->")
+
+
+def summary(results: Path) -> str:
+    """What docs/results.md quotes of the landed units: at each budget (largest first), the
+    units, the last-3 and final scores against the measured expert, and the orderings."""
+    landed = budgets(results)
+    if not landed:
+        return (
+            "No grid unit has landed yet. `dynshift unit --seed 0 --commit` runs and lands "
+            "the first (pipelines/grid-units.sh runs every seed).\n"
+        )
+    parts = []
+    for budget in reversed(landed):
+        units = landed_units(results, budget)
+        seeds = ", ".join(u.parent.name[1:] for u in units)
+        parts.append(f"#### At {budget} IQL steps (seeds {seeds})\n\n" + landed_table(units))
+        for name, last in SCORES.items():
+            parts.append(f"{name} score, measured expert = 100:\n\n")
+            parts.append(score_table(unit_scores(units, last, "target")))
+        parts.append("Orderings (last-3 score), bootstrap over seeds:\n\n")
+        parts.append(ordering_table(unit_scores(units, 3, "target"), UNIT_ORDERINGS))
+    return "\n".join(parts)
+
+
+def update_page(page: Path, results: Path) -> None:
+    """Rewrites the page's grid-units block (between `BLOCK`'s markers) from `results`."""
+    text = page.read_text()
+    start, end = BLOCK[0].format(results), BLOCK[1]
+    if start not in text or end not in text:
+        raise SystemExit(f"{page} has no block {start} ... {end}")
+    head, rest = text.split(start, 1)
+    tail = rest.split(end, 1)[1]
+    page.write_text(f"{head}{start}\n{summary(results)}{end}{tail}")
+
+
+def write_report(
+    rows_of: Rows, orderings: tuple[tuple[str, str], ...], out: Path, header: str = ""
+) -> str:
+    """grid.md, grid.json and curves.png under `out` from the rows `rows_of` gives."""
     out.mkdir(parents=True, exist_ok=True)
-    parts, record, tables = [], {}, {}
+    parts, record, tables = [header] if header else [], {}, {}
     for reference in REFERENCES:
         for name, last in SCORES.items():
-            rows = tables[(name, reference)] = scores(runs, full, last, reference)
+            rows = tables[(name, reference)] = rows_of(last, reference)
             parts.append(f"### {name} score, normalised with {REFERENCES[reference]}\n")
             parts.append(score_table(rows))
             record[f"{name}/{reference}"] = {
@@ -169,7 +282,7 @@ def report(runs: list[Path], full: list[Path], out: Path) -> str:
             }
     rows = tables[("last-3", "target")]
     parts.append("### Orderings (last-3 score, measured expert), bootstrap over seeds\n")
-    parts.append(ordering_table(rows))
+    parts.append(ordering_table(rows, orderings))
     parts.append("### What each method trains on (mean over seeds)\n")
     table, record["source_shares"] = share_table(rows)
     parts.append(table)
@@ -185,11 +298,25 @@ def report(runs: list[Path], full: list[Path], out: Path) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=Path, nargs="+", required=True)
-    parser.add_argument("--full", type=Path, nargs="+", required=True)
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--runs", type=Path, nargs="+")
+    parser.add_argument("--full", type=Path, nargs="+")
+    parser.add_argument("--units", type=Path, help="a results folder of landed units")
+    parser.add_argument("--budget", type=int, help="with --units: the budget to report")
+    parser.add_argument("--out", type=Path)
+    parser.add_argument("--update", type=Path, help="with --units: rewrite this page's block")
     args = parser.parse_args()
-    print(report(args.runs, args.full, args.out))
+    if args.units is not None and args.update is not None:
+        update_page(args.update, args.units)
+    elif args.out is None:
+        parser.error("give --out (or --units with --update)")
+    elif args.units is not None:
+        if args.budget is None or args.runs or args.full:
+            parser.error("--units takes --budget, and no --runs or --full")
+        print(units_report(args.units, args.budget, args.out))
+    elif args.runs and args.full:
+        print(report(args.runs, args.full, args.out))
+    else:
+        parser.error("give --runs and --full, or --units and --budget")
 
 
 if __name__ == "__main__":

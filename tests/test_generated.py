@@ -95,3 +95,23 @@ def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() 
 
 # the boards `dynshift leaderboard --table-only --merge ...` combines into docs/.../all
 COMBINED_BOARDS = ("quick", "full-hopper", "walker2d", "halfcheetah")
+
+
+def test_results_md_holds_the_grid_units_that_landed() -> None:
+    """docs/results.md's grid table is rebuilt from the committed units (docs/results/grid)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "grid_report", ROOT / "pipelines" / "grid_report.py"
+    )
+    assert spec is not None and spec.loader is not None
+    grid_report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(grid_report)
+    results = Path("docs/results/grid")
+    start, end = (marker.format(results) for marker in grid_report.BLOCK)
+    page = (ROOT / "docs" / "results.md").read_text()
+    block = page.split(start, 1)[1].split(end, 1)[0]
+    assert block == "\n" + grid_report.summary(ROOT / results), (
+        "regenerate with `python pipelines/grid_report.py --units docs/results/grid "
+        "--update docs/results.md`"
+    )

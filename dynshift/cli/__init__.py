@@ -34,6 +34,7 @@ COMMANDS = {
     "demo": "filtering:demo",
     "train": "offline:train",
     "compare": "offline:compare",
+    "unit": "offline:unit",
     "publish": "publishing:publish",
     "pipeline": "recipes:pipeline",
 }

@@ -24,6 +24,7 @@ from dynshift.offline.compare import REFERENCES
 from dynshift.offline.iql import IQLConfig
 from dynshift.offline.methods import METHODS
 from dynshift.offline.train import TrainConfig, trained_scorer
+from dynshift.offline.units import UnitConfig
 
 
 @click.command()
@@ -189,3 +190,63 @@ def compare(run_dirs: tuple[Path, ...], baseline: str | None, last: int, referen
     if training:
         runs = "; ".join(map(str, training))
         click.echo(f"note: still training, so not in the table: {runs}", err=True)
+
+
+@click.command()
+@config_options(UnitConfig, exclude=("iql_settings", "scorer_settings"))
+@click.option(
+    "--iql-set",
+    "iql_items",
+    multiple=True,
+    help="IQL setting key=value of every run, e.g. batch=256 (repeatable).",
+)
+@click.option(
+    "--scorer-set",
+    "scorer_items",
+    multiple=True,
+    help="Setting key=value of every scorer a run trains, e.g. updates=2000 (repeatable).",
+)
+@click.option(
+    "--work",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("workdir/grid"),
+    show_default=True,
+    help="Where the runs train and checkpoint (kept for the next budget's unit).",
+)
+@click.option(
+    "--results",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("docs/results/grid"),
+    show_default=True,
+    help="Where a finished unit lands: RESULTS/s<seed>/b<budget>/.",
+)
+@click.option("--commit", is_flag=True, help="git-commit the landed unit's folder when it lands.")
+def unit(
+    iql_items: tuple[str, ...],
+    scorer_items: tuple[str, ...],
+    work: Path,
+    results: Path,
+    commit: bool,
+    **params: Any,
+) -> None:
+    """One unit of the reproduction grid: a seed's data, every method, trained to --budget.
+
+    The data is recorded from the shipped medium policy (the target at 100% and its first
+    10%, a labelled behaviour-matched source); every method of the grid trains as one stack
+    on the small target and the source, then target-only on 100%. A finished unit lands its
+    run records, metrics and curves in RESULTS/s<seed>/b<budget>/; a killed one lands nothing
+    and the same command resumes it. With the work folder kept, the next --budget continues
+    the same runs from their checkpoints.
+    """
+    from dynshift.offline.units import commit_landed, run_unit
+
+    cfg = config_from(
+        UnitConfig,
+        params,
+        iql_settings=read_settings(iql_items, "--iql-set"),
+        scorer_settings=read_settings(scorer_items, "--scorer-set"),
+    )
+    folder = run_unit(cfg, work, results, log=lambda line: click.echo(line, err=True))
+    if commit:
+        click.echo(commit_landed(folder))
+    click.echo(f"seed {cfg.seed} at {cfg.budget} steps: {folder}")

@@ -108,9 +108,9 @@ def check_stack(configs: list[TrainConfig], outs: list[Path]) -> None:
     """What makes a set of runs one stack: same data, same IQL settings but the seed."""
     if len(configs) != len(outs) or not configs:
         raise DynshiftError("give one output folder per run")
-    keys = [(c.method, c.iql.seed) for c in configs]
+    keys = [(c.method, c.scorer, c.iql.seed) for c in configs]
     if len(set(keys)) != len(keys):
-        raise DynshiftError(f"the same method and seed twice in one stack: {keys}")
+        raise DynshiftError(f"the same method, scorer and seed twice in one stack: {keys}")
     if len({Path(o).resolve() for o in outs}) != len(outs):
         raise DynshiftError("two runs of the stack write the same folder")
     first = configs[0]
@@ -258,18 +258,35 @@ def _train_stack(
             progress(step, config.iql.steps, float(np.mean(last)) if last else None)
 
 
+def check_until(until: int | None, config: TrainConfig) -> None:
+    """A stop before the end must fall on an evaluation, where every run checkpoints."""
+    steps, every = config.iql.steps, config.eval_every
+    if until is not None and not (0 < until <= steps and (until % every == 0 or until == steps)):
+        raise DynshiftError(
+            f"the stop step must be a multiple of --eval-every ({every}) in 1..{steps}, got {until}"
+        )
+
+
 def train_runs(
     configs: list[TrainConfig],
     outs: list[Path],
     force: bool = False,
     progress: ProgressHook | None = None,
+    until: int | None = None,
 ) -> list[dict[str, Any]]:
     """Trains every run of `configs` as one stack and writes run folder `outs[k]` for each.
 
     Every check that can fail runs before any training and leaves existing folders as they
     are; a run with a checkpoint of the same config resumes from it.
+
+    `until` stops every run at that step (an evaluation step) of its `iql.steps` schedule:
+    the runs stay checkpointed in their partial folders, to be continued by the same call
+    with a later `until`, and the records returned are of the runs so far (``stopped_at``).
+    This is how a long schedule is trained in pieces that each finish: the learning rate
+    follows the whole schedule, so the pieces add up to one uninterrupted run.
     """
     check_stack(configs, outs)
+    check_until(until, configs[0])
     members = [
         Member(c, Path(o), partial_folder(Path(o))) for c, o in zip(configs, outs, strict=True)
     ]
@@ -286,10 +303,37 @@ def train_runs(
     states = _catch_up(members, states, data, force, progress)
     model = StackedIQL([c.iql for c in configs], *_dims(data))
     start = _resume(model, members, states)
+    stop = configs[0].iql.steps if until is None else until
+    if start > stop:
+        raise DynshiftError(
+            f"{members[0].work} holds a checkpoint at step {start}, past the stop step {stop}"
+        )
     began = time.perf_counter()
-    _train_stack(members, data, model, start, progress)
+    _train_stack(members, data, model, start, progress, stop=stop)
     seconds = time.perf_counter() - began
+    if stop < configs[0].iql.steps:
+        return [_so_far(m, len(members), data, seconds, (start, stop), hashes) for m in members]
     return [_finish(m, k, model, data, seconds, start, hashes) for k, m in enumerate(members)]
+
+
+def _so_far(
+    member: Member,
+    runs: int,
+    data: RunData,
+    seconds: float,
+    span: tuple[int, int],
+    hashes: dict[str, str | None],
+) -> dict[str, Any]:
+    """The record of a run stopped at `stop` (its checkpoint and metrics.csv stay in its
+    partial folder)."""
+    assert member.prepared is not None and member.rows is not None
+    start, stop = span
+    record = run_record(
+        member.config, data, member.prepared, member.rows, seconds, stop - start, hashes
+    )
+    record["stack"] = {"runs": runs, "resumed_from_step": start}
+    record["stopped_at"] = stop
+    return record
 
 
 def _step(state: dict[str, Any] | None) -> int:

@@ -307,6 +307,11 @@ def write_outputs(
         {**{f"actor.{k}": v for k, v in actor.state_dict().items()}, **norm.tensors()},
         folder / "policy.pt",
     )
+    write_curve(folder / "curve.png", rows)
+
+
+def write_curve(path: Path, rows: list[dict[str, float]]) -> None:
+    """The run's normalised score at every evaluation so far, as a PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -317,7 +322,7 @@ def write_outputs(
     ax.set_xlabel("gradient step")
     ax.set_ylabel("normalised score (target env)")
     fig.tight_layout()
-    fig.savefig(folder / "curve.png", dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 

@@ -1,0 +1,324 @@
+"""The reproduction grid in units: one seed's data and every method of it, trained to a budget.
+
+A unit is a piece of the grid that finishes on its own and lands: one seed draws its data
+from the shipped medium policy (the target at 100% and its first 10%, and a labelled source
+recorded by the same policy in the shifted env, behaviour-matched), trains every method of
+`RUNS` as one stack on the 10% target and the source, then `target-only` on 100% of the target,
+all to the unit's budget. When it ends, the small outputs (each run's run.json, metrics.csv and
+curve, and ``unit.json`` with the data's ids and content hashes) are written under
+``RESULTS/s<seed>/b<budget>/`` in one rename; checkpoints and datasets stay in the work folder.
+
+Every run follows one learning-rate schedule of `UnitConfig.horizon` steps and a unit stops
+at its budget on it, so where the work folder survives, the unit of the next budget continues
+the same runs from their checkpoints (on the same data: the runner checks the hashes) and adds
+up to one uninterrupted run; where it did not, that unit starts from step 0. A unit killed
+midway lands nothing, and the same call resumes it from its last evaluation.
+
+What stays machine-dependent: the rollouts' floating point (the policy's matmuls, MuJoCo), so
+a seed drawn on another machine may give other data; `unit.json` names the hashes it drew.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from dynshift.core.errors import DynshiftError
+from dynshift.core.files import check_writable_dir
+from dynshift.core.overrides import with_settings
+from dynshift.core.provenance import machine
+from dynshift.core.ranges import SEED, check_seed
+from dynshift.data.collect import CollectConfig, collect
+from dynshift.data.minari_io import dataset_exists, load, provenance, versions
+from dynshift.data.policy_file import read_policy
+from dynshift.data.subsets import subset_dataset
+from dynshift.envs.build import make_env
+from dynshift.offline.compare import evaluations
+from dynshift.offline.iql import IQLConfig
+from dynshift.offline.runner import partial_folder, train_runs
+from dynshift.offline.train import TrainConfig, trained_scorer, write_curve
+from dynshift.scoring.registry import DEFAULT_SCORER
+
+NAMESPACE = "dynshift-grid"
+FULL_RUN = "target-only-100pct"
+# (method, scorer) of every run on the 10% target and the source; None: the method's own.
+RUNS: tuple[tuple[str, str | None], ...] = (
+    ("target-only", None),
+    ("mix", None),
+    ("balanced", None),
+    ("dara", None),
+    ("igdf", "igdf"),  # the paper's scorer
+    ("igdf", DEFAULT_SCORER),  # the scorer the leaderboard chose
+    ("oracle", None),
+)
+Log = Callable[[str], None]
+
+
+def run_name(method: str, scorer: str | None) -> str:
+    """A run's folder name: the method, and the scorer where it is not the method's name
+    (``igdf`` is the paper's method with the paper's scorer)."""
+    return method if scorer in (None, method) else f"{method}-{scorer}"
+
+
+RUN_NAMES = tuple(run_name(m, s) for m, s in RUNS)
+
+
+@dataclass(frozen=True)
+class UnitConfig:
+    """One unit of the grid.
+
+    Attributes:
+        seed: The grid seed: the data draw (rollouts), the scorers' and IQL's seeds.
+        budget: The step every run trains to in this unit.
+        horizon: The length of every run's schedule (the grid's largest budget): budgets
+            below it stop on the schedule, so the next unit can continue them.
+        env: The base env; its stock v5 dynamics are the target.
+        shift: The source's shift spec (the paper's Hopper body-mass shift by default).
+        policy: The policy file (or shipped name) that records target and source.
+        size: Transitions of the source and of the 100% target.
+        target_fraction: The small target's share of the 100% target (its first rows).
+        eval_every: Steps between evaluations (every one is a checkpoint).
+        eval_episodes: Episodes per evaluation.
+        iql_settings: IQL settings key -> value as text (batch, hidden, ...), for every run.
+        scorer_settings: Settings of every scorer a run trains (e.g. updates), as text.
+        log_every: Seconds between the progress lines a unit prints while it trains.
+    """
+
+    seed: int = field(metadata={"range": SEED})
+    budget: int = 150_000
+    horizon: int = 300_000
+    env: str = "hopper"
+    shift: str = "mass:foot=0.5x"
+    policy: str = "hopper-medium"
+    size: int = 1_000_000
+    target_fraction: float = 0.1
+    eval_every: int = 10_000
+    eval_episodes: int = 10
+    iql_settings: Mapping[str, str] = field(default_factory=dict)
+    scorer_settings: Mapping[str, str] = field(default_factory=dict)
+    log_every: float = 600.0
+
+    def __post_init__(self) -> None:
+        check_seed(self.seed)
+        if not 0 < self.budget <= self.horizon:
+            raise DynshiftError(
+                f"--budget must be in 1..{self.horizon} (the horizon), got {self.budget}"
+            )
+        if self.budget % self.eval_every and self.budget != self.horizon:
+            raise DynshiftError(
+                f"--budget must be a multiple of --eval-every ({self.eval_every}) or the "
+                f"horizon, got {self.budget}"
+            )
+        if not 0 < self.target_fraction < 1:
+            raise DynshiftError(f"--target-fraction must be in (0, 1), got {self.target_fraction}")
+        if not (math.isfinite(self.log_every) and self.log_every >= 0):
+            raise DynshiftError(f"--log-every must be a finite number >= 0, got {self.log_every}")
+
+    @property
+    def small_target_size(self) -> int:
+        return max(2, round(self.size * self.target_fraction))
+
+    def ids(self) -> dict[str, str]:
+        """The unit's datasets: the 100% target, its first rows, the labelled source."""
+        s, n = self.seed, self.size
+        shift = "".join(c if c.isalnum() else "-" for c in self.shift.replace(".", ""))
+        return {
+            "target_full": f"{NAMESPACE}/{self.env}-target/n{n}-s{s}-v0",
+            "target": f"{NAMESPACE}/{self.env}-target/n{self.small_target_size}-of-{n}-s{s}-v0",
+            "source": f"{NAMESPACE}/{self.env}-{shift}/n{n}-s{s}-v0",
+        }
+
+
+def landed_folder(results: Path, cfg: UnitConfig) -> Path:
+    return Path(results) / f"s{cfg.seed}" / f"b{cfg.budget}"
+
+
+def landed_units(results: Path, budget: int) -> list[Path]:
+    """The units landed under `results` at `budget`, by seed."""
+    found = [p.parent for p in Path(results).glob(f"s*/b{budget}/unit.json")]
+    return sorted(found, key=lambda p: int(p.parent.name[1:]))
+
+
+def budgets(results: Path) -> list[int]:
+    """Every budget some unit under `results` has landed at, smallest first."""
+    return sorted({int(p.parent.name[1:]) for p in Path(results).glob("s*/b*/unit.json")})
+
+
+def draw_data(cfg: UnitConfig, log: Log) -> dict[str, dict[str, str]]:
+    """Records what is missing of the unit's data; returns each dataset's id and hash.
+
+    Rollout seeds: the target the unit's seed, the source seed + 100 (no repeated episodes).
+    """
+    ids = cfg.ids()
+
+    def record(key: str, shift: str, seed: int, label: bool) -> None:
+        if dataset_exists(ids[key]):
+            return
+        log(f"recording {ids[key]}")
+        config = CollectConfig(
+            env=cfg.env,
+            quality="medium",
+            shift=shift,
+            size=cfg.size,
+            seed=seed,
+            policy_file=cfg.policy,
+            label_target=cfg.env if label else "",
+        )
+        collect(config, ids[key], Path("workdir"))  # a policy file needs no SAC run
+
+    record("target_full", "", cfg.seed, label=False)
+    if not dataset_exists(ids["target"]):
+        subset_dataset(ids["target_full"], ids["target"], transitions=cfg.small_target_size)
+    record("source", cfg.shift, cfg.seed + 100, label=True)
+    return {
+        key: {"id": i, "content_sha256": provenance(load(i))["content_sha256"]}
+        for key, i in ids.items()
+    }
+
+
+def configs(cfg: UnitConfig, full: bool) -> tuple[list[TrainConfig], list[str]]:
+    """The runs on the small target and source (`full`: target-only on 100%), with names."""
+    ids = cfg.ids()
+    iql = with_settings(
+        IQLConfig(steps=cfg.horizon, seed=cfg.seed),
+        cfg.iql_settings,
+        "IQL",
+        fixed=("steps", "seed"),
+    )
+    common: dict[str, Any] = {
+        "eval_every": cfg.eval_every,
+        "eval_episodes": cfg.eval_episodes,
+        "iql": iql,
+    }
+    if full:
+        return [TrainConfig(target=ids["target_full"], method="target-only", **common)], [FULL_RUN]
+    out = []
+    for method, scorer in RUNS:
+        learns = trained_scorer(method, scorer, None) is not None
+        out.append(
+            TrainConfig(
+                target=ids["target"], method=method, scorer=scorer, source=ids["source"],
+                scorer_settings=dict(cfg.scorer_settings) if learns else {}, **common,
+            )
+        )  # fmt: skip
+    return out, list(RUN_NAMES)
+
+
+class Clock:
+    """Prints where the unit stands at most every `every` seconds, and its estimated end."""
+
+    def __init__(self, log: Log, every: float, label: str, stop: int) -> None:
+        self.log, self.every, self.label, self.stop = log, every, label, stop
+        self.began = self.last = time.monotonic()
+        self.first_step: int | None = None
+
+    def __call__(self, step: int, total: int, score: float | None) -> None:
+        now = time.monotonic()
+        if self.first_step is None:
+            self.first_step, self.began = step, now
+        if now - self.last < self.every:
+            return
+        self.last = now
+        done, spent = step - self.first_step, (now - self.began) / 60
+        left = f", about {(self.stop - step) * spent / done:.0f} min left" if done > 0 else ""
+        last = "" if score is None else f", mean last evaluation {score:.1f}"
+        self.log(f"{self.label}: step {step} of {self.stop}{last}; {spent:.0f} min in{left}")
+
+
+def train_stage(
+    cfg: UnitConfig, work: Path, full: bool, log: Log
+) -> dict[str, tuple[dict[str, Any], Path]]:
+    """Trains one stack to the budget; each run's record and the folder holding its files."""
+    stack, names = configs(cfg, full)
+    outs = [work / "runs" / f"s{cfg.seed}" / name for name in names]
+    label = f"seed {cfg.seed}, {len(stack)} run{'s' * (len(stack) > 1)}"
+    until = cfg.budget if cfg.budget < cfg.horizon else None
+    clock = Clock(log, cfg.log_every, label, cfg.budget)
+    records = train_runs(stack, outs, progress=clock, until=until)
+    return {
+        name: (record, out if until is None else partial_folder(out))
+        for name, record, out in zip(names, records, outs, strict=True)
+    }
+
+
+def land(
+    results: Path, cfg: UnitConfig, runs: dict[str, tuple[dict[str, Any], Path]], unit: dict
+) -> Path:
+    """Writes the unit's small outputs to its landed folder in one rename."""
+    final = landed_folder(results, cfg)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    temp = final.parent / f".{final.name}.landing"
+    shutil.rmtree(temp, ignore_errors=True)
+    temp.mkdir()
+    for name, (record, folder) in runs.items():
+        dest = temp / name
+        dest.mkdir()
+        (dest / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
+        shutil.copyfile(folder / "metrics.csv", dest / "metrics.csv")
+        write_curve(dest / "curve.png", evaluations(dest))
+    (temp / "unit.json").write_text(json.dumps(unit, indent=2, default=str) + "\n")
+    temp.rename(final)
+    return final
+
+
+def run_unit(cfg: UnitConfig, work: Path, results: Path, log: Log = print) -> Path:
+    """Draws, trains and lands one unit (module doc); a landed unit is not run again."""
+    final = landed_folder(results, cfg)
+    if (final / "unit.json").exists():
+        log(f"seed {cfg.seed} at {cfg.budget} steps has landed already: {final}")
+        return final
+    check_writable_dir(Path(work))
+    check_writable_dir(Path(results))
+    make_env(cfg.env, shift=cfg.shift).close()  # a bad shift, policy or setting: now
+    read_policy(cfg.policy)
+    configs(cfg, full=False)
+    began = datetime.now(timezone.utc)
+    seconds: dict[str, float] = {}
+    start = time.perf_counter()
+    data = draw_data(cfg, log)
+    seconds["data"] = time.perf_counter() - start
+    runs = {}
+    for stage, full in (("stack", False), ("target-100pct", True)):
+        start = time.perf_counter()
+        log(f"training the {stage} of seed {cfg.seed} to step {cfg.budget}")
+        runs.update(train_stage(cfg, Path(work), full, log))
+        seconds[stage] = time.perf_counter() - start
+    unit = {
+        "config": asdict(cfg),
+        "data": data,
+        "policy": read_policy(cfg.policy).provenance(),
+        "resumed_from_step": {n: rec["stack"]["resumed_from_step"] for n, (rec, _) in runs.items()},
+        "seconds": seconds,
+        "began": began.isoformat(timespec="seconds"),
+        "ended": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "versions": versions(),
+        "machine": machine(),
+    }
+    final = land(results, cfg, runs, unit)
+    log(f"landed seed {cfg.seed} at {cfg.budget} steps: {final}")
+    return final
+
+
+def commit_landed(folder: Path) -> str:
+    """Commits a landed unit's folder in the git repository that holds it; git's summary."""
+    folder = Path(folder)
+    subject = f"Grid unit landed: {folder.parent.name} at {folder.name[1:]} steps"
+
+    def git(*args: str) -> str:
+        done = subprocess.run(
+            ["git", *args], cwd=folder, capture_output=True, text=True, check=False
+        )
+        if done.returncode:
+            raise DynshiftError(f"git {args[0]} failed for {folder}: {done.stderr.strip()}")
+        return done.stdout.strip()
+
+    git("add", "--", ".")
+    return git("commit", "-m", subject, "--", ".")

@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# The reproduction grid in units (`dynshift unit`): per seed, its own data drawn from the
+# shipped Hopper medium policy, every method of the grid as one stack on 10% of the target and
+# the behaviour-matched source, then target-only on 100%, all to BUDGET IQL steps of a HORIZON-
+# step schedule. Each finished unit lands its small outputs in docs/results/grid/ and is
+# committed (COMMIT=1), then the report and docs/results.md's table are rebuilt from whatever
+# has landed. A unit killed midway lands nothing; the same command resumes it, and with the
+# work folder kept, BUDGET=300000 continues every seed from its 150000-step checkpoints.
+#
+#   bash pipelines/grid-units.sh                 # seeds 0 1 2 at 150000 steps
+#   SEEDS=1 bash pipelines/grid-units.sh         # one unit
+set -euo pipefail
+SEEDS=${SEEDS:-"0 1 2"}
+BUDGET=${BUDGET:-150000}
+RESULTS=${RESULTS:-docs/results/grid}
+WORK=${WORK:-workdir/grid}
+COMMIT=${COMMIT:-1}
+UNIT_ARGS=${UNIT_ARGS:-}  # e.g. "--size 2000 --horizon 400 --eval-every 100" for a smoke run
+D=${DYNSHIFT:-dynshift}
+PY=${PYTHON:-python}
+here=$(cd "$(dirname "$0")" && pwd)
+commit=()
+[ "$COMMIT" = 1 ] && commit=(--commit)
+for seed in $SEEDS; do
+  # shellcheck disable=SC2086
+  $D unit --seed "$seed" --budget "$BUDGET" --work "$WORK" --results "$RESULTS" $UNIT_ARGS \
+      "${commit[@]}"
+done
+$PY "$here/grid_report.py" --units "$RESULTS" --budget "$BUDGET" --out "$RESULTS/report-b$BUDGET"
+if [ "$RESULTS" = docs/results/grid ]; then
+  $PY "$here/grid_report.py" --units "$RESULTS" --update docs/results.md
+  if [ "$COMMIT" = 1 ]; then
+    git add "$RESULTS/report-b$BUDGET" docs/results.md
+    git commit -m "Grid report at $BUDGET steps from the units landed" -- \
+        "$RESULTS/report-b$BUDGET" docs/results.md || true  # nothing new: nothing to commit
+  fi
+fi

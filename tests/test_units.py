@@ -1,0 +1,99 @@
+"""`dynshift unit`: one seed of the grid drawn, trained, landed, and continued to the next budget.
+
+Real data from the shipped Hopper policy, real scorers and stacked IQL, at a tiny size.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner, Result
+
+from dynshift.cli import main
+from dynshift.offline.units import FULL_RUN, RUN_NAMES, landed_units
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = [
+    "--size", "600", "--horizon", "40", "--eval-every", "5", "--eval-episodes", "1",
+    "--scorer-set", "updates=10", "--iql-set", "batch=32", "--iql-set", "hidden=32,32",
+    "--log-every", "0",
+]  # fmt: skip
+
+
+def _unit(tmp_path: Path, *args: str, work: str = "work", results: str = "results") -> Result:
+    where = ["--work", str(tmp_path / work), "--results", str(tmp_path / results)]
+    return CliRunner().invoke(main, ["unit", *TINY, *where, *args])
+
+
+def _grid_report():
+    spec = importlib.util.spec_from_file_location(
+        "grid_report", ROOT / "pipelines" / "grid_report.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_path: Path) -> None:
+    first = _unit(tmp_path, "--seed", "0", "--budget", "20")
+    assert first.exit_code == 0, first.output
+    landed = tmp_path / "results" / "s0" / "b20"
+    assert sorted(p.name for p in landed.iterdir()) == sorted([*RUN_NAMES, FULL_RUN, "unit.json"])
+    unit = json.loads((landed / "unit.json").read_text())
+    assert unit["data"]["source"]["id"].startswith("dynshift-grid/hopper-mass")
+    assert len(unit["data"]["target"]["content_sha256"]) == 64
+    assert unit["policy"]["policy_file"] == "hopper-medium.safetensors"
+    record = json.loads((landed / "igdf" / "run.json").read_text())
+    assert record["stopped_at"] == 20 and record["config"]["iql"]["steps"] == 40
+    assert record["config"]["scorer"] == "igdf"
+    assert "seed 0 at 20 steps" in first.output
+    again = _unit(tmp_path, "--seed", "0", "--budget", "20")  # landed: nothing to do
+    assert again.exit_code == 0 and "landed already" in again.output
+
+    # the next budget from the checkpoints, and the same budget uninterrupted: one run each
+    assert _unit(tmp_path, "--seed", "0", "--budget", "40").exit_code == 0
+    straight = _unit(tmp_path, "--seed", "0", "--budget", "40", work="w2", results="r2")
+    assert straight.exit_code == 0, straight.output
+    continued = json.loads((tmp_path / "results" / "s0" / "b40" / "unit.json").read_text())
+    assert set(continued["resumed_from_step"].values()) == {20}
+    assert continued["data"] == unit["data"]
+    for name in (*RUN_NAMES, FULL_RUN):
+        whole = (tmp_path / "results" / "s0" / "b40" / name / "metrics.csv").read_text()
+        assert whole.startswith((landed / name / "metrics.csv").read_text())
+        assert whole == (tmp_path / "r2" / "s0" / "b40" / name / "metrics.csv").read_text()
+    text = _grid_report().units_report(tmp_path / "results", 40, tmp_path / "report")
+    assert "| igdf-model-domain >= balanced |" in text and "(1 seeds)" in text
+    assert landed_units(tmp_path / "results", 40) == [tmp_path / "results" / "s0" / "b40"]
+    page = tmp_path / "page.md"
+    start, end = (m.format(tmp_path / "results") for m in _grid_report().BLOCK)
+    page.write_text(f"# Results\n{start}\nold\n{end}\nafter\n")
+    _grid_report().update_page(page, tmp_path / "results")
+    text = page.read_text()
+    assert "old" not in text and text.endswith(f"{end}\nafter\n")
+    assert text.index("At 40 IQL steps (seeds 0)") < text.index("At 20 IQL steps (seeds 0)")
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--budget", "23"], "multiple of --eval-every"),
+        (["--budget", "80"], "--budget must be in 1..40"),
+        (["--target-fraction", "1.5"], "--target-fraction must be in (0, 1)"),
+        (["--shift", "mass:nosuchbody=2x"], "nosuchbody"),
+        (["--policy", "nosuchpolicy"], "nosuchpolicy"),
+        (["--scorer-set", "nosuchsetting=1"], "nosuchsetting"),
+    ],
+)
+def test_a_bad_unit_is_one_line_and_writes_nothing(
+    minari_root: Path, tmp_path: Path, args: list[str], message: str
+) -> None:
+    result = _unit(tmp_path, "--seed", "0", "--budget", "20", *args)
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith("error: ") and message in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "results").exists() or not any((tmp_path / "results").iterdir())
+    assert not minari_root.exists() or not any(minari_root.rglob("*.hdf5"))
