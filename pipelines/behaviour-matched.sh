@@ -33,7 +33,7 @@ SWEEP_SIZE=${SWEEP_SIZE:-100000}
 HEAD_LEVELS=${HEAD_LEVELS:-"0.0625 0.075 0.1 0.125 0.15"}  # torso radius, stock 0.05
 FOOT_LEVELS=${FOOT_LEVELS:-"0.9 0.75 0.5 0.25"}             # foot mass multiplier
 SWEEP_SEEDS=${SWEEP_SEEDS:-3}
-SWEEP_SCORERS=${SWEEP_SCORERS:-"igdf-tau,igdf,dara,random,oracle"}
+SWEEP_SCORERS=${SWEEP_SCORERS:-"model-domain,model-delta,model,igdf,igdf-tau,dara,random,oracle"}
 # The sweep's counterfactual probe: the target's own states re-stepped in a shifted env
 # (pipelines/state_matched_probe.py), FAMILY:LEVEL:SHIFT each.
 PROBE_LEVELS=${PROBE_LEVELS:-"foot-mass:0.5:mass:foot=0.5x head:0.075:geom-size:torso_geom=0.075"}

@@ -28,9 +28,10 @@ from dynshift import data as datasets
 from dynshift.core.provenance import machine
 from dynshift.core.transitions import Transitions
 from dynshift.filtering.select import label_agreement, roc_auc, saturation, select_top
+from dynshift.leaderboard.judge import fit_metrics
 from dynshift.scoring import make_scorer
 
-SCORERS = ("igdf-tau", "igdf", "dara", "random", "oracle")
+SCORERS = ("model-domain", "model-delta", "model", "igdf", "igdf-tau", "dara", "random", "oracle")
 
 
 def parse_level(text: str) -> tuple[str, float, str]:
@@ -54,7 +55,7 @@ def measure(scorer_name: str, target: Transitions, source: Transitions, xi: floa
     """One scorer trained and judged against the labels."""
     scorer = make_scorer(scorer_name, seed=seed)
     start = time.perf_counter()
-    scorer.fit(target, source)
+    report = scorer.fit(target, source)
     scores = scorer.score(source)
     held = scorer.held_out if scorer.held_out is not None else target
     keep, _ = select_top(scores, xi)
@@ -68,6 +69,7 @@ def measure(scorer_name: str, target: Transitions, source: Transitions, xi: floa
         "auc": roc_auc(scorer.score(held), scores),
         "saturation": saturation(scores, scorer.score(held)),
         "seconds": time.perf_counter() - start,
+        "fit_metrics": fit_metrics(report),
     }
 
 
@@ -139,6 +141,34 @@ def table(rows: list[dict], scorers: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def resolution_table(rows: list[dict]) -> str:
+    """Per level, the source's mean true gap beside each residual model's held-out error on
+    target rows it did not train on (both RMS over dimensions in the label's units): a gap
+    well below the model's own error is one it cannot resolve."""
+    key = "held_out_residual_mean"
+    models = sorted({r["scorer"] for r in rows if key in r.get("fit_metrics", {})})
+    if not models:
+        return ""
+    lines = [
+        "| family | level | mean gap | " + " | ".join(f"{m} held-out error" for m in models) + " |",
+        "|---|---|---|" + "---|" * len(models),
+    ]
+    for family, level in sorted({(r["family"], r["level"]) for r in rows}):
+        here = [r for r in rows if (r["family"], r["level"]) == (family, level)]
+        cells = []
+        for m in models:
+            errors = [
+                r["fit_metrics"][key]
+                for r in here
+                if r["scorer"] == m and key in r.get("fit_metrics", {})
+            ]
+            cells.append(f"{np.mean(errors):.4f}" if errors else "")
+        lines.append(
+            f"| {family} | {level:g} | {here[0]['mean_gap']:.4f} | " + " | ".join(cells) + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def plot(rows: list[dict], scorers: list[str], path: Path) -> None:
     """Precision vs level, one panel per family, one line per scorer (mean, std bars)."""
     import matplotlib
@@ -188,6 +218,8 @@ def main() -> None:
     rows = run(args, [parse_level(text) for text in args.level])
     scorers = args.scorers.split(",")
     text = table(rows, scorers)
+    if resolution := resolution_table(rows):
+        text += "\n" + resolution
     print(text)
     if args.table:
         args.table.write_text(text)

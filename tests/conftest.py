@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -9,6 +10,8 @@ import torch
 
 # The suite runs as two pytest-xdist workers on two cores: with torch's default of one thread
 # per core in each worker, small-batch updates oversubscribe the CPU and slow down tenfold.
+# OMP_NUM_THREADS fixes dynshift's own choice (dynshift.core.threads) to the same one thread.
+os.environ["OMP_NUM_THREADS"] = "1"
 torch.set_num_threads(1)
 
 

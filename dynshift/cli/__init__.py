@@ -88,8 +88,18 @@ def quiet_settotalmass_warning() -> None:
 
 @click.group(cls=_Group)
 @click.version_option(package_name="dynshift")
-def main() -> None:
+@click.option(
+    "--threads",
+    type=click.IntRange(1, 1024),
+    default=None,
+    help="Torch threads of every stage (default: OMP_NUM_THREADS, else the cores other "
+    "processes leave free, measured while it runs).",
+)
+def main(threads: int | None) -> None:
     """Cross-domain offline RL data: shifted MuJoCo envs, datasets, IGDF filtering."""
+    from dynshift.core.threads import GOVERNOR
+
+    GOVERNOR.request(threads)
     quiet_settotalmass_warning()
 
 

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from dynshift.core.threads import GOVERNOR
+
 
 def mlp(inputs: int, hidden: tuple[int, ...], outputs: int) -> torch.nn.Sequential:
     """Linear layers with ReLU between them (none after the last)."""
@@ -67,7 +69,9 @@ def torch_threads(n: int) -> Iterator[None]:
         yield
     finally:
         torch.set_flush_denormal(False)
-        torch.set_num_threads(old)
+        # the count the thread governor chose, if it started meanwhile (its first choice
+        # can fall inside the block), else the one before
+        torch.set_num_threads(GOVERNOR.current or old)
 
 
 def seeded_generator(seed: int) -> torch.Generator:

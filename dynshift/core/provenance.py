@@ -53,6 +53,8 @@ def machine() -> dict[str, Any]:
     """The platform an output was computed on (see module doc), for its provenance."""
     import torch
 
+    from dynshift.core.threads import GOVERNOR
+
     return {
         "python": platform.python_version(),
         "system": f"{platform.system()} {platform.release()}",
@@ -60,6 +62,7 @@ def machine() -> dict[str, Any]:
         "cpu": cpu_model(),
         "cores": os.cpu_count(),
         "torch_threads": torch.get_num_threads(),
+        "threads_chosen_by": GOVERNOR.source,
     }
 
 

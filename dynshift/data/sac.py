@@ -35,6 +35,7 @@ from dynshift.core.files import (
 )
 from dynshift.core.overrides import with_settings
 from dynshift.core.ranges import AT_LEAST_ONE, FRACTION, NON_NEGATIVE, check_ranges
+from dynshift.core.threads import GOVERNOR
 from dynshift.core.transitions import Transitions
 from dynshift.data.rollouts import Policy, episode_returns
 from dynshift.data.sim_state import SimStates, StateRecorder
@@ -229,6 +230,7 @@ class SACRun:
             steps = min(self.sac.eval_every, self.sac.total_steps - state.steps)
             start = time.perf_counter()
             callback = _ProgressCallback(progress, self.sac.total_steps, state)
+            GOVERNOR.start()
             model.learn(steps, reset_num_timesteps=state.steps == 0, callback=callback)
             elapsed = time.perf_counter() - start
             assert model.replay_buffer is not None
@@ -453,6 +455,7 @@ class _ProgressCallback:
 
         class Callback(BaseCallback):
             def _on_step(self) -> bool:
+                GOVERNOR.tick()
                 if hook and self.num_timesteps % 200 == 0:
                     hook(self.num_timesteps, total, last)
                 return True

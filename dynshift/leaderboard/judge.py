@@ -85,7 +85,7 @@ def measure(
         raise DynshiftError("the source has no dynamics-gap labels to judge against")
     scorer = scorer_factory(name)(seed)
     start = time.perf_counter()
-    scorer.fit(target, source)
+    report = scorer.fit(target, source)
     scores = np.asarray(scorer.score(source), dtype=np.float64)
     seconds = time.perf_counter() - start
     if scores.shape != (len(source),) or not np.isfinite(scores).all():
@@ -99,6 +99,19 @@ def measure(
         "kept_over_source_gap": agreement["kept_over_source_gap"],
         "seconds": seconds,
         "config": _config(scorer),
+        "fit_metrics": fit_metrics(report),
+    }
+
+
+def fit_metrics(report: Any) -> dict[str, float]:
+    """The finite numbers a fit reported (a residual model's held-out target error, in the
+    label's units, is what says how small a gap it can resolve); an outside scorer's fit may
+    report none."""
+    metrics = getattr(report, "metrics", None) or {}
+    return {
+        str(k): float(v)
+        for k, v in metrics.items()
+        if isinstance(v, (int, float)) and np.isfinite(v)
     }
 
 

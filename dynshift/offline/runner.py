@@ -30,6 +30,7 @@ from dynshift.core.files import (
     swap_dir,
     write_marker,
 )
+from dynshift.core.threads import GOVERNOR
 from dynshift.data.minari_io import normalised_score
 from dynshift.offline.methods import METHODS
 from dynshift.offline.stacked import StackedIQL, check_stackable, load_members, member_state
@@ -230,7 +231,9 @@ def _train_stack(
     ready: list[Prepared] = [p for p in prepared if p is not None]
     envs = [[gymnasium.make(data.eval_spec) for _ in range(config.eval_episodes)] for _ in members]
     keys = ("s", "a", "r", "s_next", "done", "weight")
+    GOVERNOR.start()
     for step in range(start + 1, (stop or config.iql.steps) + 1):
+        GOVERNOR.tick()
         batches = [p.sampler.sample() for p in ready]
         if len({len(b["s"]) for b in batches}) > 1:
             raise DynshiftError(

@@ -16,6 +16,7 @@ from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_dir
 from dynshift.core.nets import Normaliser, as_tensor, seeded_generator, torch_threads
 from dynshift.core.ranges import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE
+from dynshift.core.threads import GOVERNOR
 from dynshift.core.transitions import Transitions
 
 
@@ -242,7 +243,9 @@ class TorchScorer(ABC):
             raise DynshiftError("the scorer is not trained; fit it or load a saved one")
         out = np.empty(len(data), dtype=np.float64)
         step = self.config.score_batch
+        GOVERNOR.start()
         for lo in range(0, len(data), step):
+            GOVERNOR.tick()
             hi = min(lo + step, len(data))
             out[lo:hi] = self.score_rows(
                 as_tensor(data.observations[lo:hi]),
