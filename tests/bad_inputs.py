@@ -54,6 +54,10 @@ COLLECT = f"collect --env hopper --quality medium --workdir {{dir}}/work --datas
 FILTER = f"filter --source {SOURCE} --target {TARGET} --output {NEW} --set updates=5"
 TRAIN_TO = f"train --target {TARGET} --source {SOURCE} --method mix --steps 5 --out"
 TRAIN = f"train --target {TARGET} --source {SOURCE} --method mix --steps 5 --out {{dir}}/run"
+UNIT = (
+    "unit --seed 0 --size 600 --budget 20 --horizon 40 --eval-every 10 --work {dir}/work "
+    "--results {dir}/results"
+)
 MAKE_ENV = "make-env hopper --preset hopper-morph --out"
 
 CASES: tuple[Case, ...] = (
@@ -180,6 +184,22 @@ CASES: tuple[Case, ...] = (
         "an unknown setting of the scorer a run trains",
         f"{TRAIN} --method igdf --scorer-set nope=1",
         "unknown scorer setting 'nope'",
+    ),
+    _c(
+        "a grid unit's budget off its evaluation steps",
+        f"{UNIT} --budget 15",
+        "--budget must be a multiple of --eval-every (10)",
+    ),
+    _c(
+        "a grid unit's budget past its schedule",
+        f"{UNIT} --budget 500",
+        "--budget must be in 1..40 (the horizon), got 500",
+    ),
+    _c("a grid unit of an unknown policy", f"{UNIT} --policy-file nope", "nope"),
+    _c(
+        "a grid unit under an unwritable results folder",
+        f"{UNIT} --results /proc/dynshift-grid",
+        "/proc/dynshift-grid",
     ),
     _c(
         "a budget the recipe does not define",

@@ -94,7 +94,7 @@ def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() 
 
 
 # the boards `dynshift leaderboard --table-only --merge ...` combines into docs/.../all
-COMBINED_BOARDS = ("quick", "full-hopper", "walker2d", "halfcheetah")
+COMBINED_BOARDS = ("full-hopper", "walker2d", "halfcheetah")
 
 
 def test_results_md_holds_the_grid_units_that_landed() -> None:

@@ -50,6 +50,7 @@ def test_threads_and_omp_fix_the_count(monkeypatch: pytest.MonkeyPatch) -> None:
         assert torch.get_num_threads() == 3
         monkeypatch.setenv("OMP_NUM_THREADS", "2")
         governor = Governor()
+        assert governor.chooser() == "OMP_NUM_THREADS"  # what provenance says before a stage
         governor.start()
         assert torch.get_num_threads() == 2 and governor.source == "OMP_NUM_THREADS"
         monkeypatch.delenv("OMP_NUM_THREADS")

@@ -84,7 +84,7 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
         (["--budget", "80"], "--budget must be in 1..40"),
         (["--target-fraction", "1.5"], "--target-fraction must be in (0, 1)"),
         (["--shift", "mass:nosuchbody=2x"], "nosuchbody"),
-        (["--policy", "nosuchpolicy"], "nosuchpolicy"),
+        (["--policy-file", "nosuchpolicy"], "nosuchpolicy"),
         (["--scorer-set", "nosuchsetting=1"], "nosuchsetting"),
     ],
 )

@@ -62,7 +62,7 @@ def machine() -> dict[str, Any]:
         "cpu": cpu_model(),
         "cores": os.cpu_count(),
         "torch_threads": torch.get_num_threads(),
-        "threads_chosen_by": GOVERNOR.source,
+        "threads_chosen_by": GOVERNOR.chooser(),
     }
 
 

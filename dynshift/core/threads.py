@@ -122,11 +122,20 @@ class Governor:
             torch.set_num_threads(want)
         self.current = want
 
+    def chooser(self) -> str:
+        """What chooses the count: what did, or what will when a stage starts."""
+        if self.started:
+            return self.source
+        if self.requested is not None:
+            return "--threads"
+        omp = os.environ.get("OMP_NUM_THREADS", "")
+        return "OMP_NUM_THREADS" if omp.isdigit() and int(omp) > 0 else self.source
+
     def choice(self) -> dict[str, object]:
         """What provenance records: the thread count now and what chose it."""
         import torch
 
-        return {"threads": torch.get_num_threads(), "chosen_by": self.source}
+        return {"threads": torch.get_num_threads(), "chosen_by": self.chooser()}
 
 
 GOVERNOR = Governor()

@@ -82,7 +82,7 @@ class UnitConfig:
             below it stop on the schedule, so the next unit can continue them.
         env: The base env; its stock v5 dynamics are the target.
         shift: The source's shift spec (the paper's Hopper body-mass shift by default).
-        policy: The policy file (or shipped name) that records target and source.
+        policy_file: The policy file (or shipped name) that records target and source.
         size: Transitions of the source and of the 100% target.
         target_fraction: The small target's share of the 100% target (its first rows).
         eval_every: Steps between evaluations (every one is a checkpoint).
@@ -97,7 +97,7 @@ class UnitConfig:
     horizon: int = 300_000
     env: str = "hopper"
     shift: str = "mass:foot=0.5x"
-    policy: str = "hopper-medium"
+    policy_file: str = "hopper-medium"
     size: int = 1_000_000
     target_fraction: float = 0.1
     eval_every: int = 10_000
@@ -169,7 +169,7 @@ def draw_data(cfg: UnitConfig, log: Log) -> dict[str, dict[str, str]]:
             shift=shift,
             size=cfg.size,
             seed=seed,
-            policy_file=cfg.policy,
+            policy_file=cfg.policy_file,
             label_target=cfg.env if label else "",
         )
         collect(config, ids[key], Path("workdir"))  # a policy file needs no SAC run
@@ -278,7 +278,7 @@ def run_unit(cfg: UnitConfig, work: Path, results: Path, log: Log = print) -> Pa
     check_writable_dir(Path(work))
     check_writable_dir(Path(results))
     make_env(cfg.env, shift=cfg.shift).close()  # a bad shift, policy or setting: now
-    read_policy(cfg.policy)
+    read_policy(cfg.policy_file)
     configs(cfg, full=False)
     began = datetime.now(timezone.utc)
     seconds: dict[str, float] = {}
@@ -294,7 +294,7 @@ def run_unit(cfg: UnitConfig, work: Path, results: Path, log: Log = print) -> Pa
     unit = {
         "config": asdict(cfg),
         "data": data,
-        "policy": read_policy(cfg.policy).provenance(),
+        "policy": read_policy(cfg.policy_file).provenance(),
         "resumed_from_step": {n: rec["stack"]["resumed_from_step"] for n, (rec, _) in runs.items()},
         "seconds": seconds,
         "began": began.isoformat(timespec="seconds"),
