@@ -39,7 +39,8 @@ def test_results_md_quotes_the_tables_the_runs_wrote() -> None:
     """docs/results.md reads from the results files: every table row they hold is quoted."""
     page = (ROOT / "docs" / "results.md").read_text()
     matched = ROOT / "docs" / "results" / "matched"  # compare.md, sweep/, grid/ (not filter/*/)
-    tables = sorted([*matched.glob("*.md"), *matched.glob("*/*.md")])
+    sweep = ROOT / "docs" / "results" / "sweep"  # the sweep again, on shipped-policy data
+    tables = sorted([*matched.glob("*.md"), *matched.glob("*/*.md"), *sweep.glob("*.md")])
     assert tables, "no results tables under docs/results/matched"
     for table in tables:
         rows = [line for line in table.read_text().splitlines() if line.startswith("|")]

@@ -160,10 +160,11 @@ def _measure_all(tasks: list[Task], settings: SuiteConfig, jobs: int) -> Iterato
 
 
 def _row(task: Task, settings: SuiteConfig) -> dict[str, Any]:
-    """One measurement (in a worker: one torch thread)."""
-    import torch
+    """One measurement (in a worker: one torch thread, whatever the load)."""
+    from dynshift.core.threads import GOVERNOR
 
-    torch.set_num_threads(1)
+    GOVERNOR.request(1)
+    GOVERNOR.start()
     case, name, seed, ids = task
     target, source = read_case(ids)
     assert source.gaps is not None
