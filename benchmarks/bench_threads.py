@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
 import statistics
 import subprocess
 import sys
@@ -26,6 +27,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_envs import write_section
+
+from dynshift.core.provenance import cpu_model
 
 STAGES = ("sac", "scorer-fit", "iql-stack", "scoring")
 UNITS = {"sac": "steps/s", "scorer-fit": "updates/s", "iql-stack": "steps/s", "scoring": "rows/s"}
@@ -146,7 +149,8 @@ def render(results: dict, stages: list[str], seconds: float, rounds: int) -> str
     lines = [
         "## Threads beside a busy core (bench_threads.py)",
         "",
-        f"{date.today().isoformat()}, {os.cpu_count()} cores. Command: `python "
+        f"{date.today().isoformat()}, {platform.machine()}, {cpu_model()}, "
+        f"{os.cpu_count()} cores. Command: `python "
         f"benchmarks/bench_threads.py --seconds {seconds:g} --rounds {rounds}`. Medians of "
         f"{rounds} rounds, each in a fresh process after a warm-up; the neighbour is one "
         "process spinning on one core. old = torch's default (a thread per core), new = "

@@ -7,14 +7,19 @@
 # has landed. A unit killed midway lands nothing; the same command resumes it, and with the
 # work folder kept, BUDGET=300000 continues every seed from its 150000-step checkpoints.
 #
+# A unit has two parts that land on their own (PART=stack: every method on the 10% target and
+# the source; PART=full: target-only on 100%); the tables hold the units with both landed.
+#
 #   bash pipelines/grid-units.sh                 # seeds 0 1 2 at 150000 steps
 #   SEEDS=1 bash pipelines/grid-units.sh         # one unit
+#   SEEDS=1 PART=stack bash pipelines/grid-units.sh   # one unit's stack part
 set -euo pipefail
 SEEDS=${SEEDS:-"0 1 2"}
 BUDGET=${BUDGET:-150000}
 RESULTS=${RESULTS:-docs/results/grid}
 WORK=${WORK:-workdir/grid}
 COMMIT=${COMMIT:-1}
+PART=${PART:-all}
 UNIT_ARGS=${UNIT_ARGS:-}  # e.g. "--size 2000 --horizon 400 --eval-every 100" for a smoke run
 D=${DYNSHIFT:-dynshift}
 PY=${PYTHON:-python}
@@ -23,15 +28,18 @@ commit=()
 [ "$COMMIT" = 1 ] && commit=(--commit)
 for seed in $SEEDS; do
   # shellcheck disable=SC2086
-  $D unit --seed "$seed" --budget "$BUDGET" --work "$WORK" --results "$RESULTS" $UNIT_ARGS \
-      "${commit[@]}"
+  $D unit --seed "$seed" --budget "$BUDGET" --part "$PART" --work "$WORK" --results "$RESULTS" \
+      $UNIT_ARGS "${commit[@]}"
 done
-$PY "$here/grid_report.py" --units "$RESULTS" --budget "$BUDGET" --out "$RESULTS/report-b$BUDGET"
+$PY "$here/grid_report.py" --units "$RESULTS" --budget "$BUDGET" --out "$RESULTS/report-b$BUDGET" \
+  || echo "no unit has landed whole at $BUDGET steps: no report yet"
 if [ "$RESULTS" = docs/results/grid ]; then
   $PY "$here/grid_report.py" --units "$RESULTS" --update docs/results.md
   if [ "$COMMIT" = 1 ]; then
-    git add "$RESULTS/report-b$BUDGET" docs/results.md
+    report=()
+    [ -d "$RESULTS/report-b$BUDGET" ] && report=("$RESULTS/report-b$BUDGET")
+    git add "${report[@]}" docs/results.md
     git commit -m "Grid report at $BUDGET steps from the units landed" -- \
-        "$RESULTS/report-b$BUDGET" docs/results.md || true  # nothing new: nothing to commit
+        "${report[@]}" docs/results.md || true  # nothing new: nothing to commit
   fi
 fi

@@ -35,7 +35,15 @@ from dynshift.offline.compare import (
     run_score,
 )
 from dynshift.offline.train import run_source_shares
-from dynshift.offline.units import FULL_RUN, RUN_NAMES, budgets, landed_units
+from dynshift.offline.units import (
+    FULL_RUN,
+    PARTS,
+    RUN_NAMES,
+    budgets,
+    landed_parts,
+    landed_units,
+    partial_units,
+)
 from dynshift.scoring.registry import DEFAULT_SCORER
 
 FULL = "target-only (100% target)"
@@ -98,20 +106,43 @@ def unit_scores(units: list[Path], last: int, reference: str) -> list[MethodScor
 
 
 def landed_table(units: list[Path]) -> str:
-    """Which units the report is built from: seed, budget, when and where each landed."""
+    """Which units the report is built from: seed, budget, when and where each part landed,
+    and the data's hashes (the 100% target's as each part drew it: the same unless the parts
+    ran on machines whose rollouts differ)."""
     lines = [
-        "| seed | budget | landed | machine | target (sha256) | source (sha256) |",
-        "|---|---|---|---|---|---|",
+        "| seed | budget | landed | machine | target (sha256) | source (sha256) "
+        "| 100% target (sha256) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for unit in units:
         u = json.loads((unit / "unit.json").read_text())
-        m, data = u["machine"], u["data"]
-        where = f"{m['cpu']}, {m['cores']} cores"
+        stack, full = u["parts"]["stack"], u["parts"]["full"]
+        machines = {f"{p['machine']['cpu']}, {p['machine']['cores']} cores" for p in (stack, full)}
+        whole = [p["data"]["target_full"]["content_sha256"][:12] for p in (stack, full)]
         lines.append(
-            f"| {u['config']['seed']} | {u['config']['budget']} | {u['ended'][:10]} | {where} "
-            f"| {data['target']['content_sha256'][:12]} | {data['source']['content_sha256'][:12]} |"
+            f"| {u['config']['seed']} | {u['config']['budget']} "
+            f"| {max(stack['ended'], full['ended'])[:10]} | {'; '.join(sorted(machines))} "
+            f"| {stack['data']['target']['content_sha256'][:12]} "
+            f"| {stack['data']['source']['content_sha256'][:12]} "
+            f"| {' / '.join(dict.fromkeys(whole))} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def pending(results: Path) -> str:
+    """The unit folders with one part landed, which the tables leave out."""
+    lines = []
+    for unit in partial_units(results):
+        done = landed_parts(unit)
+        left = [p for p in PARTS if p not in done]
+        lines.append(
+            f"- seed {unit.parent.name[1:]} at {unit.name[1:]} steps: the {', '.join(done)} "
+            f"part landed, the {', '.join(left)} part not yet (`dynshift unit --seed "
+            f"{unit.parent.name[1:]} --budget {unit.name[1:]} --part {left[0]}`)"
+        )
+    if not lines:
+        return ""
+    return "Landed in part, so not in the tables:\n\n" + "\n".join(lines) + "\n"
 
 
 def score_table(rows: list[MethodScores]) -> str:
@@ -226,6 +257,8 @@ def units_report(results: Path, budget: int, out: Path) -> str:
     header = f"### The units this report is built from ({len(units)} seeds)\n\n" + landed_table(
         units
     )
+    if pending(results):
+        header += "\n" + pending(results)
     rows: Rows = lambda last, ref: unit_scores(units, last, ref)  # noqa: E731
     return write_report(rows, UNIT_ORDERINGS, out, header)
 
@@ -239,10 +272,11 @@ def summary(results: Path) -> str:
     landed = budgets(results)
     if not landed:
         return (
-            "No grid unit has landed yet. `dynshift unit --seed 0 --commit` runs and lands "
-            "the first (pipelines/grid-units.sh runs every seed).\n"
+            "No grid unit has landed whole yet. `dynshift unit --seed 0 --commit` runs and "
+            "lands the first (pipelines/grid-units.sh runs every seed).\n"
+            + ("\n" + pending(results) if pending(results) else "")
         )
-    parts = []
+    parts = [pending(results)] if pending(results) else []
     for budget in reversed(landed):
         units = landed_units(results, budget)
         seeds = ", ".join(u.parent.name[1:] for u in units)

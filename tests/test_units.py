@@ -13,7 +13,7 @@ import pytest
 from click.testing import CliRunner, Result
 
 from dynshift.cli import main
-from dynshift.offline.units import FULL_RUN, RUN_NAMES, landed_units
+from dynshift.offline.units import FULL_RUN, RUN_NAMES, budgets, landed_units
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
@@ -44,9 +44,12 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
     landed = tmp_path / "results" / "s0" / "b20"
     assert sorted(p.name for p in landed.iterdir()) == sorted([*RUN_NAMES, FULL_RUN, "unit.json"])
     unit = json.loads((landed / "unit.json").read_text())
-    assert unit["data"]["source"]["id"].startswith("dynshift-grid/hopper-mass")
-    assert len(unit["data"]["target"]["content_sha256"]) == 64
-    assert unit["policy"]["policy_file"] == "hopper-medium.safetensors"
+    assert sorted(unit["parts"]) == ["full", "stack"] and "part" not in unit["config"]
+    stack, full = unit["parts"]["stack"], unit["parts"]["full"]
+    assert stack["data"]["source"]["id"].startswith("dynshift-grid/hopper-mass")
+    assert len(stack["data"]["target"]["content_sha256"]) == 64
+    assert full["data"] == {"target_full": stack["data"]["target_full"]}
+    assert stack["policy"]["policy_file"] == "hopper-medium.safetensors"
     record = json.loads((landed / "igdf" / "run.json").read_text())
     assert record["stopped_at"] == 20 and record["config"]["iql"]["steps"] == 40
     assert record["config"]["scorer"] == "igdf"
@@ -59,8 +62,9 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
     straight = _unit(tmp_path, "--seed", "0", "--budget", "40", work="w2", results="r2")
     assert straight.exit_code == 0, straight.output
     continued = json.loads((tmp_path / "results" / "s0" / "b40" / "unit.json").read_text())
-    assert set(continued["resumed_from_step"].values()) == {20}
-    assert continued["data"] == unit["data"]
+    for part in ("stack", "full"):
+        assert set(continued["parts"][part]["resumed_from_step"].values()) == {20}
+        assert continued["parts"][part]["data"] == unit["parts"][part]["data"]
     for name in (*RUN_NAMES, FULL_RUN):
         whole = (tmp_path / "results" / "s0" / "b40" / name / "metrics.csv").read_text()
         assert whole.startswith((landed / name / "metrics.csv").read_text())
@@ -77,6 +81,33 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
     assert text.index("At 40 IQL steps (seeds 0)") < text.index("At 20 IQL steps (seeds 0)")
 
 
+def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
+    minari_root: Path, tmp_path: Path
+) -> None:
+    report = _grid_report()
+    full = _unit(tmp_path, "--seed", "1", "--budget", "20", "--part", "full")
+    assert full.exit_code == 0, full.output
+    landed = tmp_path / "results" / "s1" / "b20"
+    assert sorted(p.name for p in landed.iterdir()) == [FULL_RUN, "unit.json"]
+    assert landed_units(tmp_path / "results", 20) == [] and budgets(tmp_path / "results") == []
+    summary = report.summary(tmp_path / "results")
+    assert "No grid unit has landed whole yet" in summary
+    assert "seed 1 at 20 steps: the full part landed" in summary and "--part stack" in summary
+    other = _unit(tmp_path, "--seed", "1", "--budget", "20", "--part", "stack", "--size", "700")
+    assert other.exit_code == 2 and "other settings (size)" in other.output, other.output
+
+    stack = _unit(tmp_path, "--seed", "1", "--budget", "20")  # all: only the stack is left
+    assert stack.exit_code == 0, stack.output
+    assert "the full part of seed 1 at 20 steps has landed already" in stack.output
+    assert "training the full part" not in stack.output
+    assert sorted(p.name for p in landed.iterdir()) == sorted([*RUN_NAMES, FULL_RUN, "unit.json"])
+    assert landed_units(tmp_path / "results", 20) == [landed]
+    summary = report.summary(tmp_path / "results")
+    assert "At 20 IQL steps (seeds 1)" in summary and "Landed in part" not in summary
+    again = _unit(tmp_path, "--seed", "1", "--budget", "20", "--part", "stack")
+    assert again.exit_code == 0 and "has landed already" in again.output
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -86,6 +117,7 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
         (["--shift", "mass:nosuchbody=2x"], "nosuchbody"),
         (["--policy-file", "nosuchpolicy"], "nosuchpolicy"),
         (["--scorer-set", "nosuchsetting=1"], "nosuchsetting"),
+        (["--part", "half"], "half"),
     ],
 )
 def test_a_bad_unit_is_one_line_and_writes_nothing(

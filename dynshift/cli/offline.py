@@ -233,10 +233,11 @@ def unit(
 
     The data is recorded from the shipped medium policy (the target at 100% and its first
     10%, a labelled behaviour-matched source); every method of the grid trains as one stack
-    on the small target and the source, then target-only on 100%. A finished unit lands its
-    run records, metrics and curves in RESULTS/s<seed>/b<budget>/; a killed one lands nothing
-    and the same command resumes it. With the work folder kept, the next --budget continues
-    the same runs from their checkpoints.
+    on the small target and the source (the stack part), then target-only on 100% (the full
+    part; --part runs one). Each finished part lands its run records, metrics and curves in
+    RESULTS/s<seed>/b<budget>/; a killed one lands nothing and the same command resumes it.
+    With the work folder kept, the next --budget continues the same runs from their
+    checkpoints.
     """
     from dynshift.offline.units import commit_landed, run_unit
 

@@ -4,14 +4,18 @@ A unit is a piece of the grid that finishes on its own and lands: one seed draws
 from the shipped medium policy (the target at 100% and its first 10%, and a labelled source
 recorded by the same policy in the shifted env, behaviour-matched), trains every method of
 `RUNS` as one stack on the 10% target and the source, then `target-only` on 100% of the target,
-all to the unit's budget. When it ends, the small outputs (each run's run.json, metrics.csv and
-curve, and ``unit.json`` with the data's ids and content hashes) are written under
-``RESULTS/s<seed>/b<budget>/`` in one rename; checkpoints and datasets stay in the work folder.
+all to the unit's budget. It has two parts, each landing on its own as it finishes: ``stack``
+(the runs on the 10% target and the source) and ``full`` (the 100% target), so where one
+sitting cannot hold a whole unit, its parts run in two. A part lands its small outputs (each
+run's run.json, metrics.csv and curve, one rename per run) under ``RESULTS/s<seed>/b<budget>/``
+and then its record (the data's ids and content hashes, times, machine) in ``unit.json``;
+a unit is complete, and reported, once both parts are recorded there. Checkpoints and
+datasets stay in the work folder.
 
 Every run follows one learning-rate schedule of `UnitConfig.horizon` steps and a unit stops
 at its budget on it, so where the work folder survives, the unit of the next budget continues
 the same runs from their checkpoints (on the same data: the runner checks the hashes) and adds
-up to one uninterrupted run; where it did not, that unit starts from step 0. A unit killed
+up to one uninterrupted run; where it did not, that unit starts from step 0. A part killed
 midway lands nothing, and the same call resumes it from its last evaluation.
 
 What stays machine-dependent: the rollouts' floating point (the policy's matmuls, MuJoCo), so
@@ -49,6 +53,11 @@ from dynshift.scoring.registry import DEFAULT_SCORER
 
 NAMESPACE = "dynshift-grid"
 FULL_RUN = "target-only-100pct"
+# A unit's parts in the order `all` runs them: part -> (trains on 100% of the target, its data).
+PARTS: dict[str, tuple[bool, tuple[str, ...]]] = {
+    "stack": (False, ("target_full", "target", "source")),
+    "full": (True, ("target_full",)),
+}
 # (method, scorer) of every run on the 10% target and the source; None: the method's own.
 RUNS: tuple[tuple[str, str | None], ...] = (
     ("target-only", None),
@@ -90,6 +99,8 @@ class UnitConfig:
         iql_settings: IQL settings key -> value as text (batch, hidden, ...), for every run.
         scorer_settings: Settings of every scorer a run trains (e.g. updates), as text.
         log_every: Seconds between the progress lines a unit prints while it trains.
+        part: Which part to run and land: ``stack`` (every method on the 10% target and the
+            source), ``full`` (target-only on 100% of the target) or ``all`` (both in turn).
     """
 
     seed: int = field(metadata={"range": SEED})
@@ -105,6 +116,7 @@ class UnitConfig:
     iql_settings: Mapping[str, str] = field(default_factory=dict)
     scorer_settings: Mapping[str, str] = field(default_factory=dict)
     log_every: float = 600.0
+    part: str = field(default="all", metadata={"choices": ("all", *PARTS)})
 
     def __post_init__(self) -> None:
         check_seed(self.seed)
@@ -121,6 +133,10 @@ class UnitConfig:
             raise DynshiftError(f"--target-fraction must be in (0, 1), got {self.target_fraction}")
         if not (math.isfinite(self.log_every) and self.log_every >= 0):
             raise DynshiftError(f"--log-every must be a finite number >= 0, got {self.log_every}")
+
+    @property
+    def parts(self) -> tuple[str, ...]:
+        return tuple(PARTS) if self.part == "all" else (self.part,)
 
     @property
     def small_target_size(self) -> int:
@@ -141,19 +157,36 @@ def landed_folder(results: Path, cfg: UnitConfig) -> Path:
     return Path(results) / f"s{cfg.seed}" / f"b{cfg.budget}"
 
 
+def landed_parts(folder: Path) -> list[str]:
+    """The parts recorded in a unit folder's unit.json (none where there is no such file)."""
+    record = Path(folder) / "unit.json"
+    return list(json.loads(record.read_text())["parts"]) if record.exists() else []
+
+
+def _by_seed(folders: list[Path]) -> list[Path]:
+    return sorted(folders, key=lambda p: int(p.parent.name[1:]))
+
+
 def landed_units(results: Path, budget: int) -> list[Path]:
-    """The units landed under `results` at `budget`, by seed."""
+    """The complete units (both parts landed) under `results` at `budget`, by seed."""
     found = [p.parent for p in Path(results).glob(f"s*/b{budget}/unit.json")]
-    return sorted(found, key=lambda p: int(p.parent.name[1:]))
+    return _by_seed([f for f in found if set(landed_parts(f)) == set(PARTS)])
+
+
+def partial_units(results: Path) -> list[Path]:
+    """Unit folders under `results` with one part landed: not reported until the other is."""
+    found = [p.parent for p in Path(results).glob("s*/b*/unit.json")]
+    return _by_seed([f for f in found if set(landed_parts(f)) != set(PARTS)])
 
 
 def budgets(results: Path) -> list[int]:
-    """Every budget some unit under `results` has landed at, smallest first."""
-    return sorted({int(p.parent.name[1:]) for p in Path(results).glob("s*/b*/unit.json")})
+    """Every budget some complete unit under `results` has landed at, smallest first."""
+    found = {int(p.parent.name[1:]) for p in Path(results).glob("s*/b*/unit.json")}
+    return [b for b in sorted(found) if landed_units(results, b)]
 
 
-def draw_data(cfg: UnitConfig, log: Log) -> dict[str, dict[str, str]]:
-    """Records what is missing of the unit's data; returns each dataset's id and hash.
+def draw_data(cfg: UnitConfig, keys: tuple[str, ...], log: Log) -> dict[str, dict[str, str]]:
+    """Records what is missing of the unit's datasets `keys`; returns each one's id and hash.
 
     Rollout seeds: the target the unit's seed, the source seed + 100 (no repeated episodes).
     """
@@ -175,12 +208,13 @@ def draw_data(cfg: UnitConfig, log: Log) -> dict[str, dict[str, str]]:
         collect(config, ids[key], Path("workdir"))  # a policy file needs no SAC run
 
     record("target_full", "", cfg.seed, label=False)
-    if not dataset_exists(ids["target"]):
+    if "target" in keys and not dataset_exists(ids["target"]):
         subset_dataset(ids["target_full"], ids["target"], transitions=cfg.small_target_size)
-    record("source", cfg.shift, cfg.seed + 100, label=True)
+    if "source" in keys:
+        record("source", cfg.shift, cfg.seed + 100, label=True)
     return {
-        key: {"id": i, "content_sha256": provenance(load(i))["content_sha256"]}
-        for key, i in ids.items()
+        key: {"id": ids[key], "content_sha256": provenance(load(ids[key]))["content_sha256"]}
+        for key in keys
     }
 
 
@@ -249,50 +283,50 @@ def train_stage(
     }
 
 
+def _write_json(path: Path, value: Any) -> None:
+    temp = path.with_name(f".{path.name}.tmp")
+    temp.write_text(json.dumps(value, indent=2, default=str) + "\n")
+    temp.replace(path)
+
+
 def land(
-    results: Path, cfg: UnitConfig, runs: dict[str, tuple[dict[str, Any], Path]], unit: dict
+    results: Path,
+    cfg: UnitConfig,
+    part: str,
+    runs: dict[str, tuple[dict[str, Any], Path]],
+    record: dict[str, Any],
 ) -> Path:
-    """Writes the unit's small outputs to its landed folder in one rename."""
+    """Lands a part: each run's small outputs in one rename, then the part in unit.json.
+
+    A part cut off between the two is not recorded, so it is run and landed again.
+    """
     final = landed_folder(results, cfg)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    temp = final.parent / f".{final.name}.landing"
-    shutil.rmtree(temp, ignore_errors=True)
-    temp.mkdir()
-    for name, (record, folder) in runs.items():
-        dest = temp / name
-        dest.mkdir()
-        (dest / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
-        shutil.copyfile(folder / "metrics.csv", dest / "metrics.csv")
-        write_curve(dest / "curve.png", evaluations(dest))
-    (temp / "unit.json").write_text(json.dumps(unit, indent=2, default=str) + "\n")
-    temp.rename(final)
+    final.mkdir(parents=True, exist_ok=True)
+    for name, (run, folder) in runs.items():
+        temp = final / f".{name}.landing"
+        shutil.rmtree(temp, ignore_errors=True)
+        temp.mkdir()
+        _write_json(temp / "run.json", run)
+        shutil.copyfile(folder / "metrics.csv", temp / "metrics.csv")
+        write_curve(temp / "curve.png", evaluations(temp))
+        shutil.rmtree(final / name, ignore_errors=True)  # an unrecorded landing of this part
+        temp.rename(final / name)
+    unit_file = final / "unit.json"
+    unit = json.loads(unit_file.read_text()) if unit_file.exists() else {"parts": {}}
+    _write_json(unit_file, {"config": _config(cfg), "parts": {**unit["parts"], part: record}})
     return final
 
 
-def run_unit(cfg: UnitConfig, work: Path, results: Path, log: Log = print) -> Path:
-    """Draws, trains and lands one unit (module doc); a landed unit is not run again."""
-    final = landed_folder(results, cfg)
-    if (final / "unit.json").exists():
-        log(f"seed {cfg.seed} at {cfg.budget} steps has landed already: {final}")
-        return final
-    check_writable_dir(Path(work))
-    check_writable_dir(Path(results))
-    make_env(cfg.env, shift=cfg.shift).close()  # a bad shift, policy or setting: now
-    read_policy(cfg.policy_file)
-    configs(cfg, full=False)
-    began = datetime.now(timezone.utc)
-    seconds: dict[str, float] = {}
-    start = time.perf_counter()
-    data = draw_data(cfg, log)
-    seconds["data"] = time.perf_counter() - start
-    runs = {}
-    for stage, full in (("stack", False), ("target-100pct", True)):
-        start = time.perf_counter()
-        log(f"training the {stage} of seed {cfg.seed} to step {cfg.budget}")
-        runs.update(train_stage(cfg, Path(work), full, log))
-        seconds[stage] = time.perf_counter() - start
-    unit = {
-        "config": asdict(cfg),
+def run_part(cfg: UnitConfig, part: str, work: Path, results: Path, log: Log) -> None:
+    """Draws the part's data, trains its stack to the budget and lands it."""
+    full, keys = PARTS[part]
+    began, start = datetime.now(timezone.utc), time.perf_counter()
+    data = draw_data(cfg, keys, log)
+    seconds = {"data": time.perf_counter() - start}
+    log(f"training the {part} part of seed {cfg.seed} to step {cfg.budget}")
+    runs = train_stage(cfg, Path(work), full, log)
+    seconds["train"] = time.perf_counter() - start - seconds["data"]
+    record = {
         "data": data,
         "policy": read_policy(cfg.policy_file).provenance(),
         "resumed_from_step": {n: rec["stack"]["resumed_from_step"] for n, (rec, _) in runs.items()},
@@ -302,8 +336,46 @@ def run_unit(cfg: UnitConfig, work: Path, results: Path, log: Log = print) -> Pa
         "versions": versions(),
         "machine": machine(),
     }
-    final = land(results, cfg, runs, unit)
-    log(f"landed seed {cfg.seed} at {cfg.budget} steps: {final}")
+    folder = land(results, cfg, part, runs, record)
+    log(f"landed the {part} part of seed {cfg.seed} at {cfg.budget} steps: {folder}")
+
+
+def _config(cfg: UnitConfig) -> dict[str, Any]:
+    """What a unit folder's parts must share: every setting but the part."""
+    return json.loads(json.dumps({k: v for k, v in asdict(cfg).items() if k != "part"}))
+
+
+def check_same_unit(folder: Path, cfg: UnitConfig) -> None:
+    """Refuses to add a part to a unit folder whose landed part had other settings."""
+    record = Path(folder) / "unit.json"
+    if not record.exists():
+        return
+    landed = json.loads(record.read_text())["config"]
+    differ = sorted(k for k, v in _config(cfg).items() if landed.get(k) != v)
+    if differ:
+        raise DynshiftError(
+            f"{folder} holds a part landed with other settings ({', '.join(differ)}); "
+            "give another --results or the same settings"
+        )
+
+
+def run_unit(cfg: UnitConfig, work: Path, results: Path, log: Log = print) -> Path:
+    """Draws, trains and lands the unit's parts (module doc); a landed part is not run again."""
+    final = landed_folder(results, cfg)
+    check_same_unit(final, cfg)
+    todo = [p for p in cfg.parts if p not in landed_parts(final)]
+    for part in set(cfg.parts) - set(todo):
+        log(f"the {part} part of seed {cfg.seed} at {cfg.budget} steps has landed already")
+    if not todo:
+        log(f"seed {cfg.seed} at {cfg.budget} steps has landed already: {final}")
+        return final
+    check_writable_dir(Path(work))
+    check_writable_dir(Path(results))
+    make_env(cfg.env, shift=cfg.shift).close()  # a bad shift, policy or setting: now
+    read_policy(cfg.policy_file)
+    configs(cfg, full=False)
+    for part in todo:
+        run_part(cfg, part, Path(work), Path(results), log)
     return final
 
 
