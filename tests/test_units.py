@@ -96,7 +96,9 @@ def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
     other = _unit(tmp_path, "--seed", "1", "--budget", "20", "--part", "stack", "--size", "700")
     assert other.exit_code == 2 and "other settings (size)" in other.output, other.output
 
-    stack = _unit(tmp_path, "--seed", "1", "--budget", "20")  # all: only the stack is left
+    stack = _unit(
+        tmp_path, "--seed", "1", "--budget", "20", "--log-every", "1"
+    )  # only the stack left
     assert stack.exit_code == 0, stack.output
     assert "the full part of seed 1 at 20 steps has landed already" in stack.output
     assert "training the full part" not in stack.output

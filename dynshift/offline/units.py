@@ -351,7 +351,8 @@ def check_same_unit(folder: Path, cfg: UnitConfig) -> None:
     if not record.exists():
         return
     landed = json.loads(record.read_text())["config"]
-    differ = sorted(k for k, v in _config(cfg).items() if landed.get(k) != v)
+    shared = {k: v for k, v in _config(cfg).items() if k != "log_every"}  # log_every: display
+    differ = sorted(k for k, v in shared.items() if landed.get(k) != v)
     if differ:
         raise DynshiftError(
             f"{folder} holds a part landed with other settings ({', '.join(differ)}); "
