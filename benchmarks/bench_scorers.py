@@ -46,19 +46,12 @@ from dynshift.data.rollouts import recorded_rollout
 from dynshift.data.sac import SACConfig, SACRun, sampling
 from dynshift.filtering.select import label_agreement, roc_auc, saturation, select_top
 from dynshift.scoring import make_scorer
+from dynshift.scoring.registry import SCORERS as REGISTERED
 
 SECTION = "## Scorers against ground-truth dynamics labels (bench_scorers.py)"
-SCORERS = (
-    "igdf",
-    "igdf-tau",
-    "igdf-both",
-    "igdf-tau-both",
-    "igdf-binary",
-    "dara",
-    "model",
-    "random",
-    "oracle",
-)
+CONTROLS = ("random", "oracle")
+# Every registered scorer, the controls last (its table's row order).
+SCORERS = tuple(n for n in REGISTERED if n not in CONTROLS) + CONTROLS
 SAME = {"same-morph": "hopper-morph", "same-broken": "hopper-broken", "same-mass": "hopper-mass"}
 
 
