@@ -257,8 +257,8 @@ def units_report(results: Path, budget: int, out: Path) -> str:
     header = f"### The units this report is built from ({len(units)} seeds)\n\n" + landed_table(
         units
     )
-    if pending(results):
-        header += "\n" + pending(results)
+    if waiting := pending(results):
+        header += "\n" + waiting
     rows: Rows = lambda last, ref: unit_scores(units, last, ref)  # noqa: E731
     return write_report(rows, UNIT_ORDERINGS, out, header)
 
@@ -269,23 +269,24 @@ BLOCK = ("<!-- grid units: {} -->", "<!-- end grid units -->")
 def summary(results: Path) -> str:
     """What docs/results.md quotes of the landed units: at each budget (largest first), the
     units, the last-3 and final scores against the measured expert, and the orderings."""
-    landed = budgets(results)
+    landed, waiting = budgets(results), pending(results)
     if not landed:
         return (
             "No grid unit has landed whole yet. `dynshift unit --seed 0 --commit` runs and "
             "lands the first (pipelines/grid-units.sh runs every seed).\n"
-            + ("\n" + pending(results) if pending(results) else "")
+            + ("\n" + waiting if waiting else "")
         )
-    parts = [pending(results)] if pending(results) else []
+    parts = [waiting] if waiting else []
     for budget in reversed(landed):
         units = landed_units(results, budget)
         seeds = ", ".join(u.parent.name[1:] for u in units)
         parts.append(f"#### At {budget} IQL steps (seeds {seeds})\n\n" + landed_table(units))
-        for name, last in SCORES.items():
+        rows = {name: unit_scores(units, last, "target") for name, last in SCORES.items()}
+        for name, table in rows.items():
             parts.append(f"{name} score, measured expert = 100:\n\n")
-            parts.append(score_table(unit_scores(units, last, "target")))
+            parts.append(score_table(table))
         parts.append("Orderings (last-3 score), bootstrap over seeds:\n\n")
-        parts.append(ordering_table(unit_scores(units, 3, "target"), UNIT_ORDERINGS))
+        parts.append(ordering_table(rows["last-3"], UNIT_ORDERINGS))
     return "\n".join(parts)
 
 

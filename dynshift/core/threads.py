@@ -55,6 +55,12 @@ def free_cores(before: Sample, after: Sample, cores: int) -> float:
     return max(0.0, cores * (1 - max(0, others) / total))
 
 
+def omp_threads() -> int | None:
+    """The count ``OMP_NUM_THREADS`` fixes, if it holds a positive integer."""
+    omp = os.environ.get("OMP_NUM_THREADS", "")
+    return int(omp) if omp.isdigit() and int(omp) > 0 else None
+
+
 def threads_for(free: float, cores: int) -> int:
     """Whole threads for `free` cores: a core counts when at least 3/4 of it is free."""
     return max(1, min(cores, int(free + 0.25)))
@@ -88,12 +94,11 @@ class Governor:
         if self.started:
             return
         self.started = True
-        omp = os.environ.get("OMP_NUM_THREADS", "")
         if self.requested is not None:
             self._fix(self.requested, "--threads")
             return
-        if omp.isdigit() and int(omp) > 0:
-            self._fix(int(omp), "OMP_NUM_THREADS")
+        if (omp := omp_threads()) is not None:
+            self._fix(omp, "OMP_NUM_THREADS")
             return
         first = sample()
         if first is None:
@@ -128,8 +133,7 @@ class Governor:
             return self.source
         if self.requested is not None:
             return "--threads"
-        omp = os.environ.get("OMP_NUM_THREADS", "")
-        return "OMP_NUM_THREADS" if omp.isdigit() and int(omp) > 0 else self.source
+        return "OMP_NUM_THREADS" if omp_threads() is not None else self.source
 
     def choice(self) -> dict[str, object]:
         """What provenance records: the thread count now and what chose it."""
