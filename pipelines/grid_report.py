@@ -30,7 +30,8 @@ from dynshift.offline.compare import (
     REFERENCES,
     MethodScores,
     bootstrap_difference,
-    evaluations,
+    d4rl_references,
+    evaluation_scores,
     method_scores,
     run_score,
 )
@@ -72,6 +73,8 @@ UNIT_ORDERINGS = (  # curation against its controls, and the paper's claims
     ("mix", "target-only"),
 )
 SCORES = {"final": 1, "last-3": 3}
+UNIT_REFERENCE = "d4rl"  # the units' headline: their measured expert can sit below the medium
+AXIS = {"target": "measured expert = 100", "d4rl": "D4RL's expert = 100"}
 Rows = Callable[[int, str], list[MethodScores]]  # (last, reference) -> the table's rows
 
 
@@ -127,6 +130,22 @@ def landed_table(units: list[Path]) -> str:
             f"| {' / '.join(dict.fromkeys(whole))} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def expert_note(units: list[Path]) -> str:
+    """Why the units' tables use D4RL's references: the expert the data measured (the shipped
+    policy's last SAC evaluation) against the medium checkpoint that recorded the data."""
+    policy = json.loads((units[0] / "unit.json").read_text())["parts"]["full"]["policy"]
+    expert, medium = policy["expert_checkpoint"], policy["checkpoint"]
+    verdict = "below" if expert["return"] < medium["return"] else "above"
+    d4rl = d4rl_references(json.loads((units[0] / FULL_RUN / "run.json").read_text()))
+    return (
+        f"The data's measured expert is the shipped policy's last SAC evaluation (step "
+        f"{expert['step']}, return {expert['return']:.0f}), {verdict} the medium checkpoint "
+        f"that recorded the data (step {medium['step']}, return {medium['return']:.0f}), so "
+        f"the scores here use D4RL's references (0 = return {d4rl[0]:.1f}, 100 = return "
+        f"{d4rl[1]:.1f}); the report has both.\n"
+    )
 
 
 def pending(results: Path) -> str:
@@ -190,15 +209,15 @@ def share_table(rows: list[MethodScores]) -> tuple[str, dict[str, list[dict[str,
     return "\n".join(lines) + "\n", measured
 
 
-def curves(rows: list[MethodScores]) -> dict[str, dict[str, list[float]]]:
+def curves(rows: list[MethodScores], reference: str) -> dict[str, dict[str, list[float]]]:
     """Per column: evaluation steps and the mean and std over seeds of the normalised score."""
     out = {}
     for r in rows:
-        seeds = [evaluations(folder) for folder in r.folders]
-        n = min(len(evals) for evals in seeds)
-        values = np.array([[e["normalised_score"] for e in evals[:n]] for evals in seeds])
+        seeds = [evaluation_scores(folder, reference) for folder in r.folders]
+        n = min(len(scores) for _, scores in seeds)
+        values = np.array([scores[:n] for _, scores in seeds])
         out[r.method] = {
-            "step": [e["step"] for e in seeds[0][:n]],
+            "step": seeds[0][0][:n].tolist(),
             "mean": values.mean(0).tolist(),
             "std": values.std(0).tolist(),
         }
@@ -222,8 +241,8 @@ def curve_table(curve: dict[str, dict[str, list[float]]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot(curve: dict[str, dict[str, list[float]]], path: Path) -> None:
-    """Mean learning curves (score against the measured expert), one std shaded."""
+def plot(curve: dict[str, dict[str, list[float]]], reference: str, path: Path) -> None:
+    """Mean learning curves (normalised under `reference`), one std shaded."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -236,7 +255,7 @@ def plot(curve: dict[str, dict[str, list[float]]], path: Path) -> None:
         ax.plot(c["step"], mean, style, label=method)
         ax.fill_between(c["step"], mean - std, mean + std, alpha=0.15)
     ax.set_xlabel("IQL steps")
-    ax.set_ylabel("normalised score (measured expert = 100)")
+    ax.set_ylabel(f"normalised score ({AXIS[reference]})")
     ax.set_title("IQL on Hopper-v5: mean over seeds, one std shaded")
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -254,13 +273,16 @@ def units_report(results: Path, budget: int, out: Path) -> str:
     units = landed_units(results, budget)
     if not units:
         raise SystemExit(f"no unit has landed at {budget} steps under {results}")
-    header = f"### The units this report is built from ({len(units)} seeds)\n\n" + landed_table(
-        units
+    header = (
+        f"### The units this report is built from ({len(units)} seeds)\n\n"
+        + landed_table(units)
+        + "\n"
+        + expert_note(units)
     )
     if waiting := pending(results):
         header += "\n" + waiting
     rows: Rows = lambda last, ref: unit_scores(units, last, ref)  # noqa: E731
-    return write_report(rows, UNIT_ORDERINGS, out, header)
+    return write_report(rows, UNIT_ORDERINGS, out, header, UNIT_REFERENCE)
 
 
 BLOCK = ("<!-- grid units: {} -->", "<!-- end grid units -->")
@@ -268,7 +290,7 @@ BLOCK = ("<!-- grid units: {} -->", "<!-- end grid units -->")
 
 def summary(results: Path) -> str:
     """What docs/results.md quotes of the landed units: at each budget (largest first), the
-    units, the last-3 and final scores against the measured expert, and the orderings."""
+    units, the last-3 and final scores against D4RL's references, and the orderings."""
     landed, waiting = budgets(results), pending(results)
     if not landed:
         return (
@@ -281,9 +303,10 @@ def summary(results: Path) -> str:
         units = landed_units(results, budget)
         seeds = ", ".join(u.parent.name[1:] for u in units)
         parts.append(f"#### At {budget} IQL steps (seeds {seeds})\n\n" + landed_table(units))
-        rows = {name: unit_scores(units, last, "target") for name, last in SCORES.items()}
+        parts.append(expert_note(units))
+        rows = {name: unit_scores(units, last, UNIT_REFERENCE) for name, last in SCORES.items()}
         for name, table in rows.items():
-            parts.append(f"{name} score, measured expert = 100:\n\n")
+            parts.append(f"{name} score, {AXIS[UNIT_REFERENCE]}:\n\n")
             parts.append(score_table(table))
         parts.append("Orderings (last-3 score), bootstrap over seeds:\n\n")
         parts.append(ordering_table(rows["last-3"], UNIT_ORDERINGS))
@@ -302,9 +325,14 @@ def update_page(page: Path, results: Path) -> None:
 
 
 def write_report(
-    rows_of: Rows, orderings: tuple[tuple[str, str], ...], out: Path, header: str = ""
+    rows_of: Rows,
+    orderings: tuple[tuple[str, str], ...],
+    out: Path,
+    header: str = "",
+    reference: str = "target",
 ) -> str:
-    """grid.md, grid.json and curves.png under `out` from the rows `rows_of` gives."""
+    """grid.md, grid.json and curves.png under `out` from the rows `rows_of` gives; the
+    orderings and curves normalise under `reference` (the tables under both)."""
     out.mkdir(parents=True, exist_ok=True)
     parts, record, tables = [header] if header else [], {}, {}
     for reference in REFERENCES:
@@ -315,19 +343,19 @@ def write_report(
             record[f"{name}/{reference}"] = {
                 r.method: {"seeds": list(r.seeds), "scores": r.scores.tolist()} for r in rows
             }
-    rows = tables[("last-3", "target")]
-    parts.append("### Orderings (last-3 score, measured expert), bootstrap over seeds\n")
+    rows = tables[("last-3", reference)]
+    parts.append(f"### Orderings (last-3 score, {AXIS[reference]}), bootstrap over seeds\n")
     parts.append(ordering_table(rows, orderings))
     parts.append("### What each method trains on (mean over seeds)\n")
     table, record["source_shares"] = share_table(rows)
     parts.append(table)
-    curve = record["curves"] = curves(rows)
-    parts.append("### Mean learning curves (measured expert; mean over seeds per evaluation)\n")
+    curve = record["curves"] = curves(rows, reference)
+    parts.append(f"### Mean learning curves ({AXIS[reference]}; mean over seeds per evaluation)\n")
     parts.append(curve_table(curve))
     text = "\n".join(parts)
     (out / "grid.md").write_text(text)
     (out / "grid.json").write_text(json.dumps(record, indent=1))
-    plot(curve, out / "curves.png")
+    plot(curve, reference, out / "curves.png")
     return text
 
 

@@ -110,25 +110,33 @@ def evaluations(folder: Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def run_score(
-    folder: Path, last: int = 1, reference: str = "target", run: dict[str, Any] | None = None
-) -> float:
-    """The mean normalised score of a run's last `last` evaluations (1: the final one).
+def evaluation_scores(
+    folder: Path, reference: str = "target", run: dict[str, Any] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """A run's evaluation steps and its normalised score at each, under `reference`.
 
     `run` is the folder's run.json when the caller has read it already.
     """
     if reference not in REFERENCES:
         raise DynshiftError(f"unknown reference {reference!r}; valid: {', '.join(REFERENCES)}")
     rows = evaluations(folder)
-    if last < 1 or len(rows) < last:
-        raise DynshiftError(
-            f"{folder} has {len(rows)} evaluation(s); --last must be 1..{len(rows)}, got {last}"
-        )
-    tail = rows[-last:]
+    steps = np.array([r["step"] for r in rows])
     if reference == "target":
-        return float(np.mean([r["normalised_score"] for r in tail]))
+        return steps, np.array([r["normalised_score"] for r in rows])
     low, high = d4rl_references(run or json.loads((folder / "run.json").read_text()))
-    return float(np.mean(normalised_score(np.array([r["return"] for r in tail]), low, high)))
+    return steps, normalised_score(np.array([r["return"] for r in rows]), low, high)
+
+
+def run_score(
+    folder: Path, last: int = 1, reference: str = "target", run: dict[str, Any] | None = None
+) -> float:
+    """The mean normalised score of a run's last `last` evaluations (1: the final one)."""
+    scores = evaluation_scores(folder, reference, run)[1]
+    if last < 1 or len(scores) < last:
+        raise DynshiftError(
+            f"{folder} has {len(scores)} evaluation(s); --last must be 1..{len(scores)}, got {last}"
+        )
+    return float(np.mean(scores[-last:]))
 
 
 def d4rl_references(run: dict[str, Any]) -> tuple[float, float]:
