@@ -13,6 +13,7 @@ import pytest
 from click.testing import CliRunner, Result
 
 from dynshift.cli import main
+from dynshift.offline.compare import run_score
 from dynshift.offline.units import FULL_RUN, RUN_NAMES, budgets, landed_units
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -79,6 +80,9 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
     text = page.read_text()
     assert "old" not in text and text.endswith(f"{end}\nafter\n")
     assert text.index("At 40 IQL steps (seeds 0)") < text.index("At 20 IQL steps (seeds 0)")
+    # the page's scores are D4RL's, since a unit's measured expert may sit below its medium
+    d4rl = run_score(tmp_path / "results" / "s0" / "b40" / "target-only", 3, "d4rl")
+    assert f"| target-only | {d4rl:.1f} +- 0.0 |" in text and "D4RL's expert = 100" in text
 
 
 def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
