@@ -335,12 +335,12 @@ def write_report(
     orderings and curves normalise under `reference` (the tables under both)."""
     out.mkdir(parents=True, exist_ok=True)
     parts, record, tables = [header] if header else [], {}, {}
-    for reference in REFERENCES:
+    for ref in REFERENCES:
         for name, last in SCORES.items():
-            rows = tables[(name, reference)] = rows_of(last, reference)
-            parts.append(f"### {name} score, normalised with {REFERENCES[reference]}\n")
+            rows = tables[(name, ref)] = rows_of(last, ref)
+            parts.append(f"### {name} score, normalised with {REFERENCES[ref]}\n")
             parts.append(score_table(rows))
-            record[f"{name}/{reference}"] = {
+            record[f"{name}/{ref}"] = {
                 r.method: {"seeds": list(r.seeds), "scores": r.scores.tolist()} for r in rows
             }
     rows = tables[("last-3", reference)]

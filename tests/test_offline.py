@@ -415,5 +415,8 @@ def test_grid_report_reads_the_runs_it_is_given(data_root: Path) -> None:
     assert mix["seeds"] == [0, 1]
     assert mix["scores"] == [run_score(data_root / "grid" / f"mix-s{s}", 3) for s in (0, 1)]
     assert "| target-only (100% target) |" in text and "| mix >= target-only |" in text
+    assert "### Orderings (last-3 score, measured expert = 100)" in text  # the default reference
+    curve = record["curves"]["mix"]["mean"]
+    assert curve[-1] == pytest.approx(np.mean(record["final/target"]["mix"]["scores"]))
     assert len(record["curves"]["mix"]["step"]) == 3
     assert (data_root / "report" / "curves.png").stat().st_size > 0
