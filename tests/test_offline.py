@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from dynshift import DynshiftError
 from dynshift import data as D
 from dynshift.cli import main
-from dynshift.offline.iql import IQL, IQLConfig
+from dynshift.offline.iql import IQL, IQLConfig, episode_returns, reward_factor
 from dynshift.offline.methods import Arrays, Sampler, dara_rewards
 from dynshift.scoring import make_scorer
 from tests.helpers import random_data, write_random
@@ -82,6 +82,34 @@ def test_dara_relabel_matches_the_formula() -> None:
     np.testing.assert_allclose(dara_rewards(rewards, delta, eta=1.0, clip=1.0), [0, 2.5, 4])
 
 
+def test_reward_factor_maps_the_spread_of_episode_returns_onto_the_multiplier() -> None:
+    # three episodes (a terminal, a timeout, and rows cut by the end of the data)
+    rewards = np.array([1.0, 2.0, 3.0, 10.0, 10.0, 10.0, 10.0, 0.5, 0.5])
+    ends = np.zeros(9, dtype=bool)
+    ends[[2, 6]] = True
+    np.testing.assert_allclose(episode_returns(rewards, ends), [6.0, 40.0, 1.0])
+    assert reward_factor(IQLConfig(), rewards, ends) == pytest.approx(1000 / 39)
+    assert reward_factor(IQLConfig(reward_multiplier=10), rewards, ends) == pytest.approx(10 / 39)
+    assert reward_factor(IQLConfig(reward_scaling="none"), rewards, ends) == 1.0
+    with pytest.raises(DynshiftError, match="reward_scaling=none"):
+        reward_factor(IQLConfig(), np.ones(4), np.array([False, True, False, True]))
+    with pytest.raises(DynshiftError, match="valid: none, returns"):
+        IQLConfig(reward_scaling="minmax")
+    with pytest.raises(DynshiftError, match="log_std_min"):
+        IQLConfig(log_std_min=-30)
+
+
+def test_bc_is_the_actor_update_with_every_weight_one() -> None:
+    data = hopper_data(500)
+    batch = {**arrays(data).rows(torch.arange(64)), "weight": torch.ones(64)}
+    config = IQLConfig(steps=10, batch=64, hidden=(32, 32))
+    bc, iql = IQL(config, 11, 3, cloning=True), IQL(config, 11, 3)
+    with torch.no_grad():
+        expected = float(-bc.actor.distribution(batch["s"]).log_prob(batch["a"]).sum(1).mean())
+    assert bc.update(batch)["actor_loss"] == pytest.approx(expected, rel=1e-6)
+    assert iql.update(batch)["actor_loss"] != pytest.approx(expected, rel=1e-3)
+
+
 @pytest.fixture
 def data_root(tmp_path: Path, minari_root: Path) -> Path:
     write_random("test/hopper/random-v0", "hopper", 400, refs=(-20.0, 3000.0))
@@ -106,10 +134,11 @@ ARGS = [
 ]
 
 
-@pytest.mark.parametrize("method", ["target-only", "mix", "balanced", "igdf", "dara"])
+@pytest.mark.parametrize("method", ["target-only", "bc", "mix", "balanced", "igdf", "dara"])
 def test_train_writes_a_run_scored_in_the_target_env(data_root: Path, method: str) -> None:
     out = data_root / f"run-{method}"
-    source = [] if method == "target-only" else ["--source", "test/hopper-morph/random-v0"]
+    alone = method in ("target-only", "bc")
+    source = [] if alone else ["--source", "test/hopper-morph/random-v0"]
     if method in ("igdf", "dara"):  # a tiny saved scorer, as `dynshift filter` would leave
         scorer = make_scorer(method, overrides={"updates": "20"})
         scorer.fit(hopper_data(400), hopper_data(800, "hopper-morph"))
@@ -123,9 +152,15 @@ def test_train_writes_a_run_scored_in_the_target_env(data_root: Path, method: st
     assert {"metrics.csv", "policy.pt", "curve.png", "run.json"} <= {p.name for p in out.iterdir()}
     rows = (out / "metrics.csv").read_text().splitlines()
     assert rows[0].startswith("step,normalised_score") and len(rows) == 3
+    assert {"return_std", "length_mean", "length_min"} <= set(rows[0].split(","))
     if method in ("igdf", "dara"):
         assert run["config"]["scorer_model"].endswith(f"scorer-{method}")
-    assert (run["source_shares"]["rows"] > 0) == (method != "target-only")
+    assert (run["source_shares"]["rows"] > 0) == (not alone)
+    # the reward factor is the target's own: 1000 over the spread of its episode returns
+    target = D.read_transitions(D.load("test/hopper/random-v0"))
+    spread = np.ptp(episode_returns(target.rewards, target.terminals | target.timeouts))
+    assert run["reward_factor"] == pytest.approx(1000 / spread)
+    assert run["config"]["iql"]["reward_scaling"] == "returns"
     table = CliRunner().invoke(main, ["compare", str(out)]).stdout
     assert method in table and "(n=1)" in table
 

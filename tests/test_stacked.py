@@ -54,13 +54,15 @@ def _config(root: Path, method: str, seed: int, steps: int = 100) -> TrainConfig
 
 
 def test_a_stacked_run_draws_the_solo_batches_and_matches_its_losses(data_root: Path) -> None:
-    configs = [_config(data_root, m, s) for m, s in (("mix", 0), ("igdf", 0), ("balanced", 3))]
+    runs = (("mix", 0), ("igdf", 0), ("balanced", 3), ("bc", 1))
+    configs = [_config(data_root, m, s) for m, s in runs]
     data = read_data(configs[0], with_source=True)
     dims = data.target.observations.shape[1], data.target.actions.shape[1]
     solo = [prepare(c, data, data_root / f"solo{k}") for k, c in enumerate(configs)]
     stack = [prepare(c, data, data_root / f"stack{k}") for k, c in enumerate(configs)]
-    solo_models = [IQL(c.iql, *dims) for c in configs]
-    stacked = StackedIQL([c.iql for c in configs], *dims)
+    cloning = [m == "bc" for m, _ in runs]
+    solo_models = [IQL(c.iql, *dims, cloning=bc) for c, bc in zip(configs, cloning, strict=True)]
+    stacked = StackedIQL([c.iql for c in configs], *dims, cloning=cloning)
     worst = 0.0
     for _ in range(100):
         batches = [p.sampler.sample() for p in stack]
@@ -326,3 +328,23 @@ def test_a_checkpoint_with_one_optimiser_group_resumes() -> None:
     assert [g["lr"] for g in new.actor_opt.param_groups] == [
         old.actor_opt.param_groups[0]["lr"]
     ] * 2
+
+
+def test_a_bc_run_is_the_same_alone_and_beside_iql_runs() -> None:
+    # A stack of cloning members skips the critics; beside IQL runs they train, unread.
+    steps, run = 40, _batches(40, 1, seed=0)
+    finals = []
+    for cloning in ([True], [True, False, False]):
+        configs = [IQLConfig(steps=steps, seed=s) for s in (0, 10, 11)[: len(cloning)]]
+        model = StackedIQL(configs, 11, 3, cloning=cloning)
+        others = _batches(steps, len(cloning), seed=7)
+        for own, batch in zip(run, others, strict=True):
+            batch = {key: value.clone() for key, value in batch.items()}
+            for key, value in own.items():
+                batch[key][0] = value[0]
+            losses = model.update(batch)
+        critics = {"q_loss", "v_loss"} if len(cloning) > 1 else set()
+        assert set(losses[0]) == {"actor_loss", *critics}
+        finals.append([p[0] for p in (*model.actor.parameters(), model.log_std)])
+    for a, b in zip(*finals, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)

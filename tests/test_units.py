@@ -20,8 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 TINY = [
     "--size", "600", "--horizon", "40", "--eval-every", "5", "--eval-episodes", "1",
     "--scorer-set", "updates=10", "--iql-set", "batch=32", "--iql-set", "hidden=32,32",
-    "--log-every", "0",
-]  # fmt: skip
+    "--log-every", "0", "--iql-set", "reward_scaling=none",
+]  # fmt: skip  (60 target rows are one episode: no spread of returns to scale rewards by)
 
 
 def _unit(tmp_path: Path, *args: str, work: str = "work", results: str = "results") -> Result:

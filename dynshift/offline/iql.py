@@ -1,4 +1,4 @@
-"""IQL (Kostrikov et al., 2022) with CORL's defaults, plus the IGDF TD weighting (Eq. 10).
+"""IQL (Kostrikov et al., 2022) as its authors ran it on MuJoCo, plus IGDF's TD weights (Eq. 10).
 
 Readable top to bottom: config, networks, one update. The batch a step trains on (and the Q-loss
 weight of each row) comes from `dynshift.offline.methods`; IQL itself only sees a weighted batch:
@@ -7,7 +7,12 @@ weight of each row) comes from `dynshift.offline.methods`; IQL itself only sees 
 * Q: TD regression to r + gamma (1 - done) V(s'), each row's squared error times its weight
   (1 for target rows, alpha * h for kept source rows under IGDF);
 * policy: advantage-weighted regression exp(beta * A) * -log pi(a | s), unweighted, with the
-  exponentiated advantage clipped at 100 and a cosine-decayed learning rate.
+  exponentiated advantage clipped at 100 and a cosine-decayed learning rate; behaviour cloning
+  is the same update with every weight 1 (beta = 0).
+
+Rewards reach IQL scaled as the original code scales MuJoCo locomotion data (`reward_factor`):
+IQL's losses are linear in the reward scale except exp(beta * A), so unscaled Hopper rewards act
+as a beta several times larger (docs/offline.md, "Why IQL fell").
 """
 
 from __future__ import annotations
@@ -15,8 +20,10 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
+from dynshift.core.errors import DynshiftError, choices
 from dynshift.core.nets import mlp
 from dynshift.core.ranges import (
     AT_LEAST_ONE,
@@ -25,13 +32,22 @@ from dynshift.core.ranges import (
     OPEN_UNIT,
     POSITIVE,
     SEED,
+    Range,
     check_ranges,
 )
+
+LOG_STD_MAX = 2.0
+REWARD_SCALINGS = {
+    "returns": "r * reward_multiplier / (max - min episode return of the target data): the "
+    "original IQL's MuJoCo scaling, d3rlpy's ReturnBasedRewardScaler",
+    "none": "the rewards as recorded",
+}
 
 
 @dataclass(frozen=True)
 class IQLConfig:
-    """Every IQL hyper-parameter (CORL's MuJoCo defaults).
+    """Every IQL hyper-parameter; the defaults are the original code's for MuJoCo locomotion
+    (Kostrikov et al.'s `train_offline.py` and d3rlpy's reproduction agree on every one).
 
     Attributes:
         steps: Gradient steps (also the horizon of the actor's cosine decay).
@@ -43,6 +59,10 @@ class IQLConfig:
         max_adv_weight: Clip of exp(beta * A) (100).
         lr: Adam step size of Q, V and the actor.
         hidden: Hidden layers of every network.
+        reward_scaling: How rewards are scaled before training (`REWARD_SCALINGS`).
+        reward_multiplier: The return range that ``returns`` scaling maps the target's
+            episodes onto (1000, the original's).
+        log_std_min: Lower clamp of the actor's log-std (-5, the original's and d3rlpy's).
         seed: Seeds initialisation and sampling.
     """
 
@@ -55,6 +75,9 @@ class IQLConfig:
     max_adv_weight: float = 100.0
     lr: float = 3e-4
     hidden: tuple[int, ...] = (256, 256)
+    reward_scaling: str = field(default="returns", metadata={"choices": tuple(REWARD_SCALINGS)})
+    reward_multiplier: float = 1000.0
+    log_std_min: float = -5.0
     seed: int = field(default=0, metadata={"range": SEED})
 
     def __post_init__(self) -> None:
@@ -67,9 +90,49 @@ class IQLConfig:
                 **dict.fromkeys(("gamma", "tau"), FRACTION),
                 "expectile": OPEN_UNIT,
                 **dict.fromkeys(("beta", "seed"), NON_NEGATIVE),
-                **dict.fromkeys(("max_adv_weight", "lr"), POSITIVE),
+                **dict.fromkeys(("max_adv_weight", "lr", "reward_multiplier"), POSITIVE),
+                "log_std_min": Range(-20.0, LOG_STD_MAX, high_open=True),
             },
         )
+        if self.reward_scaling not in REWARD_SCALINGS:
+            raise DynshiftError(
+                f"unknown IQL reward_scaling {self.reward_scaling!r}; "
+                f"valid: {choices(REWARD_SCALINGS)}"
+            )
+
+
+# What a run record written before these fields existed trained with.
+LEGACY_SETTINGS = {"reward_scaling": "none", "log_std_min": -20.0}
+
+
+def episode_returns(rewards: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """The return of every episode of flat rows, episodes ending at `ends` (terminal or
+    timeout); rows after the last end form one more (cut) episode, as the original counts it."""
+    bounds = np.flatnonzero(ends) + 1
+    if not len(bounds) or bounds[-1] != len(rewards):
+        bounds = np.append(bounds, len(rewards))
+    return np.add.reduceat(rewards, np.concatenate([[0], bounds[:-1]]))
+
+
+def reward_factor(config: IQLConfig, rewards: np.ndarray, ends: np.ndarray) -> float:
+    """The factor every reward is multiplied by before training (1 for ``none``).
+
+    ``returns``: `reward_multiplier` over the spread of the data's episode returns, the
+    original's ``normalize`` for locomotion (and d3rlpy's ReturnBasedRewardScaler).
+
+    Raises:
+        DynshiftError: when every episode has the same return (no spread to scale by).
+    """
+    if config.reward_scaling == "none":
+        return 1.0
+    returns = episode_returns(np.asarray(rewards, dtype=np.float64), ends)
+    spread = float(returns.max() - returns.min())
+    if not spread > 0:
+        raise DynshiftError(
+            f"reward_scaling=returns needs episodes with different returns; the target's "
+            f"{len(returns)} all return {returns[0]:g} (set --iql reward_scaling=none)"
+        )
+    return config.reward_multiplier / spread
 
 
 class TwinQ(torch.nn.Module):
@@ -89,15 +152,18 @@ class TwinQ(torch.nn.Module):
 
 
 class GaussianPolicy(torch.nn.Module):
-    """CORL's IQL actor: tanh mean, state-independent log-std; the mean acts at evaluation."""
+    """IQL's actor: tanh mean, state-independent log-std; the mean acts at evaluation."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], log_std_min: float = -5.0
+    ) -> None:
         super().__init__()
         self.net = mlp(obs_dim, hidden, act_dim)
         self.log_std = torch.nn.Parameter(torch.zeros(act_dim))
+        self.log_std_min = log_std_min
 
     def distribution(self, s: torch.Tensor) -> torch.distributions.Normal:
-        std = torch.exp(self.log_std.clamp(-20.0, 2.0))
+        std = torch.exp(self.log_std.clamp(self.log_std_min, LOG_STD_MAX))
         return torch.distributions.Normal(torch.tanh(self.net(s)), std)
 
     @torch.inference_mode()
@@ -111,15 +177,21 @@ def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
 
 
 class IQL:
-    """The networks, optimisers and one `update` on a weighted batch."""
+    """The networks, optimisers and one `update` on a weighted batch.
 
-    def __init__(self, config: IQLConfig, obs_dim: int, act_dim: int) -> None:
+    With `cloning`, the actor's update weighs every row 1 (behaviour cloning) and the critics
+    do not train (the policy never reads them); in a stack with IQL runs they do, unused.
+    """
+
+    def __init__(
+        self, config: IQLConfig, obs_dim: int, act_dim: int, cloning: bool = False
+    ) -> None:
         torch.manual_seed(config.seed)
-        self.config = config
+        self.config, self.cloning = config, cloning
         self.q = TwinQ(obs_dim, act_dim, config.hidden)
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
         self.v = mlp(obs_dim, config.hidden, 1)
-        self.actor = GaussianPolicy(obs_dim, act_dim, config.hidden)
+        self.actor = GaussianPolicy(obs_dim, act_dim, config.hidden, config.log_std_min)
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=config.lr)
         self.v_opt = torch.optim.Adam(self.v.parameters(), lr=config.lr)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.lr)
@@ -129,6 +201,8 @@ class IQL:
         """One IQL step. `batch` has s, a, r, s_next, done and weight (the Q-loss weights)."""
         cfg = self.config
         s, a, s_next = batch["s"], batch["a"], batch["s_next"]
+        if self.cloning:
+            return {"actor_loss": self._actor_step(s, a, torch.ones(len(s)))}
         with torch.no_grad():
             target_q = self.q_target(s, a)
             next_v = self.v(s_next)[:, 0]
@@ -153,10 +227,15 @@ class IQL:
                 p_target.lerp_(p, cfg.tau)
         # Policy: advantage-weighted regression, merged batch, unweighted.
         exp_adv = torch.exp(cfg.beta * adv.detach()).clamp(max=cfg.max_adv_weight)
+        actor_loss = self._actor_step(s, a, exp_adv)
+        return {"q_loss": q_loss.item(), "v_loss": v_loss.item(), "actor_loss": actor_loss}
+
+    def _actor_step(self, s: torch.Tensor, a: torch.Tensor, weights: torch.Tensor) -> float:
+        """Advantage-weighted regression of the actor on the batch's actions; its loss."""
         log_prob = self.actor.distribution(s).log_prob(a).sum(dim=1)
-        actor_loss = (exp_adv * -log_prob).mean()
+        actor_loss = (weights * -log_prob).mean()
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_opt.step()
         self.actor_lr.step()
-        return {"q_loss": q_loss.item(), "v_loss": v_loss.item(), "actor_loss": actor_loss.item()}
+        return actor_loss.item()

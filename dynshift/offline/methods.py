@@ -1,6 +1,8 @@
 """The training methods as a registry: the batch of every step and each row's Q-loss weight.
 
 * ``target-only``: B target transitions.
+* ``bc``: behaviour cloning on ``target-only``'s batches (the actor's every weight 1): the
+  floor every offline RL table carries.
 * ``mix`` (the paper's "w/o Aug"): B transitions uniformly from target and all source data.
 * ``igdf-static``: ``mix`` with a source curated beforehand by `dynshift filter`.
 * ``dara``: ``mix`` with source rewards relabelled r + eta * clip(delta, -10, 10).
@@ -110,6 +112,8 @@ class Method:
         relabel: New source rewards from (rewards, scores, eta), or None to keep them.
         shuffled: The source scores are permuted over the rows (seeded by the run's seed)
             before training: the weights keep their distribution, the ranking its meaning lost.
+        cloning: The actor clones the batch's actions (every advantage weight 1), IQL's
+            critics unused.
     """
 
     name: str
@@ -121,6 +125,7 @@ class Method:
     fixed_scorer: bool = False
     relabel: Callable[[np.ndarray, np.ndarray, float], np.ndarray] | None = None
     shuffled: bool = False
+    cloning: bool = False
 
 
 METHODS: Registry[Method] = Registry("method")
@@ -240,6 +245,10 @@ def _igdf(sampler: Sampler) -> Batch:
 
 
 METHODS.add("target-only", Method("target-only", "B target transitions", False, _target_only))
+METHODS.add(
+    "bc",
+    Method("bc", "behaviour cloning on B target transitions", False, _target_only, cloning=True),
+)
 METHODS.add(
     "mix",
     Method("mix", "B transitions uniformly from target and all source data", True, _uniform_union),

@@ -190,8 +190,9 @@ def _checkpoint(member: Member, model: StackedIQL, k: int, step: int) -> None:
 
 def evaluate_stack(
     model: StackedIQL, envs: list[list[gymnasium.Env]], prepared: list[Prepared], seed: int
-) -> list[list[float]]:
-    """Returns of every member's deterministic policy, all episodes stepped together.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Returns and lengths (K, episodes) of every member's deterministic policy, all episodes
+    stepped together.
 
     Member k's episode e starts from ``reset(seed=seed + e)``, as a solo evaluation; each step
     is one batched forward of every member's policy over all running episodes.
@@ -204,6 +205,7 @@ def evaluate_stack(
     for k, e in np.ndindex(k_runs, episodes):
         obs[k, e] = envs[k][e].reset(seed=seed + e)[0]
     returns = np.zeros((k_runs, episodes))
+    lengths = np.zeros((k_runs, episodes), dtype=int)
     running = np.ones((k_runs, episodes), dtype=bool)
     while running.any():
         s = (torch.as_tensor(obs, dtype=torch.float32) - mean[:, None]) / std[:, None]
@@ -211,8 +213,9 @@ def evaluate_stack(
         for k, e in zip(*np.nonzero(running), strict=True):
             o, r, terminated, truncated, _ = envs[k][e].step(actions[k, e])
             obs[k, e], returns[k, e] = o, returns[k, e] + float(r)
+            lengths[k, e] += 1
             running[k, e] = not (terminated or truncated)
-    return returns.tolist()
+    return returns, lengths
 
 
 def _train_stack(
@@ -242,16 +245,19 @@ def _train_stack(
             )
         losses = model.update({key: torch.stack([b[key] for b in batches]) for key in keys})
         if step % config.eval_every == 0 or step == config.iql.steps:
-            returns = evaluate_stack(model, envs, ready, 10_000 + step)
+            returns, lengths = evaluate_stack(model, envs, ready, 10_000 + step)
             for k, member in enumerate(members):
-                score = normalised_score(np.array(returns[k]), data.ref_min, data.ref_max)
+                score = normalised_score(returns[k], data.ref_min, data.ref_max)
                 assert member.rows is not None
                 member.rows.append(
                     {
                         "step": step,
                         "normalised_score": float(score.mean()),
                         "normalised_std": float(score.std()),
-                        "return": float(np.mean(returns[k])),
+                        "return": float(returns[k].mean()),
+                        "return_std": float(returns[k].std()),
+                        "length_mean": float(lengths[k].mean()),
+                        "length_min": int(lengths[k].min()),
                         **losses[k],
                     }
                 )
@@ -304,7 +310,7 @@ def train_runs(
         m.work.mkdir(parents=True, exist_ok=True)
         m.prepared = prepare(m.config, data, m.work)
     states = _catch_up(members, states, data, force, progress)
-    model = StackedIQL([c.iql for c in configs], *_dims(data))
+    model = _stack(members, data)
     start = _resume(model, members, states)
     stop = configs[0].iql.steps if until is None else until
     if start > stop:
@@ -374,12 +380,17 @@ def _catch_up(
     while len(steps := sorted({_step(s) for s in states})) > 1:
         behind = [k for k, s in enumerate(states) if _step(s) == steps[0]]
         group = [members[k] for k in behind]
-        model = StackedIQL([m.config.iql for m in group], *_dims(data))
+        model = _stack(group, data)
         start = _resume(model, group, [states[k] for k in behind])
         _train_stack(group, data, model, start, progress, stop=steps[1])
         for k in behind:
             states[k] = _open(members[k], force)
     return states
+
+
+def _stack(members: list[Member], data: RunData) -> StackedIQL:
+    cloning = [METHODS.get(m.config.method).cloning for m in members]
+    return StackedIQL([m.config.iql for m in members], *_dims(data), cloning=cloning)
 
 
 def _dims(data: RunData) -> tuple[int, int]:

@@ -23,7 +23,7 @@ from typing import Any
 import torch
 
 from dynshift.core.errors import DynshiftError
-from dynshift.offline.iql import IQL, GaussianPolicy, IQLConfig
+from dynshift.offline.iql import IQL, LOG_STD_MAX, GaussianPolicy, IQLConfig
 
 VECTOR_SPAN = 64  # a member slice of a multiple of this many floats leaves no SIMD tail
 
@@ -92,11 +92,22 @@ def adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
 
 
 class StackedIQL:
-    """K IQL runs in lockstep; `update` takes batches stacked to (K, B, ...)."""
+    """K IQL runs in lockstep; `update` takes batches stacked to (K, B, ...).
 
-    def __init__(self, configs: list[IQLConfig], obs_dim: int, act_dim: int) -> None:
+    `cloning[k]` makes member k behaviour cloning (`IQL`'s `cloning`), so a `bc` run shares a
+    stack with IQL runs.
+    """
+
+    def __init__(
+        self,
+        configs: list[IQLConfig],
+        obs_dim: int,
+        act_dim: int,
+        cloning: list[bool] | None = None,
+    ) -> None:
         check_stackable(configs)
         self.config, self.k = configs[0], len(configs)
+        self.cloning = torch.tensor(cloning or [False] * self.k)[:, None]
         solos = [IQL(c, obs_dim, act_dim) for c in configs]  # each seeded as a solo run
         # Both twin Qs of every run in one stack of 2K: members 0..K-1 are q1, K..2K-1 q2.
         self.q = StackedMLP([s.q.q1 for s in solos] + [s.q.q2 for s in solos])
@@ -121,12 +132,19 @@ class StackedIQL:
         return both[: self.k], both[self.k :]
 
     def update(self, batch: dict[str, torch.Tensor]) -> list[dict[str, float]]:
-        """One IQL step of every member (see `IQL.update`); returns each member's losses."""
+        """One IQL step of every member (see `IQL.update`); returns each member's losses.
+
+        A stack of cloning members only trains no critics (their policies never read them),
+        so its losses are the actors' alone.
+        """
+        s, a = batch["s"], batch["a"]
+        if bool(self.cloning.all()):
+            actor_losses = self._actor_step(s, a, torch.ones(s.shape[:2]))
+            return [{"actor_loss": pi} for pi in actor_losses.detach().tolist()]
         cfg = self.config
-        s, a, s_next = batch["s"], batch["a"], batch["s_next"]
         with torch.no_grad():
             target_q = torch.minimum(*self._q(s, a, target=True))
-            next_v = self.v(s_next)[..., 0]
+            next_v = self.v(batch["s_next"])[..., 0]
             td_target = batch["r"] + cfg.gamma * (1.0 - batch["done"]) * next_v
         adv = target_q - self.v(s)[..., 0]
         v_weight = torch.where(adv > 0, cfg.expectile, 1.0 - cfg.expectile)
@@ -147,20 +165,25 @@ class StackedIQL:
             targets, params = tuple(self.q_target.parameters()), tuple(self.q.parameters())
             torch._foreach_lerp_(targets, params, cfg.tau)
         exp_adv = torch.exp(cfg.beta * adv.detach()).clamp(max=cfg.max_adv_weight)
-        log_std = self.log_std.clamp(-20.0, 2.0)[:, None, :]
-        mean = torch.tanh(self.actor(s))
-        # torch.distributions.Normal(mean, exp(log_std)).log_prob, written out (no object)
-        var = torch.exp(log_std) ** 2
-        log_prob = -((a - mean) ** 2) / (2 * var) - log_std - math.log(math.sqrt(2 * math.pi))
-        actor_losses = (exp_adv * -log_prob.sum(dim=2)).mean(dim=1)
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_losses.sum().backward()
-        self.actor_opt.step()
-        self.actor_lr.step()
+        actor_losses = self._actor_step(s, a, torch.where(self.cloning, 1.0, exp_adv))
         rows = torch.stack([q_losses, v_losses, actor_losses]).detach().tolist()
         return [
             {"q_loss": q, "v_loss": v, "actor_loss": pi} for q, v, pi in zip(*rows, strict=True)
         ]
+
+    def _actor_step(self, s: torch.Tensor, a: torch.Tensor, weights: torch.Tensor) -> Any:
+        """Weighted regression of every member's actor on the batch's actions; its losses."""
+        log_std = self.log_std.clamp(self.config.log_std_min, LOG_STD_MAX)[:, None, :]
+        mean = torch.tanh(self.actor(s))
+        # torch.distributions.Normal(mean, exp(log_std)).log_prob, written out (no object)
+        var = torch.exp(log_std) ** 2
+        log_prob = -((a - mean) ** 2) / (2 * var) - log_std - math.log(math.sqrt(2 * math.pi))
+        actor_losses = (weights * -log_prob.sum(dim=2)).mean(dim=1)
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_losses.sum().backward()
+        self.actor_opt.step()
+        self.actor_lr.step()
+        return actor_losses
 
     @torch.inference_mode()
     def act(self, s: torch.Tensor) -> torch.Tensor:
@@ -169,7 +192,7 @@ class StackedIQL:
 
     def member_actor(self, k: int, obs_dim: int, act_dim: int) -> GaussianPolicy:
         """Member k's policy as a solo `GaussianPolicy` (what policy.pt stores)."""
-        actor = GaussianPolicy(obs_dim, act_dim, self.config.hidden)
+        actor = GaussianPolicy(obs_dim, act_dim, self.config.hidden, self.config.log_std_min)
         self.actor.member(k, actor.net)
         with torch.no_grad():
             actor.log_std.copy_(self.log_std[k])

@@ -39,7 +39,7 @@ from dynshift.data.minari_io import (
     versions,
 )
 from dynshift.filtering.select import check_xi
-from dynshift.offline.iql import GaussianPolicy, IQLConfig
+from dynshift.offline.iql import LEGACY_SETTINGS, GaussianPolicy, IQLConfig, reward_factor
 from dynshift.offline.methods import METHODS, Arrays, Method, Sampler, shuffled_scores
 from dynshift.scoring import SCORERS, ScorerEntry, load_scorer, make_scorer, scorer_entry
 from dynshift.scoring.base import check_data
@@ -158,6 +158,7 @@ class Prepared:
     norm: Normaliser
     sampler: Sampler
     scorer: str | None = None  # the scorer behind the source scores, if the method uses one
+    reward_factor: float = 1.0  # every reward (target and source) was multiplied by it
 
 
 REFERENCE_KEYS = (  # written by `collect` (data.collect.reference_scores)
@@ -236,8 +237,15 @@ def source_scores(
 
 
 def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
-    """Scores, the normaliser over target + source states, relabelled rewards, the sampler."""
+    """Scores, the normaliser over target + source states, relabelled and scaled rewards, the
+    sampler.
+
+    The reward factor comes from the target's episodes alone (the task's reward scale) and
+    multiplies the source's rewards too, so both domains' values stay on one scale.
+    """
     method: Method = METHODS.get(config.method)
+    target = data.target
+    factor = reward_factor(config.iql, target.rewards, target.terminals | target.timeouts)
     scored = source_scores(config, data, folder)
     scores, entry = scored if scored is not None else (None, None)
     if scores is not None and method.shuffled:
@@ -248,13 +256,13 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
     norm = Normaliser.fit(*states)
     source = None
     if data.source is not None and method.needs_source:
-        rewards = None
+        rewards = data.source.rewards
         if method.relabel is not None and scores is not None:
-            rewards = method.relabel(data.source.rewards, scores, config.eta)
-        source = Arrays.of(data.source, norm.mean, norm.std, rewards)
+            rewards = method.relabel(rewards, scores, config.eta)
+        source = Arrays.of(data.source, norm.mean, norm.std, rewards * factor)
     sampler = Sampler(
         config.method,
-        Arrays.of(data.target, norm.mean, norm.std),
+        Arrays.of(target, norm.mean, norm.std, target.rewards * factor),
         source,
         config.iql.batch,
         config.iql.seed,
@@ -263,13 +271,14 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
         alpha=config.alpha,
         td_weight=entry.td_weight if entry is not None else None,
     )
-    return Prepared(norm, sampler, entry.name if entry is not None else None)
+    return Prepared(norm, sampler, entry.name if entry is not None else None, factor)
 
 
 def config_of(record: Mapping[str, Any]) -> TrainConfig:
-    """The config a run.json's ``config`` holds, to prepare a finished run's method again."""
+    """The config a run.json's ``config`` holds, to prepare a finished run's method again (a
+    record from before the reward scaling and log-std fields existed trained without them)."""
     fields = dict(record)
-    fields["iql"] = IQLConfig(**fields["iql"])
+    fields["iql"] = IQLConfig(**{**LEGACY_SETTINGS, **fields["iql"]})
     fields["scorer_model"] = Path(fields["scorer_model"]) if fields["scorer_model"] else None
     return TrainConfig(**fields)
 
@@ -291,9 +300,11 @@ def run_source_shares(folder: Path, draws: int = 1000) -> dict[str, float]:
 
 
 def write_metrics(path: Path, rows: list[dict[str, float]]) -> None:
-    """The evaluations so far as CSV, one row per evaluation (step, score, return, losses)."""
+    """The evaluations so far as CSV, one row per evaluation (step, score, return, losses);
+    a column that earlier rows lack (a run resumed from an older checkpoint) is blank there."""
+    names = list(dict.fromkeys(key for row in rows for key in row))
     with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(f, fieldnames=names)
         writer.writeheader()
         writer.writerows(rows)
 
@@ -368,6 +379,7 @@ def run_record(
         },
         # how much of the data IQL saw came from the source (rows; Q-loss weight)
         "source_shares": prepared.sampler.source_shares(),
+        "reward_factor": prepared.reward_factor,
         "steps_per_second": steps_timed / seconds if seconds > 0 else None,
         "versions": versions(),
         "machine": machine(),

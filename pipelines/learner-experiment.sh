@@ -1,0 +1,69 @@
+#!/usr/bin/env bash
+# The collapse experiment (docs/offline.md, "Why IQL fell"): dynshift's IQL under two learner
+# settings, behaviour cloning, and d3rlpy 2.8.1's IQL with and without its reward scaler, all
+# on the same rows (the grid's 100% target of seed 0: 1e6 rows of the shipped Hopper medium
+# policy), to BUDGET steps of a HORIZON-step schedule, then the report. Every part lands in
+# RESULTS and is skipped when it has landed, so the same command again does what is left;
+# PARTS picks parts, so two can run side by side (one core each, OMP_NUM_THREADS=1).
+#
+#   D3PY=/path/to/d3rlpy-venv/bin/python bash pipelines/learner-experiment.sh
+#   PARTS="original bc" D3PY=... bash pipelines/learner-experiment.sh   # some parts only
+set -euo pipefail
+PYTHON=${PYTHON:-python}
+D3PY=${D3PY:?set D3PY to the python of a venv with d3rlpy==2.8.1 and dynshift (see the script)}
+SIZE=${SIZE:-1000000}
+SEEDS=${SEEDS:-0,1}
+BUDGET=${BUDGET:-150000}
+HORIZON=${HORIZON:-300000}
+EVAL_EVERY=${EVAL_EVERY:-10000}
+EVAL_EPISODES=${EVAL_EPISODES:-10}
+WORK=${WORK:-workdir/learner}
+RESULTS=${RESULTS:-docs/results/learner}
+PARTS=${PARTS:-original bc as-before d3rlpy-returns d3rlpy-none}
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
+
+DATASET=$("$PYTHON" - "$SIZE" <<'EOF'
+import sys
+from dynshift.offline.units import UnitConfig, draw_data
+drawn = draw_data(UnitConfig(seed=0, size=int(sys.argv[1])), ("target_full",), lambda m: None)
+print(drawn["target_full"]["id"])
+EOF
+)
+schedule=(--budget "$BUDGET" --horizon "$HORIZON" --eval-every "$EVAL_EVERY"
+  --eval-episodes "$EVAL_EPISODES")
+
+landed() {  # every seed of a part's runs has landed
+  for seed in ${SEEDS//,/ }; do [ -f "$RESULTS/$1/$2-s$seed/run.json" ] || return 1; done
+}
+
+dynshift_part() {  # VARIANT METHOD [--iql key=value ...]
+  local variant=$1 method=$2
+  shift 2
+  landed "$variant" "$method" && return
+  "$PYTHON" pipelines/learner_experiment.py --dataset "$DATASET" --variant "$variant" \
+    --methods "$method" --seeds "$SEEDS" "${schedule[@]}" --work "$WORK" --results "$RESULTS" "$@"
+}
+
+d3rlpy_part() {  # SCALER
+  local variant=d3rlpy-$1
+  for seed in ${SEEDS//,/ }; do
+    [ -f "$RESULTS/$variant/iql-s$seed/run.json" ] && continue
+    rm -rf "$RESULTS/$variant/.iql-s$seed.partial"
+    "$D3PY" pipelines/learner_d3rlpy.py --dataset "$DATASET" --seed "$seed" \
+      --steps "$BUDGET" --horizon "$HORIZON" --eval-every "$EVAL_EVERY" \
+      --eval-episodes "$EVAL_EPISODES" --reward-scaler "$1" --out "$RESULTS/$variant/iql-s$seed"
+  done
+}
+
+for part in $PARTS; do
+  echo "== $part"
+  case $part in
+    original) dynshift_part original target-only ;;
+    bc) dynshift_part original bc ;;
+    as-before) dynshift_part as-before target-only --iql reward_scaling=none --iql log_std_min=-20 ;;
+    d3rlpy-returns) d3rlpy_part returns ;;
+    d3rlpy-none) d3rlpy_part none ;;
+    *) echo "unknown part $part; valid: original bc as-before d3rlpy-returns d3rlpy-none" >&2; exit 2 ;;
+  esac
+done
+"$PYTHON" pipelines/learner_report.py --results "$RESULTS"
