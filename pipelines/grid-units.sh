@@ -2,7 +2,7 @@
 # The reproduction grid in units (`dynshift unit`): per seed, its own data drawn from the
 # shipped Hopper medium policy, every method of the grid as one stack on 10% of the target and
 # the behaviour-matched source, then target-only on 100%, all to BUDGET IQL steps of a HORIZON-
-# step schedule. Each finished unit lands its small outputs in docs/results/grid/ and is
+# step schedule. Each finished unit lands its small outputs in docs/results/grid-v2/ and is
 # committed (COMMIT=1), then the report and docs/results.md's table are rebuilt from whatever
 # has landed. A unit killed midway lands nothing; the same command resumes it, and with the
 # work folder kept, BUDGET=300000 continues every seed from its 150000-step checkpoints.
@@ -16,7 +16,7 @@
 set -euo pipefail
 SEEDS=${SEEDS:-"0 1 2"}
 BUDGET=${BUDGET:-150000}
-RESULTS=${RESULTS:-docs/results/grid}
+RESULTS=${RESULTS:-docs/results/grid-v2}  # docs/results/grid: the units of IQL before v2
 WORK=${WORK:-workdir/grid}
 COMMIT=${COMMIT:-1}
 PART=${PART:-all}
@@ -33,7 +33,7 @@ for seed in $SEEDS; do
 done
 $PY "$here/grid_report.py" --units "$RESULTS" --budget "$BUDGET" --out "$RESULTS/report-b$BUDGET" \
   || echo "no unit has landed whole at $BUDGET steps: no report yet"
-if [ "$RESULTS" = docs/results/grid ]; then
+if [ "$RESULTS" = docs/results/grid-v2 ]; then
   $PY "$here/grid_report.py" --units "$RESULTS" --update docs/results.md
   if [ "$COMMIT" = 1 ]; then
     report=()

@@ -37,6 +37,7 @@ from dynshift.offline.compare import (
 )
 from dynshift.offline.train import run_source_shares
 from dynshift.offline.units import (
+    FULL_BC,
     FULL_RUN,
     PARTS,
     RUN_NAMES,
@@ -47,7 +48,6 @@ from dynshift.offline.units import (
 )
 from dynshift.scoring.registry import DEFAULT_SCORER
 
-FULL = "target-only (100% target)"
 ORDERINGS = (  # (better, worse): what the paper's tables claim
     ("igdf", "dara"),
     ("dara", "mix"),
@@ -60,6 +60,8 @@ ORDERINGS = (  # (better, worse): what the paper's tables claim
     ("igdf-shuffled", "balanced"),  # igdf's down-weighting of the source, without its filter
 )
 DEFAULT_IGDF = f"igdf-{DEFAULT_SCORER}"  # the units' igdf run with the leaderboard's scorer
+FULL = "target-only (100% target)"
+FULL_NAMES = {FULL_RUN: FULL, FULL_BC: "bc (100% target)"}
 UNIT_ORDERINGS = (  # curation against its controls, and the paper's claims
     (DEFAULT_IGDF, "balanced"),
     ("igdf", "balanced"),
@@ -71,6 +73,8 @@ UNIT_ORDERINGS = (  # curation against its controls, and the paper's claims
     (DEFAULT_IGDF, "igdf"),
     ("balanced", "target-only"),
     ("mix", "target-only"),
+    ("target-only", "bc"),  # IQL above its floor, on the 10% and on 100% of the target
+    (FULL, FULL_NAMES[FULL_BC]),
 )
 SCORES = {"final": 1, "last-3": 3}
 UNIT_REFERENCE = "d4rl"  # the units' headline: their measured expert can sit below the medium
@@ -93,18 +97,18 @@ def scores(runs: list[Path], full: list[Path], last: int, reference: str) -> lis
 
 def unit_scores(units: list[Path], last: int, reference: str) -> list[MethodScores]:
     """Every run of the landed units by its run name (each seed drew its own data, so the
-    runs of one method share no dataset id), target-only on 100% last."""
+    runs of one method share no dataset id), the runs on 100% of the target last; a run that
+    some unit lacks (units landed before bc joined the grid) is left out."""
     rows = []
-    for name in (*RUN_NAMES, FULL_RUN):
+    names = (*RUN_NAMES, *FULL_NAMES)
+    for name in [n for n in names if all((unit / n / "run.json").exists() for unit in units)]:
         folders = tuple(unit / name for unit in units)
         records = [json.loads((f / "run.json").read_text()) for f in folders]
         values = np.array(
             [run_score(f, last, reference, r) for f, r in zip(folders, records, strict=True)]
         )
         seeds = tuple(r["seed"] for r in records)
-        rows.append(
-            MethodScores("grid", FULL if name == FULL_RUN else name, seeds, values, folders)
-        )
+        rows.append(MethodScores("grid", FULL_NAMES.get(name, name), seeds, values, folders))
     return rows
 
 

@@ -14,13 +14,28 @@ from click.testing import CliRunner, Result
 
 from dynshift.cli import main
 from dynshift.offline.compare import run_score
-from dynshift.offline.units import FULL_RUN, RUN_NAMES, budgets, landed_units
+from dynshift.offline.units import FULL_BC, FULL_RUN, RUN_NAMES, budgets, landed_units
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
-    "--size", "600", "--horizon", "40", "--eval-every", "5", "--eval-episodes", "1",
-    "--scorer-set", "updates=10", "--iql-set", "batch=32", "--iql-set", "hidden=32,32",
-    "--log-every", "0", "--iql-set", "reward_scaling=none",
+    "--size",
+    "600",
+    "--horizon",
+    "40",
+    "--eval-every",
+    "5",
+    "--eval-episodes",
+    "1",
+    "--scorer-set",
+    "updates=10",
+    "--iql-set",
+    "batch=32",
+    "--iql-set",
+    "hidden=32,32",
+    "--log-every",
+    "0",
+    "--iql-set",
+    "reward_scaling=none",
 ]  # fmt: skip  (60 target rows are one episode: no spread of returns to scale rewards by)
 
 
@@ -43,7 +58,9 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
     first = _unit(tmp_path, "--seed", "0", "--budget", "20")
     assert first.exit_code == 0, first.output
     landed = tmp_path / "results" / "s0" / "b20"
-    assert sorted(p.name for p in landed.iterdir()) == sorted([*RUN_NAMES, FULL_RUN, "unit.json"])
+    assert sorted(p.name for p in landed.iterdir()) == sorted(
+        [*RUN_NAMES, FULL_RUN, FULL_BC, "unit.json"]
+    )
     unit = json.loads((landed / "unit.json").read_text())
     assert sorted(unit["parts"]) == ["full", "stack"] and "part" not in unit["config"]
     stack, full = unit["parts"]["stack"], unit["parts"]["full"]
@@ -66,7 +83,7 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
     for part in ("stack", "full"):
         assert set(continued["parts"][part]["resumed_from_step"].values()) == {20}
         assert continued["parts"][part]["data"] == unit["parts"][part]["data"]
-    for name in (*RUN_NAMES, FULL_RUN):
+    for name in (*RUN_NAMES, FULL_RUN, FULL_BC):
         whole = (tmp_path / "results" / "s0" / "b40" / name / "metrics.csv").read_text()
         assert whole.startswith((landed / name / "metrics.csv").read_text())
         assert whole == (tmp_path / "r2" / "s0" / "b40" / name / "metrics.csv").read_text()
@@ -92,7 +109,7 @@ def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
     full = _unit(tmp_path, "--seed", "1", "--budget", "20", "--part", "full")
     assert full.exit_code == 0, full.output
     landed = tmp_path / "results" / "s1" / "b20"
-    assert sorted(p.name for p in landed.iterdir()) == [FULL_RUN, "unit.json"]
+    assert sorted(p.name for p in landed.iterdir()) == sorted([FULL_BC, FULL_RUN, "unit.json"])
     assert landed_units(tmp_path / "results", 20) == [] and budgets(tmp_path / "results") == []
     summary = report.summary(tmp_path / "results")
     assert "No grid unit has landed whole yet" in summary
@@ -106,7 +123,9 @@ def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
     assert stack.exit_code == 0, stack.output
     assert "the full part of seed 1 at 20 steps has landed already" in stack.output
     assert "training the full part" not in stack.output
-    assert sorted(p.name for p in landed.iterdir()) == sorted([*RUN_NAMES, FULL_RUN, "unit.json"])
+    assert sorted(p.name for p in landed.iterdir()) == sorted(
+        [*RUN_NAMES, FULL_RUN, FULL_BC, "unit.json"]
+    )
     assert landed_units(tmp_path / "results", 20) == [landed]
     summary = report.summary(tmp_path / "results")
     assert "At 20 IQL steps (seeds 1)" in summary and "Landed in part" not in summary

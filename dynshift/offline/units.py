@@ -53,6 +53,7 @@ from dynshift.scoring.registry import DEFAULT_SCORER
 
 NAMESPACE = "dynshift-grid"
 FULL_RUN = "target-only-100pct"
+FULL_BC = "bc-100pct"  # behaviour cloning on the same 100%: the floor of the full part
 # A unit's parts in the order `all` runs them: part -> (trains on 100% of the target, its data).
 PARTS: dict[str, tuple[bool, tuple[str, ...]]] = {
     "stack": (False, ("target_full", "target", "source")),
@@ -61,6 +62,7 @@ PARTS: dict[str, tuple[bool, tuple[str, ...]]] = {
 # (method, scorer) of every run on the 10% target and the source; None: the method's own.
 RUNS: tuple[tuple[str, str | None], ...] = (
     ("target-only", None),
+    ("bc", None),
     ("mix", None),
     ("balanced", None),
     ("dara", None),
@@ -233,7 +235,11 @@ def configs(cfg: UnitConfig, full: bool) -> tuple[list[TrainConfig], list[str]]:
         "iql": iql,
     }
     if full:
-        return [TrainConfig(target=ids["target_full"], method="target-only", **common)], [FULL_RUN]
+        whole = [
+            TrainConfig(target=ids["target_full"], method=method, **common)
+            for method in ("target-only", "bc")
+        ]
+        return whole, [FULL_RUN, FULL_BC]
     out = []
     for method, scorer in RUNS:
         learns = trained_scorer(method, scorer, None) is not None
@@ -341,8 +347,12 @@ def run_part(cfg: UnitConfig, part: str, work: Path, results: Path, log: Log) ->
 
 
 def _config(cfg: UnitConfig) -> dict[str, Any]:
-    """What a unit folder's parts must share: every setting but the part."""
-    return json.loads(json.dumps({k: v for k, v in asdict(cfg).items() if k != "part"}))
+    """What a unit folder's parts must share: every setting but the part, and the learner's
+    resolved settings (so units of another IQL default never share a folder)."""
+    learner = asdict(configs(cfg, full=True)[0][0].iql)
+    record = {k: v for k, v in asdict(cfg).items() if k != "part"}
+    record["iql"] = {k: v for k, v in learner.items() if k not in ("steps", "seed")}
+    return json.loads(json.dumps(record))
 
 
 def check_same_unit(folder: Path, cfg: UnitConfig) -> None:
