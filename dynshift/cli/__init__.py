@@ -29,6 +29,7 @@ COMMANDS = {
     "export": "data:export",
     "info": "data:info",
     "export-policy": "data:export_policy",
+    "expert-unit": "data:expert_unit",
     "filter": "filtering:filter_",
     "leaderboard": "leaderboard:leaderboard",
     "demo": "filtering:demo",

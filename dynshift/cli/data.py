@@ -13,6 +13,7 @@ from dynshift.cli.progress import ProgressBar
 from dynshift.core.overrides import read_settings
 from dynshift.core.ranges import COUNT
 from dynshift.data.collect import CollectConfig
+from dynshift.data.experts import ExpertUnit
 from dynshift.data.sac import SACConfig
 
 
@@ -214,4 +215,63 @@ def label(
     click.echo(
         f"labelled {dataset.spec.dataset_id} against {meta['target_id']}: mean gap "
         f"{meta['mean_gap']:.4g}, {meta['zero_gap_fraction']:.1%} of transitions exact"
+    )
+
+
+@click.command("expert-unit")
+@config_options(ExpertUnit, exclude=("sac_settings",))
+@click.option(
+    "--sac",
+    "sac_items",
+    multiple=True,
+    help="SAC setting key=value over RL Zoo's, e.g. eval_every=5000 (repeatable; every unit "
+    "of a run must give the same).",
+)
+@click.option(
+    "--workdir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("workdir/experts"),
+    show_default=True,
+    help="Where the SAC run trains (its replay buffer and checkpoints, kept for the next unit).",
+)
+@click.option(
+    "--results",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("docs/results/experts"),
+    show_default=True,
+    help="Where a unit lands: RESULTS/ENV/run.json and the policy at the milestone.",
+)
+@click.option(
+    "--policies",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Where the unit that ends the run writes ENV-expert and ENV-medium (dynshift/policies "
+    "to ship them).",
+)
+def expert_unit(
+    sac_items: tuple[str, ...],
+    workdir: Path,
+    results: Path,
+    policies: Path | None,
+    **params: Any,
+) -> None:
+    """One unit of an expert's SAC run: train the stock env's run to --milestone and land it.
+
+    The run (RL Zoo's settings, 1e6 steps, 10-episode evaluations) resumes from the work
+    folder; every evaluation so far and the policy at the milestone land in RESULTS/ENV/. The
+    unit that reaches 1e6 also writes the expert and its D4RL medium (the first checkpoint at
+    a third of the expert's return) to --policies.
+    """
+    from dynshift.data.experts import run_expert_unit
+
+    unit = config_from(ExpertUnit, params, sac_settings=read_settings(sac_items, "--sac"))
+    progress = ProgressBar(f"SAC {unit.env}")
+    try:
+        record = run_expert_unit(unit, workdir, results, policies, progress)
+    finally:
+        progress.stop()
+    last = record["evals"][-1]
+    click.echo(
+        f"{unit.env} at step {record['steps']}: return {last['return']:.0f} "
+        f"(D4RL {last['d4rl_score']:.1f}); landed in {results / unit.env}"
     )

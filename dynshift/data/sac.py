@@ -188,16 +188,30 @@ class SACRun:
         return make_env(self.env_name, shift=self.shift or None)
 
     # training
-    def train(self, progress: ProgressHook | None = None) -> RunState:
-        """Trains until `total_steps`, resuming from the last committed chunk.
+    def train(self, progress: ProgressHook | None = None, until: int | None = None) -> RunState:
+        """Trains until `total_steps` (or `until`, a step on the way), resuming from the last
+        committed chunk.
 
+        `until` stops the run on its own schedule (the buffer and settings of the whole run),
+        so the same call with a later `until` continues it to the same end as one call.
         One process at a time per run folder: another one asking for the same run waits, then
         resumes from (or returns) what the first committed.
-        """
-        with exclusive_lock(self.folder / "train.lock"):
-            return self._train(progress)
 
-    def _train(self, progress: ProgressHook | None) -> RunState:
+        Raises:
+            DynshiftError: for an `until` that is not a multiple of `eval_every` in
+                1..`total_steps` (a run stops only where it commits).
+        """
+        stop = self.sac.total_steps if until is None else until
+        every = self.sac.eval_every
+        if not 0 < stop <= self.sac.total_steps or (stop % every and stop != self.sac.total_steps):
+            raise DynshiftError(
+                f"a SAC run stops at a multiple of eval_every ({every}) in "
+                f"1..{self.sac.total_steps}, not {stop}"
+            )
+        with exclusive_lock(self.folder / "train.lock"):
+            return self._train(progress, stop)
+
+    def _train(self, progress: ProgressHook | None, stop: int) -> RunState:
         from stable_baselines3 import SAC
         from stable_baselines3.common.logger import Logger
 
@@ -207,7 +221,7 @@ class SACRun:
             write_marker(self.folder, RUN_KIND)
         if state.steps:
             log.info("resuming from step %d", state.steps)
-        while state.steps < self.sac.total_steps:
+        while state.steps < stop:
             chunk = len(state.evals)
             env = StateRecorder(self.make_env())
             if state.steps == 0:

@@ -1,0 +1,58 @@
+"""`dynshift expert-unit`: an expert's SAC run in units that land, and the shipped pair at its end.
+
+Real SB3 SAC in Hopper-v5 at a tiny budget (600 steps in chunks of 200).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from click.testing import CliRunner, Result
+
+from dynshift.cli import main
+from dynshift.data.policy_file import read_policy
+from dynshift.envs.base import get_base_env
+
+TINY = ["--sac", "total_steps=600", "--sac", "learning_starts=100", "--sac", "eval_every=200",
+        "--sac", "eval_episodes=2"]  # fmt: skip
+
+
+def _unit(tmp_path: Path, *args: str) -> Result:
+    where = ["--workdir", str(tmp_path / "work"), "--results", str(tmp_path / "results")]
+    return CliRunner().invoke(main, ["expert-unit", "--env", "hopper", *TINY, *where, *args])
+
+
+def test_units_continue_one_run_and_the_last_writes_the_expert_and_its_medium(
+    tmp_path: Path,
+) -> None:
+    first = _unit(tmp_path, "--milestone", "400")
+    assert first.exit_code == 0, first.output
+    record = json.loads((tmp_path / "results" / "hopper" / "run.json").read_text())
+    assert record["steps"] == 400 and [e["step"] for e in record["evals"]] == [200, 400]
+    base = get_base_env("hopper")
+    for e in record["evals"]:
+        expected = 100 * (e["return"] - base.d4rl_random) / (base.d4rl_expert - base.d4rl_random)
+        assert abs(e["d4rl_score"] - expected) < 1e-9
+    assert (tmp_path / "results" / "hopper" / "step-400.safetensors").is_file()
+    landed_first = record["evals"]
+    assert not (tmp_path / "policies").exists()
+
+    last = _unit(tmp_path, "--milestone", "600", "--policies", str(tmp_path / "policies"))
+    assert last.exit_code == 0, last.output
+    record = json.loads((tmp_path / "results" / "hopper" / "run.json").read_text())
+    assert record["evals"][:2] == landed_first  # continued, not redone
+    expert = read_policy(str(tmp_path / "policies" / "hopper-expert.safetensors"))
+    medium = read_policy(str(tmp_path / "policies" / "hopper-medium.safetensors"))
+    assert expert.record["checkpoint"]["step"] == 600 and expert.record["quality"] == "expert"
+    third = record["evals"][-1]["return"] / 3
+    first_above = next((e for e in record["evals"] if e["return"] >= third), None)
+    if first_above is not None:
+        assert medium.record["checkpoint"]["step"] == first_above["step"]
+
+
+def test_a_milestone_off_the_schedule_is_one_line_and_trains_nothing(tmp_path: Path) -> None:
+    result = _unit(tmp_path, "--milestone", "300")
+    assert result.exit_code == 2 and result.output.startswith("error: ")
+    assert "multiple of eval_every (200)" in result.output
+    assert not (tmp_path / "results").exists()
