@@ -72,6 +72,16 @@ CASES: tuple[Case, ...] = (
         "MuJoCo rejects",
     ),
     _c(
+        "gravity multiplied past float64",
+        "make-env hopper --shift gravity=1e308x --out {dir}/m",
+        "non-finite opt.gravity",
+    ),
+    _c(
+        "a finite damping too large to simulate",
+        "make-env hopper --shift damping:thigh_joint=1e308x --out {dir}/m",
+        "simulation is unstable",
+    ),
+    _c(
         "an unknown body",
         "make-env hopper --shift mass:nobody=2x --out {dir}/m",
         "unknown body 'nobody'",
@@ -112,7 +122,17 @@ CASES: tuple[Case, ...] = (
     _c(
         "a zero-width SAC network",
         f"{COLLECT} --sac net_arch=0",
-        "SAC setting net_arch must be >= 1",
+        "SAC setting net_arch must be in [1, 8192]",
+    ),
+    _c(
+        "a SAC network a billion wide",
+        f"{COLLECT} --sac net_arch=1000000000,1000000000",
+        "SAC setting net_arch must be in [1, 8192]",
+    ),
+    _c(
+        "a SAC batch of 1e9",
+        f"{COLLECT} --sac batch_size=1000000000",
+        "SAC setting batch_size must be in [1, 65536]",
     ),
     _c(
         "a NaN SAC learning rate",
@@ -140,9 +160,23 @@ CASES: tuple[Case, ...] = (
     _c(
         "a negative scorer update count",
         f"filter --source {SOURCE} --target {TARGET} --output {NEW} --set updates=-5",
-        "scorer setting updates must be >= 1",
+        "scorer setting updates must be in [1, 2147483647]",
     ),
-    _c("a NaN scorer learning rate", f"{FILTER} --set lr=nan", "scorer setting lr must be > 0"),
+    _c(
+        "a NaN scorer learning rate",
+        f"{FILTER} --set lr=nan",
+        "scorer setting lr must be in (0, 1]",
+    ),
+    _c(
+        "a hundred thousand scorer threads",
+        f"{FILTER} --scorer model-domain --set train_threads=100000",
+        "scorer setting train_threads must be in [1,",
+    ),
+    _c(
+        "a scorer layer a billion wide",
+        f"{FILTER} --set hidden=1000000000",
+        "scorer setting hidden must be in [1, 8192]",
+    ),
     _c(
         "filtering a dataset against itself",
         f"filter --source {TARGET} --target {TARGET} --output {NEW}",
@@ -160,10 +194,27 @@ CASES: tuple[Case, ...] = (
         "not a folder dynshift wrote",
     ),
     _c("a corrupt scorer folder", f"{FILTER} --load-model {{badscorer}}", "cannot read a scorer"),
-    _c("a NaN IQL learning rate", f"{TRAIN} --iql lr=nan", "IQL setting lr must be > 0"),
-    _c("an IQL batch of 0", f"{TRAIN} --iql batch=0", "IQL setting batch must be >= 1"),
+    _c("a NaN IQL learning rate", f"{TRAIN} --iql lr=nan", "IQL setting lr must be in (0, 1]"),
+    _c("an IQL learning rate of 1e308", f"{TRAIN} --iql lr=1e308", "IQL setting lr must be in"),
+    _c("an IQL batch of 0", f"{TRAIN} --iql batch=0", "IQL setting batch must be in [1, 65536]"),
+    _c(
+        "IQL layers a billion wide",
+        f"{TRAIN} --iql hidden=1000000000,1000000000",
+        "IQL setting hidden must be in [1, 8192]",
+    ),
+    _c(
+        "an advantage-weight clip of 1e308",
+        f"{TRAIN} --iql max_adv_weight=1e308",
+        "IQL setting max_adv_weight must be in (0, 1000000]",
+    ),
+    _c(
+        "an unknown reward scaling",
+        f"{TRAIN} --iql reward_scaling=minmax",
+        "unknown IQL reward_scaling 'minmax'; valid: none, returns",
+    ),
     _c("a negative IQL seed", f"{TRAIN} --seed -1", "-1 is not in the range 0<=x<="),
-    _c("a NaN alpha", f"{TRAIN} --alpha nan", "--alpha must be a finite number >= 0"),
+    _c("a NaN alpha", f"{TRAIN} --alpha nan", "--alpha must be in [0, 1000000]"),
+    _c("an alpha of 1e308", f"{TRAIN} --alpha 1e308", "--alpha must be in [0, 1000000]"),
     _c(
         "scorer settings for a method that trains no scorer",
         f"{TRAIN} --scorer-set updates=5",

@@ -109,6 +109,10 @@ def test_a_killed_run_resumes_and_finishes_the_same(tmp_path: Path) -> None:
         (("steps:", "stepz:"), "needs a name and a non-empty list of steps"),
         (("eval-episodes: 1,", "eval-episodes: [1, 2],"), "takes one value, got a list"),
         (("name: tiny", "name: [tiny"), "is not valid YAML"),
+        (
+            ("dataset-id: tiny/hopper-morph/random-v0", "dataset-id: tiny/hopper/random-v0"),
+            "steps target and source both write 'tiny/hopper/random-v0'",
+        ),
     ],
 )
 def test_a_bad_recipe_is_one_line_before_anything_runs(

@@ -71,6 +71,15 @@ def test_commands_with_force_leave_a_foreign_folder_alone(tmp_path: Path) -> Non
     assert runner.invoke(main, [*make_env[:-1], str(ours)]).exit_code == 0
     assert read_marker(ours) == "variant"
     assert runner.invoke(main, [*make_env[:-1], str(ours), "--force"]).exit_code == 0
+    # files a user adds to a folder dynshift wrote are named, and --force leaves them all
+    (ours / "notes.txt").write_text("mine")
+    (ours / "extra").mkdir()
+    (ours / "extra" / "plot.png").write_bytes(b"png")
+    result = runner.invoke(main, [*make_env[:-1], str(ours), "--force"])
+    assert result.exit_code == 2 and result.output.count("\n") == 1, result.output
+    assert "did not write (extra/plot.png, notes.txt)" in result.output
+    assert sorted(p.name for p in ours.iterdir()) == [".dynshift", "extra", "model.xml",
+                                                      "notes.txt", "shift.json"]  # fmt: skip
 
 
 def test_a_run_folder_dynshift_did_not_make_is_not_loaded(tmp_path: Path) -> None:

@@ -50,11 +50,38 @@ MARKER = ".dynshift"
 MARKER_FORMAT = 1
 
 
-def write_marker(folder: Path, kind: str) -> None:
-    """Marks `folder` as dynshift's own output of `kind` (a variant, a run, a dataset...)."""
+def write_marker(folder: Path, kind: str, manifest: bool = True) -> None:
+    """Marks `folder` as dynshift's own output of `kind` (a variant, a run, a dataset...).
+
+    With `manifest` (a folder complete when it is marked), the marker lists every file in it,
+    so `--force` can tell what dynshift wrote from what a user put there since.
+    """
     folder.mkdir(parents=True, exist_ok=True)
-    text = json.dumps({"kind": kind, "format": MARKER_FORMAT}) + "\n"
-    (folder / MARKER).write_text(text)
+    record: dict[str, object] = {"kind": kind, "format": MARKER_FORMAT}
+    if manifest:
+        record["files"] = sorted(_files(folder) - {MARKER})
+    (folder / MARKER).write_text(json.dumps(record) + "\n")
+
+
+def _files(folder: Path) -> set[str]:
+    """Every file and link under `folder`, as paths relative to it."""
+    return {
+        str((Path(root) / name).relative_to(folder))
+        for root, dirs, names in os.walk(folder)
+        for name in [*names, *(d for d in dirs if (Path(root) / d).is_symlink())]
+    }
+
+
+def foreign_files(folder: Path) -> list[str]:
+    """The files in a marked folder that its marker's manifest does not list (none without a
+    manifest: a folder marked before it was complete, or by an older dynshift)."""
+    try:
+        listed = json.loads((Path(folder) / MARKER).read_bytes()[:1_000_000]).get("files")
+    except (OSError, ValueError, AttributeError, RecursionError):
+        return []
+    if not isinstance(listed, list):
+        return []
+    return sorted(_files(Path(folder)) - set(map(str, listed)) - {MARKER})
 
 
 def read_marker(folder: Path) -> str | None:
@@ -73,8 +100,9 @@ def check_replaceable(path: Path, force: bool) -> None:
     """Fails before any work unless `path` may be (re)written.
 
     Free: it does not exist. With `force`: an empty folder, or a folder carrying dynshift's
-    marker. Anything else (a file, a link, a device, a folder dynshift did not write) is left
-    alone, with its name in the error.
+    marker and nothing its manifest does not list. Anything else (a file, a link, a device, a
+    folder dynshift did not write, files a user added to one it did) is left alone, with its
+    name in the error.
     """
     path = Path(path)
     check_path_fits(path, f"cannot write {clipped(str(path))}")  # before exists(), which raises
@@ -89,6 +117,13 @@ def check_replaceable(path: Path, force: bool) -> None:
         raise DynshiftError(
             f"{path} is not a folder dynshift wrote (no {MARKER} marker), so --force leaves it "
             "alone; remove it yourself or choose another path"
+        )
+    added = foreign_files(path)
+    if added:
+        more = f" and {len(added) - 3} more" if len(added) > 3 else ""
+        raise DynshiftError(
+            f"{path} holds files dynshift did not write ({', '.join(added[:3])}{more}); "
+            "--force would delete them: move them out first"
         )
 
 

@@ -46,6 +46,12 @@ class Normaliser:
         )
         return cls(mean.astype(np.float32), np.sqrt(square / n).astype(np.float32) + 1e-6)
 
+    @classmethod
+    def identity(cls, states: np.ndarray) -> Normaliser:
+        """The normaliser that leaves states of this width as they are."""
+        width = states.shape[1]
+        return cls(np.zeros(width, dtype=np.float32), np.ones(width, dtype=np.float32))
+
     def tensors(self) -> dict[str, torch.Tensor]:
         return {"state_mean": torch.from_numpy(self.mean), "state_std": torch.from_numpy(self.std)}
 

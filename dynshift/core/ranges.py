@@ -43,10 +43,16 @@ class Range:
     def text(self) -> str:
         if self.high is None:
             assert self.low is not None
-            return f"{'>' if self.low_open else '>='} {self.low:g}"
+            return f"{'>' if self.low_open else '>='} {_number(self.low)}"
         left = "(" if self.low_open else "["
         right = ")" if self.high_open else "]"
-        return f"in {left}{self.low:g}, {self.high:g}{right}"
+        low = "-inf" if self.low is None else _number(self.low)
+        return f"in {left}{low}, {_number(self.high)}{right}"
+
+
+def _number(value: float) -> str:
+    """A bound as a user would type it: whole numbers whole (2147483647), others short."""
+    return str(int(value)) if float(value).is_integer() and abs(value) < 1e15 else f"{value:g}"
 
 
 POSITIVE = Range(0, low_open=True)
@@ -78,6 +84,17 @@ MAX_SEED = 2**32 - 1  # NumPy's and SB3's seed range
 MAX_COUNT = 2**31 - 1  # sizes, steps and counts index torch and h5py arrays as int32 at most
 SEED = Range(0, MAX_SEED)
 COUNT = Range(1, MAX_COUNT)
+# What one machine can hold, so a typo fails at the boundary instead of in the allocator:
+# at most 64 threads (four per core of the largest machine dynshift is run on, 16 cores; the
+# small networks here stop gaining from threads long before, and libgomp dies far above), a
+# layer at most 8192 wide (8192 x 8192 floats with Adam's two moments are about 1 GB), a batch
+# at most 65536 rows, a learning rate at most 1 (above it every optimiser here diverges at
+# once), a loss weight or clip at most 1e6.
+THREADS = Range(1, 64)
+WIDTH = Range(1, 8192)
+BATCH = Range(1, 65536)
+LEARNING_RATE = Range(0, 1, low_open=True)
+WEIGHT = Range(0, 1e6)
 
 
 def check_seed(seed: int, option: str = "--seed") -> None:

@@ -34,7 +34,7 @@ from dynshift.core.files import (
     write_marker,
 )
 from dynshift.core.overrides import with_settings
-from dynshift.core.ranges import AT_LEAST_ONE, FRACTION, NON_NEGATIVE, check_ranges
+from dynshift.core.ranges import BATCH, COUNT, FRACTION, MAX_COUNT, WIDTH, Range, check_ranges
 from dynshift.core.threads import GOVERNOR
 from dynshift.core.transitions import Transitions
 from dynshift.data.rollouts import Policy, episode_returns
@@ -82,13 +82,15 @@ class SACConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
-        counts = ("total_steps", "batch_size", "train_freq", "gradient_steps", "net_arch")
+        counts = ("total_steps", "train_freq", "gradient_steps", "eval_every", "eval_episodes")
         check_ranges(
             self,
             "SAC",
             {
-                **dict.fromkeys((*counts, "eval_every", "eval_episodes"), AT_LEAST_ONE),
-                "learning_starts": NON_NEGATIVE,
+                **dict.fromkeys(counts, COUNT),
+                "batch_size": BATCH,
+                "net_arch": WIDTH,
+                "learning_starts": Range(0, MAX_COUNT),
                 **dict.fromkeys(("learning_rate", "tau", "gamma"), FRACTION),
             },
         )
@@ -218,7 +220,7 @@ class SACRun:
         state = self.load_state()
         log = _logger(self.folder)
         if not state.steps:
-            write_marker(self.folder, RUN_KIND)
+            write_marker(self.folder, RUN_KIND, manifest=False)  # it fills chunk by chunk
         if state.steps:
             log.info("resuming from step %d", state.steps)
         while state.steps < stop:

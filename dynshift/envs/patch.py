@@ -6,6 +6,7 @@ import copy
 from pathlib import Path
 
 import mujoco
+import numpy as np
 from lxml import etree
 
 from dynshift.core.errors import DynshiftError
@@ -46,10 +47,31 @@ def check_compiles(xml_text: str, spec: ShiftSpec) -> None:
     env built from the cache pays nothing.
     """
     try:
-        mujoco.MjModel.from_xml_string(xml_text)
+        model = mujoco.MjModel.from_xml_string(xml_text)
     except ValueError as exc:
         reason = " ".join(str(exc).replace("Error: ", "").split())
         raise DynshiftError(f"shift {str(spec)!r} gives a model MuJoCo rejects: {reason}") from None
+    broken = [name for name in PHYSICS if not np.isfinite(getattr_path(model, name)).all()]
+    if broken:
+        raise DynshiftError(
+            f"shift {str(spec)!r} gives a model with non-finite {', '.join(broken)} "
+            "(a factor too large for float64)"
+        )
+
+
+# The compiled quantities a shift reaches; each must stay finite (MuJoCo compiles 1e308x
+# gravity or damping without complaint, to infinities that make every step NaN).
+PHYSICS = (
+    "opt.gravity", "opt.timestep", "body_mass", "body_inertia", "body_pos", "body_quat",
+    "dof_damping", "dof_armature", "dof_frictionloss", "jnt_range", "jnt_stiffness",
+    "geom_size", "geom_pos", "geom_friction", "actuator_gear", "actuator_ctrlrange",
+)  # fmt: skip
+
+
+def getattr_path(obj: object, path: str) -> np.ndarray:
+    for name in path.split("."):
+        obj = getattr(obj, name)
+    return np.asarray(obj)
 
 
 def patch_base(base: BaseEnv, spec: ShiftSpec, base_xml: str | Path | None = None) -> PatchedXml:

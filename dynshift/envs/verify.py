@@ -17,6 +17,7 @@ import numpy as np
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from gymnasium.spaces import Box
 
+from dynshift.core.errors import DynshiftError
 from dynshift.envs.base import BaseEnv
 from dynshift.envs.build import build_env
 from dynshift.envs.spec import ShiftSpec
@@ -107,10 +108,16 @@ def verify_envs(
     qpos, qvel, actions = target_states(target, n_states, seed)
     source.reset(seed=seed + 1)
     rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    for q, v, a in zip(qpos, qvel, actions, strict=True):
-        raw_target.set_state(q, v)
-        obs = raw_target._get_obs()  # type: ignore[attr-defined]
-        rows.append((obs, _step_from(target, q, v, a), _step_from(source, q, v, a)))
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda _text: None)  # counted in data.warning: `check_stable`
+    try:
+        for q, v, a in zip(qpos, qvel, actions, strict=True):
+            raw_target.set_state(q, v)
+            obs = raw_target._get_obs()  # type: ignore[attr-defined]
+            rows.append((obs, _step_from(target, q, v, a), _step_from(source, q, v, a)))
+    finally:
+        mujoco.set_mju_user_warning(previous)
+    check_stable(raw_source)
     s, s_tgt, s_src = (np.array(column) for column in zip(*rows, strict=True))
     std = np.maximum(s_tgt.std(axis=0), 1e-8)
     diff = np.abs(s_src - s_tgt) / std
@@ -122,6 +129,25 @@ def verify_envs(
         step_scale=float((np.abs(s_tgt - s) / std).mean()),
         per_dim=tuple(float(x) for x in diff.mean(axis=0)),
     )
+
+
+UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
+            mujoco.mjtWarning.mjWARN_BADQPOS)  # fmt: skip
+
+
+def check_stable(env: MujocoEnv) -> None:
+    """Refuses a model whose steps MuJoCo had to reset (NaN, Inf or huge values in the state):
+    a finite but absurd setting (damping 1e308) compiles and then steps nothing but garbage.
+
+    Raises:
+        DynshiftError: naming the state that blew up.
+    """
+    bad = [w.name[len("mjWARN_BAD") :].lower() for w in UNSTABLE if env.data.warning[w].number]
+    if bad:
+        raise DynshiftError(
+            "the shifted model's simulation is unstable: MuJoCo found NaN, Inf or huge values "
+            f"in its {' and '.join(bad)} within one step (a factor too large?)"
+        )
 
 
 def verify_shift(

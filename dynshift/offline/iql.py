@@ -26,12 +26,13 @@ import torch
 from dynshift.core.errors import DynshiftError, choices
 from dynshift.core.nets import mlp
 from dynshift.core.ranges import (
-    AT_LEAST_ONE,
+    BATCH,
+    COUNT,
     FRACTION,
-    NON_NEGATIVE,
+    LEARNING_RATE,
     OPEN_UNIT,
-    POSITIVE,
     SEED,
+    WIDTH,
     Range,
     check_ranges,
 )
@@ -63,6 +64,9 @@ class IQLConfig:
         reward_multiplier: The return range that ``returns`` scaling maps the target's
             episodes onto (1000, the original's).
         log_std_min: Lower clamp of the actor's log-std (-5, the original's and d3rlpy's).
+        normalise_states: Whether states are standardised by their mean and std over the
+            training data before every network (CORL's `normalize`; the original and d3rlpy
+            feed them raw).
         seed: Seeds initialisation and sampling.
     """
 
@@ -78,6 +82,7 @@ class IQLConfig:
     reward_scaling: str = field(default="returns", metadata={"choices": tuple(REWARD_SCALINGS)})
     reward_multiplier: float = 1000.0
     log_std_min: float = -5.0
+    normalise_states: bool = True
     seed: int = field(default=0, metadata={"range": SEED})
 
     def __post_init__(self) -> None:
@@ -86,11 +91,16 @@ class IQLConfig:
             self,
             "IQL",
             {
-                **dict.fromkeys(("steps", "batch", "hidden"), AT_LEAST_ONE),
+                "steps": COUNT,
+                "batch": BATCH,
+                "hidden": WIDTH,
                 **dict.fromkeys(("gamma", "tau"), FRACTION),
                 "expectile": OPEN_UNIT,
-                **dict.fromkeys(("beta", "seed"), NON_NEGATIVE),
-                **dict.fromkeys(("max_adv_weight", "lr", "reward_multiplier"), POSITIVE),
+                "beta": Range(0, 100),  # exp(beta * A) overflows float32 long before 100
+                "seed": SEED,
+                "lr": LEARNING_RATE,
+                "max_adv_weight": Range(0, 1e6, low_open=True),
+                "reward_multiplier": Range(0, 1e6, low_open=True),
                 "log_std_min": Range(-20.0, LOG_STD_MAX, high_open=True),
             },
         )
@@ -102,7 +112,7 @@ class IQLConfig:
 
 
 # What a run record written before these fields existed trained with.
-LEGACY_SETTINGS = {"reward_scaling": "none", "log_std_min": -20.0}
+LEGACY_SETTINGS = {"reward_scaling": "none", "log_std_min": -20.0, "normalise_states": True}
 
 
 def episode_returns(rewards: np.ndarray, ends: np.ndarray) -> np.ndarray:

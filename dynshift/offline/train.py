@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import tempfile
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
@@ -29,7 +28,7 @@ from gymnasium.envs.registration import EnvSpec
 from dynshift.core.errors import DynshiftError
 from dynshift.core.nets import Normaliser
 from dynshift.core.provenance import machine
-from dynshift.core.ranges import check_seed
+from dynshift.core.ranges import WEIGHT, check_seed
 from dynshift.core.transitions import Transitions
 from dynshift.data.minari_io import (
     eval_env_spec,
@@ -94,10 +93,8 @@ class TrainConfig:
         check_seed(self.iql.seed)
         check_xi(self.xi)
         for name in ("alpha", "eta"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise DynshiftError(
-                    f"--{name} must be a finite number >= 0, got {getattr(self, name)}"
-                )
+            if not WEIGHT.holds(getattr(self, name)):
+                raise DynshiftError(f"--{name} must be {WEIGHT.text()}, got {getattr(self, name)}")
         if method.needs_source and self.source == self.target:
             raise DynshiftError(
                 f"--source and --target are the same dataset ({self.target}); method "
@@ -253,7 +250,9 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
     states = [data.target.observations]
     if data.source is not None and method.needs_source:  # as its solo run: a stack reads the
         states.append(data.source.observations)  # source for all, target-only ignores it
-    norm = Normaliser.fit(*states)
+    norm = (
+        Normaliser.fit(*states) if config.iql.normalise_states else Normaliser.identity(states[0])
+    )
     source = None
     if data.source is not None and method.needs_source:
         rewards = data.source.rewards

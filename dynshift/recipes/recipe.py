@@ -274,11 +274,20 @@ def load_recipe(path: Path, budget: str | None = None) -> Recipe:
 
 
 def _check_output_paths(recipe: Recipe) -> None:
-    """Every folder a step will write fits the file system's limits, checked before any step
-    runs (a long id or path otherwise fails at the end of that step's work)."""
+    """Every output is one step's and fits the file system's limits, checked before any step
+    runs (a long id or path otherwise fails at the end of that step's work; a second step
+    writing the same dataset or folder would replace the first's output in silence)."""
     check_path_fits(recipe.workdir, "the recipe's workdir", "/.pipeline")
+    writers: dict[str, str] = {}
     for step in recipe.steps:
         out = output_of(recipe, step)
+        in_place = step.run == "label" and "output" not in step.options  # adds to its input
+        if out in writers and not in_place:
+            raise DynshiftError(
+                f"steps {writers[out]} and {step.id} both write {clipped(out)}: the second "
+                "would replace the first's output; give each step its own"
+            )
+        writers.setdefault(out, step.id)
         if OUTPUTS[step.run][1] == "dataset":
             from dynshift.data.minari_io import check_dataset_path
 

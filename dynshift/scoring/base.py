@@ -15,7 +15,7 @@ import torch
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_dir
 from dynshift.core.nets import Normaliser, as_tensor, seeded_generator, torch_threads
-from dynshift.core.ranges import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE
+from dynshift.core.ranges import BATCH, COUNT, LEARNING_RATE, SEED, THREADS, WIDTH
 from dynshift.core.threads import GOVERNOR
 from dynshift.core.transitions import Transitions
 
@@ -103,9 +103,12 @@ def check_data(target: Transitions, source: Transitions) -> None:
 
 # The settings every torch scorer has, with their valid ranges (`dynshift.core.ranges`).
 SCORER_RANGES = {
-    **dict.fromkeys(("hidden", "updates", "batch", "score_batch", "train_threads"), AT_LEAST_ONE),
-    "lr": POSITIVE,
-    "seed": NON_NEGATIVE,
+    "updates": COUNT,
+    "hidden": WIDTH,
+    **dict.fromkeys(("batch", "score_batch"), BATCH),
+    "train_threads": THREADS,
+    "lr": LEARNING_RATE,
+    "seed": SEED,
 }
 
 
