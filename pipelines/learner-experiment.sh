@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The collapse experiment (docs/offline.md, "Why IQL fell"): dynshift's IQL under two learner
-# settings, behaviour cloning, and d3rlpy 2.8.1's IQL with and without its reward scaler, all
-# on the same rows (the grid's 100% target of seed 0: 1e6 rows of the shipped Hopper medium
+# The collapse experiment (docs/offline.md, "Why IQL fell"): dynshift's IQL under its default
+# learner settings (the original's) and two others, behaviour cloning, and d3rlpy 2.8.1's IQL
+# with and without its reward scaler, all on the same rows (the grid's 100% target of seed 0: 1e6 rows of the shipped Hopper medium
 # policy), to BUDGET steps of a HORIZON-step schedule, then the report. Every part lands in
 # RESULTS and is skipped when it has landed, so the same command again does what is left;
 # PARTS picks parts, so two can run side by side (one core each, OMP_NUM_THREADS=1).
@@ -19,7 +19,7 @@ EVAL_EVERY=${EVAL_EVERY:-10000}
 EVAL_EPISODES=${EVAL_EPISODES:-10}
 WORK=${WORK:-workdir/learner}
 RESULTS=${RESULTS:-docs/results/learner}
-PARTS=${PARTS:-original bc as-before d3rlpy-returns d3rlpy-none}
+PARTS=${PARTS:-default bc standardised as-before d3rlpy-returns d3rlpy-none}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 
 DATASET=$("$PYTHON" - "$SIZE" <<'EOF'
@@ -58,12 +58,15 @@ d3rlpy_part() {  # SCALER
 for part in $PARTS; do
   echo "== $part"
   case $part in
-    original) dynshift_part original target-only ;;
-    bc) dynshift_part original bc ;;
-    as-before) dynshift_part as-before target-only --iql reward_scaling=none --iql log_std_min=-20 ;;
+    default) dynshift_part default target-only ;;  # the original's settings
+    bc) dynshift_part default bc ;;
+    standardised) dynshift_part standardised target-only --iql normalise_states=true ;;
+    as-before) dynshift_part as-before target-only --iql reward_scaling=none \
+      --iql log_std_min=-20 --iql normalise_states=true ;;
     d3rlpy-returns) d3rlpy_part returns ;;
     d3rlpy-none) d3rlpy_part none ;;
-    *) echo "unknown part $part; valid: original bc as-before d3rlpy-returns d3rlpy-none" >&2; exit 2 ;;
+    *) echo "unknown part $part; valid: default bc standardised as-before d3rlpy-returns" \
+      "d3rlpy-none" >&2; exit 2 ;;
   esac
 done
 "$PYTHON" pipelines/learner_report.py --results "$RESULTS"

@@ -161,6 +161,8 @@ def test_train_writes_a_run_scored_in_the_target_env(data_root: Path, method: st
     spread = np.ptp(episode_returns(target.rewards, target.terminals | target.timeouts))
     assert run["reward_factor"] == pytest.approx(1000 / spread)
     assert run["config"]["iql"]["reward_scaling"] == "returns"
+    policy = torch.load(out / "policy.pt", weights_only=True)  # states enter raw by default
+    assert not policy["state_mean"].any() and (policy["state_std"] == 1).all()
     table = CliRunner().invoke(main, ["compare", str(out)]).stdout
     assert method in table and "(n=1)" in table
 

@@ -252,7 +252,7 @@ def test_scorer_applies_to_the_methods_of_the_stack_that_use_its_kind(data_root:
 def test_target_only_in_a_stack_normalises_as_its_solo_run(data_root: Path) -> None:
     data = ["--target", "test/hopper/random-v0", "--source", "test/hopper-morph/random-v0"]
     budget = ["--steps", "40", "--eval-every", "20", "--eval-episodes", "1"]
-    budget += ["--iql", "hidden=32,32", "--iql", "batch=32"]
+    budget += ["--iql", "hidden=32,32", "--iql", "batch=32", "--iql", "normalise_states=true"]
     stack = ["--method", "mix", "--method", "target-only"]
     result = CliRunner().invoke(
         main, ["train", *data, *stack, *budget, "--out", str(data_root / "s")]

@@ -65,8 +65,9 @@ class IQLConfig:
             episodes onto (1000, the original's).
         log_std_min: Lower clamp of the actor's log-std (-5, the original's and d3rlpy's).
         normalise_states: Whether states are standardised by their mean and std over the
-            training data before every network (CORL's `normalize`; the original and d3rlpy
-            feed them raw).
+            training data before every network (CORL's `normalize`). Off, as the original and
+            d3rlpy run: on one policy's Hopper data the standardised runs fell to the
+            behaviour's level where the raw ones did not (docs/offline.md, "Why IQL fell").
         seed: Seeds initialisation and sampling.
     """
 
@@ -82,7 +83,7 @@ class IQLConfig:
     reward_scaling: str = field(default="returns", metadata={"choices": tuple(REWARD_SCALINGS)})
     reward_multiplier: float = 1000.0
     log_std_min: float = -5.0
-    normalise_states: bool = True
+    normalise_states: bool = False
     seed: int = field(default=0, metadata={"range": SEED})
 
     def __post_init__(self) -> None:
