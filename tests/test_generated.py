@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from click.testing import CliRunner
 
 from dynshift import BASE_ENVS, PRESETS
@@ -116,3 +117,22 @@ def test_results_md_holds_the_grid_units_that_landed() -> None:
         "regenerate with `python pipelines/grid_report.py --units docs/results/grid "
         "--update docs/results.md`"
     )
+
+
+def test_the_learner_report_is_its_committed_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """docs/results/learner/learner.md is rebuilt from the collapse experiment's landed runs."""
+    monkeypatch.chdir(ROOT)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "learner_report", ROOT / "pipelines" / "learner_report.py"
+    )
+    assert spec is not None and spec.loader is not None
+    learner_report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(learner_report)
+    results = Path("docs/results/learner")
+    text, runs = learner_report.report(results, 100_000)
+    assert (ROOT / results / "learner.md").read_text() == text, (
+        "regenerate with `python pipelines/learner_report.py --results docs/results/learner`"
+    )
+    assert {r["data"] for r in runs} == {"257348b4"}  # every learner on the same rows

@@ -88,11 +88,15 @@ def test_reward_factor_maps_the_spread_of_episode_returns_onto_the_multiplier() 
     ends = np.zeros(9, dtype=bool)
     ends[[2, 6]] = True
     np.testing.assert_allclose(episode_returns(rewards, ends), [6.0, 40.0, 1.0])
-    assert reward_factor(IQLConfig(), rewards, ends) == pytest.approx(1000 / 39)
-    assert reward_factor(IQLConfig(reward_multiplier=10), rewards, ends) == pytest.approx(10 / 39)
-    assert reward_factor(IQLConfig(reward_scaling="none"), rewards, ends) == 1.0
-    with pytest.raises(DynshiftError, match="reward_scaling=none"):
-        reward_factor(IQLConfig(), np.ones(4), np.array([False, True, False, True]))
+    factor, rule = reward_factor(IQLConfig(), rewards, ends)
+    assert factor == pytest.approx(1000 / 39) and "spread of the target's 3 episode" in rule
+    assert reward_factor(IQLConfig(reward_multiplier=10), rewards, ends)[0] == pytest.approx(
+        10 / 39
+    )
+    assert reward_factor(IQLConfig(reward_scaling="none"), rewards, ends)[0] == 1.0
+    # one episode (or equal returns): no spread, so no scaling, and the rule says so
+    factor, rule = reward_factor(IQLConfig(), np.ones(4), np.array([False, True, False, True]))
+    assert factor == 1.0 and "no spread to scale by" in rule
     with pytest.raises(DynshiftError, match="valid: none, returns"):
         IQLConfig(reward_scaling="minmax")
     with pytest.raises(DynshiftError, match="log_std_min"):

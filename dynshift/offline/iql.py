@@ -125,25 +125,28 @@ def episode_returns(rewards: np.ndarray, ends: np.ndarray) -> np.ndarray:
     return np.add.reduceat(rewards, np.concatenate([[0], bounds[:-1]]))
 
 
-def reward_factor(config: IQLConfig, rewards: np.ndarray, ends: np.ndarray) -> float:
-    """The factor every reward is multiplied by before training (1 for ``none``).
+def reward_factor(config: IQLConfig, rewards: np.ndarray, ends: np.ndarray) -> tuple[float, str]:
+    """The factor every reward is multiplied by before training, and the rule that gave it.
 
     ``returns``: `reward_multiplier` over the spread of the data's episode returns, the
-    original's ``normalize`` for locomotion (and d3rlpy's ReturnBasedRewardScaler).
-
-    Raises:
-        DynshiftError: when every episode has the same return (no spread to scale by).
+    original's ``normalize`` for locomotion (and d3rlpy's ReturnBasedRewardScaler). Data whose
+    episodes all return the same (one HalfCheetah episode, which never terminates, in a small
+    target) has no spread to scale by, where the original divides by zero: the factor is then
+    1 and the rule says why.
     """
     if config.reward_scaling == "none":
-        return 1.0
+        return 1.0, "none: the rewards as recorded"
     returns = episode_returns(np.asarray(rewards, dtype=np.float64), ends)
     spread = float(returns.max() - returns.min())
     if not spread > 0:
-        raise DynshiftError(
-            f"reward_scaling=returns needs episodes with different returns; the target's "
-            f"{len(returns)} all return {returns[0]:g} (set --iql reward_scaling=none)"
+        return 1.0, (
+            f"returns, but the target's {len(returns)} episode(s) all return {returns[0]:.6g}: "
+            "no spread to scale by, so the rewards as recorded"
         )
-    return config.reward_multiplier / spread
+    return config.reward_multiplier / spread, (
+        f"returns: {config.reward_multiplier:g} / {spread:.6g}, the spread of the target's "
+        f"{len(returns)} episode returns"
+    )
 
 
 class TwinQ(torch.nn.Module):

@@ -156,6 +156,7 @@ class Prepared:
     sampler: Sampler
     scorer: str | None = None  # the scorer behind the source scores, if the method uses one
     reward_factor: float = 1.0  # every reward (target and source) was multiplied by it
+    reward_rule: str = ""  # how the factor was found
 
 
 REFERENCE_KEYS = (  # written by `collect` (data.collect.reference_scores)
@@ -242,7 +243,7 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
     """
     method: Method = METHODS.get(config.method)
     target = data.target
-    factor = reward_factor(config.iql, target.rewards, target.terminals | target.timeouts)
+    factor, rule = reward_factor(config.iql, target.rewards, target.terminals | target.timeouts)
     scored = source_scores(config, data, folder)
     scores, entry = scored if scored is not None else (None, None)
     if scores is not None and method.shuffled:
@@ -270,7 +271,7 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
         alpha=config.alpha,
         td_weight=entry.td_weight if entry is not None else None,
     )
-    return Prepared(norm, sampler, entry.name if entry is not None else None, factor)
+    return Prepared(norm, sampler, entry.name if entry is not None else None, factor, rule)
 
 
 def config_of(record: Mapping[str, Any]) -> TrainConfig:
@@ -379,6 +380,7 @@ def run_record(
         # how much of the data IQL saw came from the source (rows; Q-loss weight)
         "source_shares": prepared.sampler.source_shares(),
         "reward_factor": prepared.reward_factor,
+        "reward_rule": prepared.reward_rule,
         "steps_per_second": steps_timed / seconds if seconds > 0 else None,
         "versions": versions(),
         "machine": machine(),
