@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 from click.testing import CliRunner
@@ -99,16 +101,18 @@ def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() 
 COMBINED_BOARDS = ("full-hopper", "walker2d", "halfcheetah")
 
 
+def _pipeline(name: str) -> ModuleType:
+    """A script of pipelines/ as a module (they are not a package)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "pipelines" / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_results_md_holds_the_grid_units_that_landed() -> None:
     """docs/results.md's grid table is rebuilt from the committed units (docs/results/grid)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(
-        "grid_report", ROOT / "pipelines" / "grid_report.py"
-    )
-    assert spec is not None and spec.loader is not None
-    grid_report = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(grid_report)
+    grid_report = _pipeline("grid_report")
     results = Path("docs/results/grid")
     start, end = (marker.format(results) for marker in grid_report.BLOCK)
     page = (ROOT / "docs" / "results.md").read_text()
@@ -122,14 +126,7 @@ def test_results_md_holds_the_grid_units_that_landed() -> None:
 def test_the_learner_report_is_its_committed_runs(monkeypatch: pytest.MonkeyPatch) -> None:
     """docs/results/learner/learner.md is rebuilt from the collapse experiment's landed runs."""
     monkeypatch.chdir(ROOT)
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(
-        "learner_report", ROOT / "pipelines" / "learner_report.py"
-    )
-    assert spec is not None and spec.loader is not None
-    learner_report = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(learner_report)
+    learner_report = _pipeline("learner_report")
     results = Path("docs/results/learner")
     text, runs = learner_report.report(results, 100_000)
     assert (ROOT / results / "learner.md").read_text() == text, (
