@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from dynshift import DynshiftError
 from dynshift import data as D
 from dynshift.cli import main
-from dynshift.offline.iql import IQL, IQLConfig, episode_returns, reward_factor
+from dynshift.offline.iql import IQL, IQLConfig, recorded_returns, reward_factor
 from dynshift.offline.methods import Arrays, Sampler, dara_rewards
 from dynshift.scoring import make_scorer
 from tests.helpers import random_data, write_random
@@ -87,7 +87,7 @@ def test_reward_factor_maps_the_spread_of_episode_returns_onto_the_multiplier() 
     rewards = np.array([1.0, 2.0, 3.0, 10.0, 10.0, 10.0, 10.0, 0.5, 0.5])
     ends = np.zeros(9, dtype=bool)
     ends[[2, 6]] = True
-    np.testing.assert_allclose(episode_returns(rewards, ends), [6.0, 40.0, 1.0])
+    np.testing.assert_allclose(recorded_returns(rewards, ends), [6.0, 40.0, 1.0])
     factor, rule = reward_factor(IQLConfig(), rewards, ends)
     assert factor == pytest.approx(1000 / 39) and "spread of the target's 3 episode" in rule
     assert reward_factor(IQLConfig(reward_multiplier=10), rewards, ends)[0] == pytest.approx(
@@ -162,7 +162,7 @@ def test_train_writes_a_run_scored_in_the_target_env(data_root: Path, method: st
     assert (run["source_shares"]["rows"] > 0) == (not alone)
     # the reward factor is the target's own: 1000 over the spread of its episode returns
     target = D.read_transitions(D.load("test/hopper/random-v0"))
-    spread = np.ptp(episode_returns(target.rewards, target.terminals | target.timeouts))
+    spread = np.ptp(recorded_returns(target.rewards, target.terminals | target.timeouts))
     assert run["reward_factor"] == pytest.approx(1000 / spread)
     assert run["config"]["iql"]["reward_scaling"] == "returns"
     policy = torch.load(out / "policy.pt", weights_only=True)  # states enter raw by default

@@ -116,7 +116,7 @@ class IQLConfig:
 LEGACY_SETTINGS = {"reward_scaling": "none", "log_std_min": -20.0, "normalise_states": True}
 
 
-def episode_returns(rewards: np.ndarray, ends: np.ndarray) -> np.ndarray:
+def recorded_returns(rewards: np.ndarray, ends: np.ndarray) -> np.ndarray:
     """The return of every episode of flat rows, episodes ending at `ends` (terminal or
     timeout); rows after the last end form one more (cut) episode, as the original counts it."""
     bounds = np.flatnonzero(ends) + 1
@@ -136,7 +136,7 @@ def reward_factor(config: IQLConfig, rewards: np.ndarray, ends: np.ndarray) -> t
     """
     if config.reward_scaling == "none":
         return 1.0, "none: the rewards as recorded"
-    returns = episode_returns(np.asarray(rewards, dtype=np.float64), ends)
+    returns = recorded_returns(np.asarray(rewards, dtype=np.float64), ends)
     spread = float(returns.max() - returns.min())
     if not spread > 0:
         return 1.0, (
