@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from dynshift import DynshiftError
 from dynshift import data as D
 from dynshift.cli import main
-from dynshift.offline.iql import IQL, IQLConfig, recorded_returns, reward_factor
+from dynshift.offline.iql import IQL, IQLConfig, reward_factor
 from dynshift.offline.methods import Arrays, Sampler, dara_rewards
 from dynshift.scoring import make_scorer
 from tests.helpers import random_data, write_random
@@ -87,20 +87,30 @@ def test_reward_factor_maps_the_spread_of_episode_returns_onto_the_multiplier() 
     rewards = np.array([1.0, 2.0, 3.0, 10.0, 10.0, 10.0, 10.0, 0.5, 0.5])
     ends = np.zeros(9, dtype=bool)
     ends[[2, 6]] = True
-    np.testing.assert_allclose(recorded_returns(rewards, ends), [6.0, 40.0, 1.0])
-    factor, rule = reward_factor(IQLConfig(), rewards, ends)
+    returns = _flat(rewards, terminals=ends & (rewards < 5), timeouts=ends & (rewards > 5))
+    np.testing.assert_allclose(returns, [6.0, 40.0, 1.0])
+    factor, rule = reward_factor(IQLConfig(), returns)
     assert factor == pytest.approx(1000 / 39) and "spread of the target's 3 episode" in rule
-    assert reward_factor(IQLConfig(reward_multiplier=10), rewards, ends)[0] == pytest.approx(
-        10 / 39
-    )
-    assert reward_factor(IQLConfig(reward_scaling="none"), rewards, ends)[0] == 1.0
+    assert reward_factor(IQLConfig(reward_multiplier=10), returns)[0] == pytest.approx(10 / 39)
+    assert reward_factor(IQLConfig(reward_scaling="none"), returns)[0] == 1.0
     # one episode (or equal returns): no spread, so no scaling, and the rule says so
-    factor, rule = reward_factor(IQLConfig(), np.ones(4), np.array([False, True, False, True]))
+    ends = np.array([False, True, False, True])
+    factor, rule = reward_factor(IQLConfig(), _flat(np.ones(4), ends, np.zeros(4, dtype=bool)))
     assert factor == 1.0 and "no spread to scale by" in rule
     with pytest.raises(DynshiftError, match="valid: none, returns"):
         IQLConfig(reward_scaling="minmax")
     with pytest.raises(DynshiftError, match="log_std_min"):
         IQLConfig(log_std_min=-30)
+
+
+def _flat(rewards: np.ndarray, terminals: np.ndarray, timeouts: np.ndarray) -> np.ndarray:
+    """The episode returns of flat rows with these rewards and episode ends."""
+    n = len(rewards)
+    data = D.Transitions(
+        np.zeros((n, 11)), np.zeros((n, 3), dtype=np.float32), rewards, np.zeros((n, 11)),
+        terminals, timeouts,
+    )  # fmt: skip
+    return data.episode_returns()
 
 
 def test_bc_is_the_actor_update_with_every_weight_one() -> None:
@@ -162,7 +172,7 @@ def test_train_writes_a_run_scored_in_the_target_env(data_root: Path, method: st
     assert (run["source_shares"]["rows"] > 0) == (not alone)
     # the reward factor is the target's own: 1000 over the spread of its episode returns
     target = D.read_transitions(D.load("test/hopper/random-v0"))
-    spread = np.ptp(recorded_returns(target.rewards, target.terminals | target.timeouts))
+    spread = np.ptp(target.episode_returns())
     assert run["reward_factor"] == pytest.approx(1000 / spread)
     assert run["config"]["iql"]["reward_scaling"] == "returns"
     policy = torch.load(out / "policy.pt", weights_only=True)  # states enter raw by default

@@ -55,6 +55,11 @@ class Transitions:
         starts = np.concatenate([[0], ends[:-1]])
         return list(zip(starts.tolist(), ends.tolist(), strict=True))
 
+    def episode_returns(self) -> np.ndarray:
+        """The return of each episode of `episode_bounds` (a cut last one included)."""
+        starts = [start for start, _ in self.episode_bounds()]
+        return np.add.reduceat(np.asarray(self.rewards, dtype=np.float64), starts)
+
     def take(self, index: np.ndarray | slice) -> Transitions:
         gaps = None if self.gaps is None else self.gaps[index].copy()
         return _build([np.asarray(getattr(self, f))[index].copy() for f in FIELDS], gaps)

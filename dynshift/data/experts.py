@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 
-from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_write_text
 from dynshift.core.provenance import machine, source_revision
 from dynshift.core.ranges import SEED, check_seed
@@ -111,8 +110,6 @@ def run_expert_unit(
     there (the shipped pair).
     """
     sac = unit.sac()
-    if not 0 < unit.milestone <= sac.total_steps:
-        raise DynshiftError(f"--milestone must be in 1..{sac.total_steps}, got {unit.milestone}")
     run = SACRun(Path(workdir), unit.env, "", unit.seed, sac)
     state = run.train(progress, until=unit.milestone)
     record = _record(unit, run, state)

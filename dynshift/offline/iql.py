@@ -116,17 +116,9 @@ class IQLConfig:
 LEGACY_SETTINGS = {"reward_scaling": "none", "log_std_min": -20.0, "normalise_states": True}
 
 
-def recorded_returns(rewards: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """The return of every episode of flat rows, episodes ending at `ends` (terminal or
-    timeout); rows after the last end form one more (cut) episode, as the original counts it."""
-    bounds = np.flatnonzero(ends) + 1
-    if not len(bounds) or bounds[-1] != len(rewards):
-        bounds = np.append(bounds, len(rewards))
-    return np.add.reduceat(rewards, np.concatenate([[0], bounds[:-1]]))
-
-
-def reward_factor(config: IQLConfig, rewards: np.ndarray, ends: np.ndarray) -> tuple[float, str]:
-    """The factor every reward is multiplied by before training, and the rule that gave it.
+def reward_factor(config: IQLConfig, returns: np.ndarray) -> tuple[float, str]:
+    """The factor every reward is multiplied by before training, and the rule that gave it,
+    from the training data's episode returns (`Transitions.episode_returns`).
 
     ``returns``: `reward_multiplier` over the spread of the data's episode returns, the
     original's ``normalize`` for locomotion (and d3rlpy's ReturnBasedRewardScaler). Data whose
@@ -136,7 +128,6 @@ def reward_factor(config: IQLConfig, rewards: np.ndarray, ends: np.ndarray) -> t
     """
     if config.reward_scaling == "none":
         return 1.0, "none: the rewards as recorded"
-    returns = recorded_returns(np.asarray(rewards, dtype=np.float64), ends)
     spread = float(returns.max() - returns.min())
     if not spread > 0:
         return 1.0, (

@@ -134,7 +134,7 @@ class StackedIQL:
     def update(self, batch: dict[str, torch.Tensor]) -> list[dict[str, float]]:
         """One IQL step of every member (see `IQL.update`); returns each member's losses.
 
-        A stack of cloning members only trains no critics (their policies never read them),
+        A stack of cloning members trains no critics (their policies never read them),
         so its losses are the actors' alone.
         """
         s, a = batch["s"], batch["a"]

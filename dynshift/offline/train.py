@@ -243,7 +243,7 @@ def prepare(config: TrainConfig, data: RunData, folder: Path) -> Prepared:
     """
     method: Method = METHODS.get(config.method)
     target = data.target
-    factor, rule = reward_factor(config.iql, target.rewards, target.terminals | target.timeouts)
+    factor, rule = reward_factor(config.iql, target.episode_returns())
     scored = source_scores(config, data, folder)
     scores, entry = scored if scored is not None else (None, None)
     if scores is not None and method.shuffled:
