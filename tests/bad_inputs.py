@@ -29,6 +29,7 @@ NEW = "tt/new/out-v0"
 BROKEN = "tt/broken/meta-v0"
 GROUPED = "tt/damaged/group-v0"  # a group where episode 0's rewards belong
 TEXTUAL = "tt/damaged/text-v0"  # episode 0's rewards are text
+LISTED = "tt/damaged/list-v0"  # its metadata.json is a JSON list
 
 
 @dataclass(frozen=True)
@@ -380,6 +381,78 @@ CASES: tuple[Case, ...] = (
         "pipeline run {longid} --dry-run",
         "step data: dataset id",
     ),
+    _c(
+        "a recipe step with a size its command refuses",
+        "pipeline run {negsize} --dry-run",
+        "step data: option size: Invalid value for '--size': -5 is not in the range",
+    ),
+    _c(
+        "a recipe whose workdir is the file system's root",
+        "pipeline run {rootwork} --dry-run --budget smoke",
+        "workdir '/' names no folder of its own",
+    ),
+    _c(
+        "import of complex observations",
+        "import {complex} --env hopper --dataset-id tt/imp/x-v0",
+        "observations holds complex64 values; valid: real floats, integers, bools",
+    ),
+    _c(
+        "import of a soft link that points at itself",
+        "import {softloop} --env hopper --dataset-id tt/imp/x-v0",
+        "rewards is a soft link; dynshift reads only arrays stored in the file",
+    ),
+    _c(
+        "import of a 3 KB file whose header declares 1e10 rows",
+        "import {lying} --env hopper --dataset-id tt/imp/x-v0",
+        "declares (10000000000, 11) (819.6 GiB) but stores 0 bytes",
+    ),
+    _c(
+        "a dataset folder whose metadata.json is a list",
+        f"info {LISTED}",
+        "its metadata.json holds a list",
+    ),
+    _c(
+        "a dataset id without a namespace",
+        "info hopper-v0",
+        "is malformed: use namespace/name-vN",
+    ),
+    _c(
+        "collect with a policy file holding a NaN weight",
+        f"{COLLECT} --policy-file {{nanpolicy}}",
+        "layer0.weight holds float32 values that are not all finite floats",
+    ),
+    _c(
+        "an action noise wider than the actions by 1e308",
+        "make-env hopper --shift action-noise:0=1e308 --out {dir}/m",
+        "a noise half-width must be in (0, 10]",
+    ),
+    _c("stacked seeds with an empty item", f"{TRAIN} --seeds 0,,1", "--seeds takes integers"),
+    Case(
+        "a grid unit with an empty shift",
+        (*UNIT.split(), "--shift", ""),
+        "--shift '' changes nothing",
+    ),
+    _c(
+        "an outside scorer that is not module:attr",
+        "leaderboard --scorer ..foo:bar --out {dir}/board",
+        "an outside scorer is module:attr",
+    ),
+    _c(
+        "an outside scorer that is a callable but no scorer",
+        "leaderboard --scorer os:system --out {dir}/board",
+        "scorer os:system: calling it with seed=0 failed",
+    ),
+    Case(
+        "an empty license",
+        ("publish", TARGET, "--out", "{dir}/bundle", "--license", ""),
+        "is not an SPDX license id",
+    ),
+    Case(
+        "a license with a newline (front matter of its own)",
+        ("publish", TARGET, "--out", "{dir}/bundle", "--license", "mit\ntags: [x]"),
+        "is not an SPDX license id",
+    ),
+    _c("an unknown top-level option", "--bogus info x", "No such option '--bogus'"),
 )
 
 
@@ -395,6 +468,9 @@ def prepare(root: Path) -> dict[str, str]:
     write_random(BROKEN, "hopper", n=50)
     broken = Path(os.environ["MINARI_DATASETS_PATH"]) / BROKEN / "data" / "metadata.json"
     broken.write_text("{not json")
+    write_random(LISTED, "hopper", n=50)
+    listed = Path(os.environ["MINARI_DATASETS_PATH"]) / LISTED / "data" / "metadata.json"
+    listed.write_text("[1, 2]")
     for dataset_id, damage in ((GROUPED, "group"), (TEXTUAL, "text")):
         write_random(dataset_id, "hopper-morph", n=50)
         path = Path(os.environ["MINARI_DATASETS_PATH"]) / dataset_id / "data" / "main_data.hdf5"
@@ -421,6 +497,7 @@ def prepare(root: Path) -> dict[str, str]:
         f.create_group("rewards")
         f["terminals"] = np.zeros(10, dtype=bool)
         f["timeouts"] = np.zeros(10, dtype=bool)
+    _hostile_binaries(files)
     run = files / "run"  # a real run with two evaluations
     train = f"{TRAIN_TO} {run} --eval-every 3 --eval-episodes 1 --iql hidden=8,8"
     assert CliRunner().invoke(main, train.replace("--steps 5", "--steps 6").split()).exit_code == 0
@@ -439,6 +516,43 @@ def prepare(root: Path) -> dict[str, str]:
 
 HOSTILE = {"aliasbomb": "yaml", "deepyaml": "yaml", "selfalias": "yaml", "deepjson": "json"}
 HOSTILE["longid"] = "yaml"  # a recipe whose one step writes an id too long for a file name
+HOSTILE |= {"negsize": "yaml", "rootwork": "yaml"}  # recipes with values their steps refuse
+HOSTILE |= {"complex": "hdf5", "softloop": "hdf5", "lying": "hdf5", "nanpolicy": "safetensors"}
+
+
+def _d4rl_arrays(f: h5py.File, skip: str) -> None:
+    arrays = {
+        "observations": np.zeros((40, 11)),
+        "actions": np.zeros((40, 3), np.float32),
+        "rewards": np.zeros(40),
+        "terminals": np.zeros(40, dtype=bool),
+        "timeouts": np.arange(40) % 20 == 19,
+    }
+    for key, value in arrays.items():
+        if key != skip:
+            f[key] = value
+
+
+def _hostile_binaries(files: Path) -> None:
+    """HDF5 imports whose headers lie or link, and a policy file with a NaN weight."""
+    from safetensors.numpy import save
+
+    from dynshift.data.policy_file import RECORD_KEY, actor_arrays, read_policy
+
+    with h5py.File(files / "complex.hdf5", "w") as f:
+        _d4rl_arrays(f, "observations")
+        f["observations"] = np.zeros((40, 11), np.complex64)
+    with h5py.File(files / "softloop.hdf5", "w") as f:
+        _d4rl_arrays(f, "rewards")
+        f["rewards"] = h5py.SoftLink("/rewards")
+    with h5py.File(files / "lying.hdf5", "w") as f:
+        _d4rl_arrays(f, "observations")
+        f.create_dataset("observations", (10**10, 11), "f8", chunks=(1000, 11))
+    policy = read_policy("hopper-medium")
+    arrays = actor_arrays(policy.actor)
+    arrays["layer0.weight"][0, 0] = np.nan
+    record = json.dumps({"format": 1, **policy.record})
+    (files / "nanpolicy.safetensors").write_bytes(save(arrays, metadata={RECORD_KEY: record}))
 
 
 def _hostile_documents(files: Path) -> None:
@@ -452,6 +566,14 @@ def _hostile_documents(files: Path) -> None:
     (files / "selfalias.yaml").write_text("loop: &a [*a]\nsteps: [1]\n")
     (files / "deepjson.json").write_text("[" * 5000 + "]" * 5000)
     long_id = f"tt/x/{'a' * 240}-v0"
+    (files / "negsize.yaml").write_text(
+        "steps:\n  - id: data\n    run: collect\n"
+        "    with: {env: hopper, quality: random, dataset-id: tt/x/y-v0, size: -5}\n"
+    )
+    (files / "rootwork.yaml").write_text(
+        "workdir: /\nbudgets: {smoke: {data: {size: 100}}}\nsteps:\n  - id: data\n"
+        "    run: collect\n    with: {env: hopper, quality: random, dataset-id: tt/x/y-v0}\n"
+    )
     (files / "longid.yaml").write_text(
         "steps:\n  - id: data\n    run: collect\n"
         f"    with: {{env: hopper, quality: random, dataset-id: {long_id}}}\n"

@@ -83,6 +83,7 @@ def test_a_dataset_id_is_valid_or_refused_in_one_line(text: str) -> None:
         assert "\n" not in str(exc)
         return
     assert text == text.lower() and "." not in text and text.rsplit("-v", 1)[1].isdigit()
+    assert "/" in text  # a namespace
 
 
 IMPORT_KEYS = ("observations", "actions", "rewards", "terminals", "timeouts")

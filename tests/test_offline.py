@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -313,6 +314,37 @@ def test_bad_train_input(data_root: Path) -> None:
     )
     assert result.exit_code == 2 and "no local dataset" in result.stderr
     assert not (data_root / "r").exists()
+
+
+def test_a_run_whose_losses_diverge_stops_at_the_step_and_keeps_its_good_checkpoint(
+    data_root: Path,
+) -> None:
+    data = random_data(400)
+    data.rewards[123] = 1e30  # finite, but its squared TD error is not: once a batch draws it
+    write_random("test/hopper/huge-v0", data=data)
+    out = data_root / "r"
+    args = [*ARGS, "--target", "test/hopper/huge-v0", "--method", "target-only", "--out", str(out)]
+    args += ["--iql", "reward_scaling=none", "--eval-every", "1"]  # a checkpoint every step
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 2 and result.stderr.count("\n") == 1, result.output
+    found = re.search(
+        r"q_loss turned non-finite at step (\d+) \(its checkpoint of step (\d+)", result.stderr
+    )
+    assert found and int(found[2]) == int(found[1]) - 1 > 0, result.stderr
+    checkpoint = torch.load(data_root / ".r.partial" / "checkpoint.pt", weights_only=True)
+    assert checkpoint["step"] == int(found[2])
+    assert all(torch.isfinite(w).all() for w in _tensors(checkpoint["model"]))
+    assert not out.exists()
+
+
+def _tensors(state: object) -> list[torch.Tensor]:
+    if isinstance(state, torch.Tensor):
+        return [state]
+    if isinstance(state, dict):
+        return [t for v in state.values() for t in _tensors(v)]
+    if isinstance(state, list | tuple):
+        return [t for v in state for t in _tensors(v)]
+    return []
 
 
 def test_a_scorer_of_the_wrong_kind_is_refused(data_root: Path) -> None:

@@ -12,8 +12,9 @@ from click.testing import CliRunner
 
 from dynshift import data as D
 from dynshift.cli import main
+from dynshift.core.errors import DynshiftError
 from dynshift.data.collect import CollectConfig, collect
-from dynshift.data.policy_file import read_policy, shipped_policies
+from dynshift.data.policy_file import RECORD_KEY, actor_arrays, read_policy, shipped_policies
 from dynshift.data.sac import SACRun
 from dynshift.filtering.select import select_top
 from tests.helpers import TINY_SAC
@@ -97,6 +98,67 @@ def test_a_file_that_is_not_a_policy_is_refused(made: Path, tmp_path: Path) -> N
     bogus.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00not json at all!")
     with pytest.raises(Exception, match="not a dynshift policy file"):
         read_policy(str(bogus))
+
+
+COLLECT = ("collect", "--env", "hopper", "--quality", "medium", "--dataset-id", "test/x/y-v0")
+
+
+def _damaged(tmp_path: Path, edit) -> Path:  # type: ignore[no-untyped-def]
+    """A shipped policy file with its arrays or record changed by `edit` (in place)."""
+    from safetensors.numpy import save
+
+    policy = read_policy("hopper-medium")
+    arrays = actor_arrays(policy.actor)
+    record = {"format": 1, **policy.record}
+    edit(arrays, record)
+    out = tmp_path / "damaged.safetensors"
+    out.write_bytes(save(arrays, metadata={RECORD_KEY: json.dumps(record)}))
+    return out
+
+
+def _nan_weight(arrays: dict, record: dict) -> None:  # type: ignore[type-arg]
+    arrays["layer1.weight"][3, 4] = np.nan
+
+
+def _nan_bound(arrays: dict, record: dict) -> None:  # type: ignore[type-arg]
+    arrays["action_high"][0] = np.nan
+
+
+def _inner_shape(arrays: dict, record: dict) -> None:  # type: ignore[type-arg]
+    arrays["layer1.weight"] = np.zeros((100, 256), np.float32)
+
+
+def _no_env(arrays: dict, record: dict) -> None:  # type: ignore[type-arg]
+    del record["env"]
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (_nan_weight, "layer1.weight holds float32 values that are not all finite"),
+        (_nan_bound, "action_high holds float32 values that are not all finite"),
+        (_inner_shape, "layer1's weight (100, 256) and bias (256,) do not follow a layer"),
+        (_no_env, "its record has no env (text)"),
+    ],
+)
+def test_damaged_policy_files_are_refused_on_load(tmp_path: Path, edit, message: str) -> None:  # type: ignore[no-untyped-def]
+    result = CliRunner().invoke(
+        main,
+        [*COLLECT, "--policy-file", str(_damaged(tmp_path, edit)), "--size", "50"],
+    )
+    assert result.exit_code == 2 and message in result.output, result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
+def test_a_record_nested_past_the_limit_is_refused(tmp_path: Path) -> None:
+    from safetensors.numpy import save
+
+    arrays = actor_arrays(read_policy("hopper-medium").actor)
+    deep = "[" * 100_000 + "]" * 100_000
+    out = tmp_path / "deep.safetensors"
+    out.write_bytes(save(arrays, metadata={RECORD_KEY: deep}))
+    with pytest.raises(DynshiftError, match="nests deeper than 32 levels"):
+        read_policy(str(out))
 
 
 def test_shipped_policies_are_policy_files() -> None:

@@ -93,10 +93,34 @@ def test_verify_names_what_changed(bundle: tuple[Path, Path], tmp_path: Path) ->
     assert "missing: scores.png" in bad.output and "not listed: extra.txt" in bad.output
 
 
+def test_verify_vouches_only_for_regular_files_of_a_marked_bundle(
+    bundle: tuple[Path, Path], tmp_path: Path
+) -> None:
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(bundle[0], copy)
+    outside = tmp_path / "README.md"  # identical bytes, outside the bundle
+    shutil.copy(copy / "README.md", outside)
+    (copy / "README.md").unlink()
+    (copy / "README.md").symlink_to(outside)
+    linked = CliRunner().invoke(main, ["publish", "--verify", str(copy)])
+    assert linked.exit_code == 2 and "not regular files: README.md" in linked.output
+    (copy / "README.md").unlink()
+    shutil.copy(outside, copy / "README.md")
+    (copy / ".dynshift").unlink()
+    unmarked = CliRunner().invoke(main, ["publish", "--verify", str(copy)])
+    assert unmarked.exit_code == 2 and "no dynshift marker (.dynshift)" in unmarked.output
+    assert unmarked.output.count("\n") == 1
+
+
 @pytest.mark.parametrize(
     ("args", "env", "message"),
     [
         (["publish", "pub/none/x-v0", "--out", "{dir}/b"], {}, "no local dataset"),
+        (["publish", CURATED, "--out", "{dir}/b", "--license", ""], {}, "not an SPDX license id"),
+        (["publish", CURATED, "--out", "{dir}/b", "--license", "mit\nx: y"], {}, "not an SPDX"),
+        (["publish", CURATED, "--out", "{dir}/b", "--license", "bogus-1.0"], {}, "e.g. cc-by-4.0"),
         (["publish", "--verify", "{dir}"], {}, "not a dynshift bundle"),
         (["publish", CURATED], {}, "give DATASET_ID and --out DIR"),
         (["publish", CURATED, "--out", "{dir}/b", "--to", "s3://x"], {}, "--to must be hf://ORG"),

@@ -113,13 +113,33 @@ def test_a_killed_run_resumes_and_finishes_the_same(tmp_path: Path) -> None:
             ("dataset-id: tiny/hopper-morph/random-v0", "dataset-id: tiny/hopper/random-v0"),
             "steps target and source both write 'tiny/hopper/random-v0'",
         ),
+        # values the steps would refuse, refused before any step runs
+        (("size: 300", "size: -5"), "step target: option size: Invalid value for '--size'"),
+        (("random-v0}}", "random-v0, seed: x}}"), "step target: option seed:"),
+        (
+            ("dataset-id: tiny/hopper/random-v0", "dataset-id: ../../x-v0"),
+            "step target: option dataset-id: dataset id '../../x-v0': Minari ids cannot",
+        ),
+        (("size: 300,", "size: 300, sac: [net_arch=0],"), "SAC setting net_arch must be in"),
+        (("size: 300,", "size: 300, sac-config: /etc/hostname,"), "/etc/hostname is not valid"),
+        (("out: runs", "out: runs, iql: [lr=5]"), "step iql: IQL setting lr must be in (0, 1]"),
+        (("out: runs", "out: {foreign}"), "is not a folder dynshift wrote"),
+        (("workdir: {workdir}", "workdir: /"), "workdir '/' names no folder of its own"),
+        (("workdir: {workdir}", "workdir: .."), "workdir '..' names no folder of its own"),
+        (("workdir: {workdir}", 'workdir: ""'), "workdir must be a folder path, got ''"),
+        (("workdir: {workdir}", "workdir: /etc/hostname"), "is not a folder"),
     ],
 )
 def test_a_bad_recipe_is_one_line_before_anything_runs(
     tmp_path: Path, edit: tuple[str, str], message: str
 ) -> None:
-    recipe = write(tmp_path)
-    recipe.write_text(recipe.read_text().replace(*edit))
+    foreign = tmp_path / "thesis"
+    foreign.mkdir()
+    (foreign / "chapter1.tex").write_text("years of work")
+    recipe = tmp_path / "recipe.yaml"
+    settings = {"workdir": tmp_path / "work", "source_size": 400, "iql_steps": 40}
+    text = TINY.replace(*edit).replace("{foreign}", str(foreign))
+    recipe.write_text(text.format(**settings))
     for command in (["run", "--dry-run"], ["run"], ["status"]):
         result = CliRunner().invoke(main, ["pipeline", *command, str(recipe)])
         assert result.exit_code == 2 and result.output.count("\n") == 1, result.output

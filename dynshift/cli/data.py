@@ -160,9 +160,10 @@ def collect(
         dataset = collect_dataset(config, dataset_id, workdir, force=force, progress=progress)
     finally:
         progress.stop()
+    made_by = f"policy file {config.policy_file}" if config.policy_file else f"SAC run in {workdir}"
     click.echo(
         f"wrote {dataset_id}: {dataset.total_steps} transitions, "
-        f"{dataset.total_episodes} episodes (SAC run in {workdir})"
+        f"{dataset.total_episodes} episodes ({made_by})"
     )
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import re
 from pathlib import Path
 from typing import Any
 
@@ -143,8 +144,8 @@ def _seeds(text: str | None, seed: int) -> list[int]:
     if given("seed"):
         raise DynshiftError("give --seed or --seeds, not both")
     try:
-        values = [int(v) for v in text.replace(",", " ").split()]
-    except ValueError:
+        values = [int(v) for v in re.split(r"\s*,\s*|\s+", text.strip())]
+    except ValueError:  # an empty item too (0,,1)
         raise DynshiftError(f"--seeds takes integers like 0,1,2; got {text!r}") from None
     if not values or len(set(values)) != len(values):
         raise DynshiftError(f"--seeds needs distinct integers, got {text!r}")

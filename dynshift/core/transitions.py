@@ -67,6 +67,15 @@ class Transitions:
     def with_gaps(self, gaps: np.ndarray | None) -> Transitions:
         return _build([getattr(self, f) for f in FIELDS], gaps)
 
+    def non_finite(self) -> list[str]:
+        """The arrays that hold a NaN or an infinity (what no dataset may be written with)."""
+        names = [*FIELDS[:4], "gaps"]
+        return [
+            name
+            for name in names
+            if getattr(self, name) is not None and not np.isfinite(getattr(self, name)).all()
+        ]
+
     def content_hash(self) -> str:
         """sha256 of the arrays, so a dataset's use elsewhere can name exactly what it read."""
         digest = hashlib.sha256()

@@ -9,6 +9,7 @@ import minari
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
+from dynshift.core.binary import check_fits, checked_array
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_file, check_path_fits, clipped
 from dynshift.core.transitions import Transitions
@@ -32,16 +33,18 @@ def import_d4rl(path: Path) -> tuple[Transitions, int]:
         if missing:
             raise DynshiftError(f"{path}: missing key(s) {', '.join(missing)}; need {D4RL_KEYS}")
         keys = [k for k in (*D4RL_KEYS, "next_observations") if k in f]
-        for key in keys:
-            if not isinstance(f[key], h5py.Dataset) or f[key].ndim == 0:
+        stored = {k: checked_array(f, k, str(path)) for k in keys}
+        for key, array in stored.items():
+            if array.ndim == 0:
                 raise DynshiftError(f"{path}: {key} must be an array with one row per step")
-        arrays = {k: f[k][()] for k in keys}
+            if len(array) != len(stored["observations"]):
+                raise DynshiftError(
+                    f"{path}: {key} has {len(array)} rows, observations has "
+                    f"{len(stored['observations'])}"
+                )
+        check_fits(stored.values(), str(path))
+        arrays = {k: a[()] for k, a in stored.items()}
     n = len(arrays["observations"])
-    for key, value in arrays.items():
-        if len(value) != n:
-            raise DynshiftError(f"{path}: {key} has {len(value)} rows, observations has {n}")
-        if not np.issubdtype(value.dtype, np.number) and value.dtype != bool:
-            raise DynshiftError(f"{path}: {key} holds {value.dtype} values, not numbers")
     for key in ("observations", "actions", "next_observations"):
         if key in arrays and arrays[key].ndim != 2:
             raise DynshiftError(f"{path}: {key} must be 2-D (rows x dims), got {arrays[key].shape}")

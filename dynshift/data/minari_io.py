@@ -29,12 +29,14 @@ from gymnasium.envs.registration import EnvSpec
 from minari.dataset.minari_dataset import parse_dataset_id
 from minari.storage import get_dataset_path
 
-from dynshift.core.documents import parse_json
+from dynshift.core.binary import check_stored, refuse_links
+from dynshift.core.documents import MAX_DOCUMENT_BYTES, parse_json
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import (
     check_path_fits,
     check_replaceable,
     clipped,
+    read_bounded,
     swap_dir,
     write_marker,
 )
@@ -44,7 +46,7 @@ from dynshift.data.fast_writer import EPISODES_PER_OPEN, StepInfos, append_episo
 from dynshift.data.sim_state import STATE_KEY, SimStates
 
 DATASET_KIND = "dataset"  # its folder's marker (`dynshift.core.files.write_marker`)
-_ID_RE = re.compile(r"^(?:[A-Za-z0-9_-]+/)*[A-Za-z0-9_-]+-v\d+$")
+_ID_RE = re.compile(r"^(?:[A-Za-z0-9_-]+/)+[A-Za-z0-9_-]+-v\d+$")  # a namespace, as Minari's hub
 PROVENANCE_KEY = "dynshift"
 
 
@@ -103,12 +105,36 @@ def load(dataset_id: str) -> minari.MinariDataset:
         raise DynshiftError(
             f"no local dataset {dataset_id!r} under {get_dataset_path()}; local: {', '.join(local)}"
         )
+    _check_folder(dataset_id)
     try:
         return minari.load_dataset(dataset_id)
-    # a damaged folder or metadata (RecursionError: Minari's json.load of hostile nesting)
-    except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
+    # a damaged folder or metadata
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, AssertionError) as exc:
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise DynshiftError(f"cannot read dataset {dataset_id!r}: {reason}") from None
+
+
+METADATA_FIELDS = {"dataset_id": str, "total_steps": int, "total_episodes": int}
+METADATA_FIELDS |= {"observation_space": str, "action_space": str, "data_format": str}
+
+
+def _check_folder(dataset_id: str) -> None:
+    """Refuses a dataset folder whose metadata is not the object Minari reads, or whose data
+    file is missing, before Minari reads it (its reader asserts and recurses unchecked)."""
+    data = get_dataset_path() / dataset_id / "data"
+    where = f"cannot read dataset {dataset_id!r}"
+    try:
+        text = read_bounded(data / "metadata.json", MAX_DOCUMENT_BYTES, "its metadata")
+        metadata = parse_json(text, "its metadata.json")
+    except DynshiftError as exc:
+        raise DynshiftError(f"{where}: {exc}") from None
+    if not isinstance(metadata, dict):
+        raise DynshiftError(f"{where}: its metadata.json holds a {type(metadata).__name__}")
+    wrong = [k for k, kind in METADATA_FIELDS.items() if not isinstance(metadata.get(k), kind)]
+    if wrong:
+        raise DynshiftError(f"{where}: its metadata.json lacks {', '.join(wrong)}")
+    if metadata["data_format"] == "hdf5" and not (data / "main_data.hdf5").is_file():
+        raise DynshiftError(f"{where}: its data/main_data.hdf5 is missing")
 
 
 @contextlib.contextmanager
@@ -219,6 +245,14 @@ def write_dataset(
     check_new_dataset(dataset_id, force)
     if len(data) == 0:
         raise DynshiftError(f"refusing to write dataset {dataset_id!r} with no transitions")
+    non_finite = data.non_finite() + [
+        key for key, value in (step_infos or {}).items() if not _finite(value)
+    ]
+    if non_finite:
+        raise DynshiftError(
+            f"refusing to write dataset {dataset_id!r}: its {', '.join(non_finite)} hold NaN "
+            "or infinity (a diverged simulation or policy)"
+        )
     root = get_dataset_path().resolve()  # Minari mishandles a relative datasets path
     _remove_stale_temp_dirs(root)
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".dynshift-tmp-{os.getpid()}-"))
@@ -258,6 +292,11 @@ def write_dataset(
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return minari.load_dataset(dataset_id)
+
+
+def _finite(value: np.ndarray | tuple[np.ndarray, np.ndarray]) -> bool:
+    parts = value if isinstance(value, tuple) else (value,)
+    return all(np.isfinite(p).all() for p in parts if np.asarray(p).dtype.kind == "f")
 
 
 def _remove_stale_temp_dirs(root: Path) -> None:
@@ -301,13 +340,18 @@ def _episodes(
             }
         return
     indices = dataset.episode_indices
+    where = f"dataset {dataset.spec.dataset_id!r}"
     for lo in range(0, len(indices), EPISODES_PER_OPEN):
         with h5py.File(path, "r") as f:
+            if lo == 0:
+                refuse_links(f, where)
             for i in indices[lo : lo + EPISODES_PER_OPEN]:
                 name = f"episode_{i}"
-                arrays: dict[str, Any] = {k: _read(f.id, f"{name}/{k}") for k in EPISODE_KEYS}
+                arrays: dict[str, Any] = {
+                    k: _read(f.id, f"{name}/{k}", where) for k in EPISODE_KEYS
+                }
                 keys = _info_keys(f, f"{name}/infos", info_keys)
-                arrays["infos"] = {k: _read(f.id, f"{name}/infos/{k}") for k in keys}
+                arrays["infos"] = {k: _read(f.id, f"{name}/infos/{k}", where) for k in keys}
                 yield arrays
 
 
@@ -323,10 +367,12 @@ def _info_keys(f: h5py.File, infos: str, wanted: tuple[str, ...] | None) -> tupl
     return tuple(k for k in wanted if f.id.links.exists(f"{infos}/{k}".encode()))
 
 
-def _read(file: h5py.h5f.FileID, path: str) -> np.ndarray:
+def _read(file: h5py.h5f.FileID, path: str, where: str) -> np.ndarray:
     """One dataset by path with h5py's low-level calls (2.5x less per-call cost than
-    ``group[key][()]``, which matters for files of tens of thousands of episodes)."""
+    ``group[key][()]``, which matters for files of tens of thousands of episodes), checked
+    from its header first (`core.binary`)."""
     dataset = h5py.h5d.open(file, path.encode())
+    check_stored(dataset, path, where)
     out = np.empty(dataset.shape, dtype=dataset.dtype)
     dataset.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
     return out

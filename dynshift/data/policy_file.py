@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -26,11 +27,13 @@ from typing import Any
 
 import numpy as np
 
+from dynshift.core.documents import parse_json
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import atomic_file, check_path_fits, clipped
+from dynshift.core.files import atomic_file, check_path_fits, clipped, read_bounded
 from dynshift.data.sac import NumpyActor
 
 RECORD_KEY = "dynshift_policy"
+MAX_POLICY_BYTES = 64 * 2**20  # a 256x256 actor takes 0.3 MB; the largest allowed net fits
 FORMAT = 1
 
 
@@ -105,15 +108,18 @@ def read_policy(name_or_path: str) -> PolicyFile:
     from safetensors.numpy import load
 
     path = resolve_policy(name_or_path)
-    blob = path.read_bytes()
+    blob = read_bounded(path, MAX_POLICY_BYTES, "--policy-file")
+    where = f"--policy-file {path}"
     try:
         arrays = load(blob)
-        record = json.loads(_metadata(blob).get(RECORD_KEY, "null"))
+        text = _metadata(blob).get(RECORD_KEY, "null")
     except (SafetensorError, ValueError) as exc:
-        raise DynshiftError(f"--policy-file {path}: not a dynshift policy file ({exc})") from None
+        raise DynshiftError(f"{where}: not a dynshift policy file ({exc})") from None
+    record = parse_json(str(text).encode(), f"{where}'s record")
     if not isinstance(record, dict) or record.get("format") != FORMAT:
-        raise DynshiftError(f"--policy-file {path}: not a dynshift policy file (no record)")
-    return PolicyFile(_actor(arrays, path), record, path, hashlib.sha256(blob).hexdigest())
+        raise DynshiftError(f"{where}: not a dynshift policy file (no record)")
+    _check_record(record, where)
+    return PolicyFile(_actor(arrays, where), record, path, hashlib.sha256(blob).hexdigest())
 
 
 def _metadata(blob: bytes) -> dict[str, str]:
@@ -122,15 +128,40 @@ def _metadata(blob: bytes) -> dict[str, str]:
     return json.loads(blob[8 : 8 + size]).get("__metadata__", {}) or {}
 
 
-def _actor(arrays: dict[str, np.ndarray], path: Path) -> NumpyActor:
+def _check_record(record: dict[str, Any], where: str) -> None:
+    """Refuses a record without what collect and the reports read from it."""
+    from dynshift.envs.base import BASE_ENVS
+
+    for key in ("env", "quality", "sac_run"):
+        if not isinstance(record.get(key), str):
+            raise DynshiftError(f"{where}: its record has no {key} (text)")
+    if record["env"] not in BASE_ENVS:
+        raise DynshiftError(
+            f"{where}: its record names env {record['env']!r}; valid: {', '.join(BASE_ENVS)}"
+        )
+    for key in ("checkpoint", "expert_checkpoint"):
+        value = record.get(key)
+        if value is not None and not (
+            isinstance(value, dict) and _finite_number(value.get("return"))
+        ):
+            raise DynshiftError(f"{where}: its record's {key} has no finite return")
+
+
+def _finite_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _actor(arrays: dict[str, np.ndarray], where: str) -> NumpyActor:
+    """The actor of a file's arrays (`_check_arrays` says what is refused)."""
     layers: list[tuple[np.ndarray, np.ndarray]] = []
     while f"layer{len(layers)}.weight" in arrays:
         i = len(layers)
-        layers.append((arrays[f"layer{i}.weight"], arrays[f"layer{i}.bias"]))
+        layers.append((arrays[f"layer{i}.weight"], arrays.get(f"layer{i}.bias", np.empty(0))))
     needed = ("mu.weight", "mu.bias", "log_std.weight", "log_std.bias", "action_low")
     missing = [k for k in (*needed, "action_high") if k not in arrays]
     if not layers or missing:
-        raise DynshiftError(f"--policy-file {path}: missing arrays {', '.join(missing)}")
+        raise DynshiftError(f"{where}: missing arrays {', '.join(missing)}")
+    _check_arrays(arrays, layers, where)
     return NumpyActor(
         tuple(layers),
         (arrays["mu.weight"], arrays["mu.bias"]),
@@ -138,6 +169,40 @@ def _actor(arrays: dict[str, np.ndarray], path: Path) -> NumpyActor:
         arrays["action_low"].astype(np.float64),
         arrays["action_high"].astype(np.float64),
     )
+
+
+def _check_arrays(
+    arrays: dict[str, np.ndarray], layers: list[tuple[np.ndarray, np.ndarray]], where: str
+) -> None:
+    """Refuses arrays that are not finite floats, do not chain into one MLP (weights are
+    (in, out)), or bound the actions by anything but intervals low < high."""
+    for name, array in arrays.items():
+        if array.dtype.kind != "f" or not np.isfinite(array).all():
+            raise DynshiftError(
+                f"{where}: {name} holds {array.dtype} values that are not all finite floats"
+            )
+    width = layers[0][0].shape[0] if layers[0][0].ndim == 2 else -1
+    for name, (w, b) in [
+        *((f"layer{i}", wb) for i, wb in enumerate(layers)),
+        ("mu", (arrays["mu.weight"], arrays["mu.bias"])),
+        ("log_std", (arrays["log_std.weight"], arrays["log_std.bias"])),
+    ]:
+        if w.ndim != 2 or w.shape[0] != width or b.shape != (w.shape[1],):
+            raise DynshiftError(
+                f"{where}: {name}'s weight {w.shape} and bias {b.shape} do not follow "
+                f"a layer of width {width}"
+            )
+        if name.startswith("layer"):
+            width = w.shape[1]
+    low, high = arrays["action_low"].astype(np.float64), arrays["action_high"].astype(np.float64)
+    acts = arrays["mu.weight"].shape[1]
+    if (
+        arrays["log_std.weight"].shape[1] != acts
+        or low.shape != (acts,)
+        or high.shape != (acts,)
+        or not (low < high).all()
+    ):
+        raise DynshiftError(f"{where}: its action bounds are not {acts} intervals low < high")
 
 
 POLICY_QUALITIES = ("medium", "expert")

@@ -278,13 +278,21 @@ def _friction(root: etree._Element, op: ShiftOp) -> list[Change]:
     return changes
 
 
-def _check_action_index(op: ShiftOp) -> None:
+MAX_ACTION_NOISE = 10.0  # half-widths; actions span [-1, 1], so 10 already drowns them
+
+
+def _check_action_noise(op: ShiftOp) -> None:
     try:
         int(op.target or "")
     except ValueError:
         raise DynshiftError(
             f"shift op {op.kind}: target must be an integer index, got {op.target!r}"
         ) from None
+    if any(v > MAX_ACTION_NOISE for v in op.values):
+        raise DynshiftError(
+            f"shift op {op.kind}: a noise half-width must be in (0, {MAX_ACTION_NOISE:g}] "
+            f"(actions span [-1, 1]), got {op.values[0]:g}"
+        )
 
 
 KINDS.add(
@@ -307,6 +315,6 @@ KINDS.add(
         True,
         "uniform noise half-width",
         None,
-        check=_check_action_index,
+        check=_check_action_noise,
     ),
 )

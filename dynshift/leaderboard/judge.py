@@ -56,6 +56,11 @@ def scorer_factory(name: str) -> Callable[[int], Scorer]:
             return _checked(ep.load(), name)
     if ":" in name:
         module, _, attr = name.partition(":")
+        if not all(part.isidentifier() for part in (*module.split("."), attr)):
+            raise DynshiftError(
+                f"scorer {name!r}: an outside scorer is module:attr, a module's dotted path "
+                "and a name in it (e.g. mypackage.scorers:Nearest)"
+            )
         try:
             target = getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as exc:
@@ -67,8 +72,21 @@ def scorer_factory(name: str) -> Callable[[int], Scorer]:
 
 
 def _checked(factory: Any, name: str) -> Callable[[int], Scorer]:
+    """The factory, once it has made a scorer (seed 0) with the protocol's fit and score:
+    a callable that is not a scorer's factory fails here, before any data is recorded."""
     if not callable(factory):
         raise DynshiftError(f"scorer {name}: {factory!r} is not callable (seed -> scorer)")
+    try:
+        made = factory(seed=0)
+    except Exception as exc:  # an outside factory may fail any way: one line, not a traceback
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise DynshiftError(f"scorer {name}: calling it with seed=0 failed ({reason})") from None
+    lacking = [m for m in ("fit", "score") if not callable(getattr(made, m, None))]
+    if lacking:
+        raise DynshiftError(
+            f"scorer {name}: what it returns ({type(made).__name__}) has no "
+            f"{' or '.join(lacking)} method; a scorer has fit(target, source) and score(data)"
+        )
     return lambda seed: factory(seed=seed)
 
 

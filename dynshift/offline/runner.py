@@ -12,6 +12,7 @@ uninterrupted run; when training ends the folder is renamed into place.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import time
 from dataclasses import asdict, dataclass
@@ -244,6 +245,7 @@ def _train_stack(
                 " (igdf with this xi); run them separately"
             )
         losses = model.update({key: torch.stack([b[key] for b in batches]) for key in keys})
+        _check_finite(members, losses, step)
         if step % config.eval_every == 0 or step == config.iql.steps:
             returns, lengths = evaluate_stack(model, envs, ready, 10_000 + step)
             for k, member in enumerate(members):
@@ -265,6 +267,20 @@ def _train_stack(
         if progress and (step % 100 == 0 or step == config.iql.steps):
             last = [m.rows[-1]["normalised_score"] for m in members if m.rows]
             progress(step, config.iql.steps, float(np.mean(last)) if last else None)
+
+
+def _check_finite(members: list[Member], losses: list[dict[str, float]], step: int) -> None:
+    """Stops the stack at the first non-finite loss, before it reaches a checkpoint: every
+    run's last checkpoint stays the last good one."""
+    for member, row in zip(members, losses, strict=True):
+        bad = [name for name, value in row.items() if not math.isfinite(value)]
+        if bad:
+            last = member.rows[-1]["step"] if member.rows else None
+            kept = f"its checkpoint of step {last} is kept" if last else "no checkpoint yet"
+            raise DynshiftError(
+                f"run {member.out}: {', '.join(bad)} turned non-finite at step {step} "
+                f"({kept} in {member.work}); lower lr or scale the rewards"
+            )
 
 
 def check_until(until: int | None, config: TrainConfig) -> None:

@@ -45,6 +45,7 @@ from dynshift.data.minari_io import dataset_exists, load, provenance, versions
 from dynshift.data.policy_file import read_policy
 from dynshift.data.subsets import subset_dataset
 from dynshift.envs.build import make_env
+from dynshift.envs.spec import ShiftSpec
 from dynshift.offline.compare import evaluations
 from dynshift.offline.iql import IQLConfig
 from dynshift.offline.runner import partial_folder, train_runs
@@ -122,6 +123,11 @@ class UnitConfig:
 
     def __post_init__(self) -> None:
         check_seed(self.seed)
+        if not ShiftSpec.parse(self.shift).ops:
+            raise DynshiftError(
+                f"--shift {self.shift!r} changes nothing; the source needs a shift, e.g. "
+                "mass:foot=0.5x (the paper's)"
+            )
         if not 0 < self.budget <= self.horizon:
             raise DynshiftError(
                 f"--budget must be in 1..{self.horizon} (the horizon), got {self.budget}"

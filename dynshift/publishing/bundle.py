@@ -23,7 +23,13 @@ from typing import Any
 import numpy as np
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import MARKER, atomic_dir, check_replaceable, check_writable_dir
+from dynshift.core.files import (
+    MARKER,
+    atomic_dir,
+    check_replaceable,
+    check_writable_dir,
+    read_marker,
+)
 from dynshift.data.minari_io import (
     datasets_root,
     get_dataset_path,
@@ -51,6 +57,26 @@ class PublishConfig:
 
     dataset_id: str
     license: str = "cc-by-4.0"
+
+    def __post_init__(self) -> None:
+        check_license(self.license)
+
+
+def check_license(license_id: str) -> None:
+    """Refuses anything but one SPDX license id (the card's front matter holds it as it is,
+    so a value with a newline would write its own metadata). The list is packaging's, which
+    follows SPDX's releases."""
+    from packaging.licenses import InvalidLicenseExpression, canonicalize_license_expression
+
+    try:
+        canonical = str(canonicalize_license_expression(license_id))
+    except InvalidLicenseExpression:
+        canonical = ""
+    if not canonical or " " in canonical:
+        raise DynshiftError(
+            f"--license {license_id!r} is not an SPDX license id (e.g. cc-by-4.0, mit, "
+            "apache-2.0; https://spdx.org/licenses/)"
+        )
 
 
 def sha256(path: Path) -> str:
@@ -161,10 +187,12 @@ class Verdict:
     changed: tuple[str, ...]
     missing: tuple[str, ...]
     extra: tuple[str, ...]
+    not_regular: tuple[str, ...] = ()  # links, devices, pipes: what a checksum cannot vouch for
+    marked: bool = True  # the folder carries the marker dynshift writes with every bundle
 
     @property
     def ok(self) -> bool:
-        return not (self.changed or self.missing or self.extra)
+        return self.marked and not (self.changed or self.missing or self.extra or self.not_regular)
 
 
 def verify(folder: Path) -> Verdict:
@@ -183,16 +211,25 @@ def verify(folder: Path) -> Verdict:
             raise DynshiftError(f"{folder / SUMS}: malformed line {line!r}")
         expected[name] = digest
     present = {p.as_posix() for p in bundle_files(folder)}
+    irregular = tuple(
+        sorted(
+            p.relative_to(folder).as_posix()
+            for p in folder.rglob("*")
+            if p.is_symlink() or not (p.is_file() or p.is_dir())
+        )
+    )
     changed = tuple(
         name
         for name in sorted(expected)
-        if name in present and sha256(folder / name) != expected[name]
+        if name in present and name not in irregular and sha256(folder / name) != expected[name]
     )
     return Verdict(
         len(expected),
         changed,
         tuple(sorted(set(expected) - present)),
-        tuple(sorted(present - set(expected))),
+        tuple(sorted(present - set(expected) - set(irregular))),
+        irregular,
+        read_marker(folder) == BUNDLE_KIND,
     )
 
 
@@ -206,9 +243,12 @@ def describe(verdict: Verdict, folder: Path) -> str:
             ("changed:", verdict.changed),
             ("missing:", verdict.missing),
             ("not listed:", verdict.extra),
+            ("not regular files:", verdict.not_regular),
         )
         if names
     ]
+    if not verdict.marked:
+        parts.append(f"no dynshift marker ({MARKER}): not a bundle dynshift wrote")
     return f"{folder} does not match {SUMS}: " + "; ".join(parts)
 
 

@@ -263,13 +263,17 @@ def load_recipe(path: Path, budget: str | None = None) -> Recipe:
         raise DynshiftError(f"recipe {path}: two steps are called {duplicate!r}")
     name = str(raw.get("name") or Path(path).stem)
     # absolute from where the recipe is run: every worker (a Ray node too) sees the same paths
-    workdir = Path(raw.get("workdir") or f"workdir/{name}").absolute()
+    from dynshift.recipes.checks import check_values, check_workdir
+
+    given = check_workdir(raw.get("workdir"), f"recipe {path}")
+    workdir = given if "workdir" in raw else Path(f"workdir/{name}").absolute()
     minari_root = Path(raw.get("minari-root") or workdir / "minari").absolute()
     if budget is not None:
         workdir = workdir.with_name(f"{workdir.name}-{budget}")
         minari_root = workdir / "minari"
     recipe = Recipe(name, str(raw.get("description") or ""), workdir, minari_root, _ordered(steps))
     _check_output_paths(recipe)
+    check_values(recipe)
     return recipe
 
 
