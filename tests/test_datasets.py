@@ -179,6 +179,26 @@ def test_cli_subset_info_export_import_round_trip(tmp_path: Path) -> None:
     assert "2000 steps" in text and "geom-size:torso_geom=0.125" in text
 
 
+# D4RL's Hopper references (gym v2; d4rl/infos.py REF_MIN_SCORE / REF_MAX_SCORE)
+D4RL_HOPPER = (-20.272305, 3234.3)
+
+
+def test_info_shows_the_d4rl_score_beside_the_datasets_own() -> None:
+    own = (100.0, 500.0)  # a weak "expert": the dataset's own scale says 100 far too early
+    data = random_data(600)
+    write_random("test/hopper/scored-v0", data=data, refs=own)
+    returns = data.episode_returns()
+    info = json.loads(CliRunner().invoke(main, ["info", "test/hopper/scored-v0", "--json"]).stdout)
+    d4rl = 100 * (returns - D4RL_HOPPER[0]) / (D4RL_HOPPER[1] - D4RL_HOPPER[0])
+    assert info["d4rl_score"]["mean"] == pytest.approx(d4rl.mean())
+    assert info["d4rl_score"]["reference"] == "D4RL's hopper random and expert returns"
+    mine = 100 * (returns - own[0]) / (own[1] - own[0])
+    assert info["normalised_return"]["mean"] == pytest.approx(mine.mean())
+    assert info["normalised_return"]["reference"].startswith("the dataset's own")
+    text = CliRunner().invoke(main, ["info", "test/hopper/scored-v0"]).stdout
+    assert f"D4RL score {d4rl.mean():.1f}" in text and "-20.2723 / 3234.3" in text
+
+
 def test_import_without_next_observations_drops_only_episode_ends(tmp_path: Path) -> None:
     data = make_data(500)
     path = tmp_path / "d4rl.hdf5"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import h5py
 import minari
 import numpy as np
 import pytest
@@ -259,9 +260,10 @@ def test_bad_input_is_refused_before_training(real: Path, monkeypatch) -> None:
     walker = rollout(env, random_policy(env, 0), 100, seed=0)
     info = D.DatasetInfo(env.spec, env.spec, 0.0, 1.0, "test", {}, algorithm_name="random")
     D.write_dataset("test/walker-v0", walker, info)
-    bad_obs = walker.take(slice(None))
-    bad_obs.observations[5, 2] = np.nan
-    D.write_dataset("test/walker-nan-v0", bad_obs, info)
+    D.write_dataset("test/walker-nan-v0", walker, info)  # dynshift writes no NaN: a foreign
+    path = Path(D.load("test/walker-nan-v0").storage.data_path) / "main_data.hdf5"
+    with h5py.File(path, "a") as f:  # writer's dataset holds one, which filter must refuse
+        f["episode_0/observations"][5, 2] = np.nan
     base = ["filter", "--target", "test/hopper/random-v0", "--output", "test/out-v0"]
     cases = [
         (["--source", "test/hopper-morph/random-v0", "--xi", "0"], "xi must be in (0, 1]"),

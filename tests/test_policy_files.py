@@ -72,6 +72,13 @@ def test_collect_with_a_policy_file_is_reproducible_and_says_so(made: Path) -> N
     assert not (made / "none").exists()  # no SAC run was made or needed
     data = D.read_transitions(D.load("test/morph/file0-v0"))
     assert data.gaps is not None and data.gaps.mean() > 0
+    # its expert reference is the shipped expert's measured return, not its own run's
+    expert = read_policy("hopper-expert")
+    assert hashes[0]["ref_max_score"] == expert.record["checkpoint"]["return"]
+    assert hashes[0]["ref_max_source"].startswith(
+        f"measured: shipped hopper-expert (sha256 {expert.sha256[:12]}"
+    )
+    assert hashes[0]["d4rl_ref_max_score"] == 3234.3  # D4RL's, beside it
 
 
 @pytest.mark.parametrize(

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from dynshift import DynshiftError, ShiftOp, ShiftSpec
-from dynshift.envs.kinds import KINDS
+from dynshift.envs.kinds import KINDS, MAX_ACTION_NOISE
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
 positive = st.floats(min_value=1e-6, max_value=1e6, allow_nan=False, allow_infinity=False)
@@ -36,6 +36,8 @@ def ops(draw: st.DrawFn) -> ShiftOp:
         values = sorted(values)
     if kind.name == "damping":
         values = [abs(v) for v in values]
+    if kind.name == "action-noise":  # a half-width of the actions' [-1, 1] scale
+        values = [min(v, MAX_ACTION_NOISE) for v in values]
     return ShiftOp(kind.name, target, tuple(values))
 
 

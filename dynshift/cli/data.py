@@ -83,10 +83,16 @@ def info(dataset_id: str, as_json: bool) -> None:
     click.echo(
         f"  return mean {r['mean']:.2f} std {r['std']:.2f} min {r['min']:.2f} max {r['max']:.2f}"
     )
+    if "d4rl_score" in result:
+        d = result["d4rl_score"]
+        click.echo(
+            f"  D4RL score {d['mean']:.1f} +- {d['std']:.1f} ({d['reference']}: "
+            f"{d['ref_min_score']:.6g} / {d['ref_max_score']:.6g})"
+        )
     if "normalised_return" in result:
         n = result["normalised_return"]
         click.echo(
-            f"  normalised {n['mean']:.2f} +- {n['std']:.2f} (refs "
+            f"  normalised {n['mean']:.1f} +- {n['std']:.1f} ({n['reference']}: "
             f"{result['ref_min_score']:.6g} / {result['ref_max_score']:.6g})"
         )
     click.echo("  provenance: " + json.dumps(result["provenance"], sort_keys=True))

@@ -23,7 +23,7 @@ from dynshift.data.behaviour import behaviour_run, mean_return
 from dynshift.data.fast_writer import StepInfos
 from dynshift.data.labels import check_compatible, label_provenance
 from dynshift.data.minari_io import DatasetInfo, check_new_dataset, versions, write_dataset
-from dynshift.data.policy_file import check_acts_in, read_policy
+from dynshift.data.policy_file import check_acts_in, read_policy, shipped_policies
 from dynshift.data.qualities import QUALITIES, Collected, label_target, policy_rollouts
 from dynshift.data.rollouts import episode_returns, random_policy
 from dynshift.data.sac import ProgressHook, SACConfig, SACRun
@@ -219,16 +219,34 @@ def _from_policy_file(
             episode_returns(gym_target, random_policy(gym_target, config.seed), 10, config.seed)
         )
     )
-    record, expert = policy.record, policy.record.get("expert_checkpoint") or {}
-    own = record["env"] == base.name and not record.get("shift") and expert.get("return")
+    ref_max, source = shipped_expert_reference(base, ref_min)
     refs = {
         "ref_min_score": ref_min,
-        "ref_max_score": float(expert["return"]) if own else base.d4rl_expert,
-        "ref_max_source": f"measured: {record['sac_run']}" if own else "D4RL constant",
+        "ref_max_score": ref_max,
+        "ref_max_source": source,
         "d4rl_ref_min_score": base.d4rl_random,
         "d4rl_ref_max_score": base.d4rl_expert,
     }
     return collected, refs, {"behaviour_from": None, "policy": policy.provenance()}
+
+
+def shipped_expert_reference(base: BaseEnv, ref_min: float) -> tuple[float, str]:
+    """The expert return that data recorded with a policy file is normalised by: the shipped
+    expert's measured evaluation, whatever policy recorded the data (a policy's own run's
+    final checkpoint is no expert when the run was short, and a dataset scored against its
+    own recorder reads 100 for anything), else D4RL's constant; with where it came from."""
+    name = f"{base.name}-expert"
+    if name not in shipped_policies():
+        return base.d4rl_expert, f"D4RL constant (no shipped {name})"
+    expert = read_policy(name)
+    checkpoint = expert.record.get("checkpoint") or {}
+    measured = float(checkpoint.get("return", ref_min))
+    if expert.record.get("shift") or measured <= ref_min:
+        return base.d4rl_expert, f"D4RL constant (the shipped {name} is no stock-env expert)"
+    return measured, (
+        f"measured: shipped {name} (sha256 {expert.sha256[:12]}, {expert.record['sac_run']} "
+        f"step {checkpoint.get('step')})"
+    )
 
 
 def _sizes(env: gymnasium.Env) -> tuple[int, int]:

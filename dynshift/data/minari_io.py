@@ -483,7 +483,7 @@ def summary(dataset_id: str) -> dict[str, Any]:
     dataset = load(dataset_id)
     meta = dataset.storage.metadata
     env_spec, eval_spec = dataset.spec.env_spec, eval_env_spec(dataset)
-    returns = np.array([float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()])
+    returns = read_transitions(dataset).episode_returns()
     stats = {
         "mean": returns.mean(),
         "std": returns.std(),
@@ -504,5 +504,31 @@ def summary(dataset_id: str) -> dict[str, Any]:
     }
     if meta.get("ref_min_score") is not None and meta.get("ref_max_score") is not None:
         scores = normalised_score(returns, meta["ref_min_score"], meta["ref_max_score"])
-        result["normalised_return"] = {"mean": float(scores.mean()), "std": float(scores.std())}
+        result["normalised_return"] = {
+            "mean": float(scores.mean()),
+            "std": float(scores.std()),
+            "reference": "the dataset's own: "
+            + str(result["provenance"].get("ref_max_source") or "as its metadata gives it"),
+        }
+    d4rl = d4rl_score(returns, eval_spec.id if eval_spec else None)
+    if d4rl is not None:
+        result["d4rl_score"] = d4rl
     return result
+
+
+def d4rl_score(returns: np.ndarray, eval_env: str | None) -> dict[str, Any] | None:
+    """The returns on D4RL's scale (its random and expert returns of the gym v2 envs), the
+    scale the field's tables use; None for a target that is no base env's stock one."""
+    from dynshift.envs.base import BASE_ENVS
+
+    base = next((b for b in BASE_ENVS.values() if b.gym_id == eval_env), None)
+    if base is None:
+        return None
+    scores = normalised_score(returns, base.d4rl_random, base.d4rl_expert)
+    return {
+        "mean": float(scores.mean()),
+        "std": float(scores.std()),
+        "ref_min_score": base.d4rl_random,
+        "ref_max_score": base.d4rl_expert,
+        "reference": f"D4RL's {base.name} random and expert returns",
+    }
