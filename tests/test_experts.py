@@ -51,6 +51,25 @@ def test_units_continue_one_run_and_the_last_writes_the_expert_and_its_medium(
         assert medium.record["checkpoint"]["step"] == first_above["step"]
 
 
+def test_a_lost_work_folder_warm_restarts_from_the_landed_checkpoint(tmp_path: Path) -> None:
+    import shutil
+
+    assert _unit(tmp_path, "--milestone", "400").exit_code == 0
+    folder = tmp_path / "results" / "hopper"
+    landed = json.loads((folder / "run.json").read_text())
+    assert landed["landed"]["resume"] == "resume.zip" and landed["warm_from"] is None
+    assert (folder / "resume.zip").stat().st_size < 5 * 2**20  # the weights, not the buffer
+    shutil.rmtree(tmp_path / "work")  # another machine: the replay buffer is gone
+    again = _unit(tmp_path, "--milestone", "600")
+    assert again.exit_code == 0, again.output
+    assert "warm restart from the landed step 400" in again.stderr
+    record = json.loads((folder / "run.json").read_text())
+    assert record["warm_from"] == 400 and record["steps"] == 600
+    assert record["evals"][:2] == landed["evals"]  # what landed stays; the run goes on
+    run = next((tmp_path / "work").iterdir())
+    assert json.loads((run / "run.json").read_text())["warm_from"] == 400
+
+
 def test_a_milestone_off_the_schedule_is_one_line_and_trains_nothing(tmp_path: Path) -> None:
     result = _unit(tmp_path, "--milestone", "300")
     assert result.exit_code == 2 and result.output.startswith("error: ")

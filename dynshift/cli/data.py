@@ -274,7 +274,9 @@ def expert_unit(
     unit = config_from(ExpertUnit, params, sac_settings=read_settings(sac_items, "--sac"))
     progress = ProgressBar(f"SAC {unit.env}")
     try:
-        record = run_expert_unit(unit, workdir, results, policies, progress)
+        record = run_expert_unit(
+            unit, workdir, results, policies, progress, log=lambda line: click.echo(line, err=True)
+        )
     finally:
         progress.stop()
     last = record["evals"][-1]

@@ -11,6 +11,7 @@ mistyped `--out ~ --force` refuses, naming the folder, instead of deleting it.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -35,6 +36,24 @@ def atomic_file(path: Path, write: Callable[[Path], None]) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def sha256_of(path: Path) -> str:
+    """A file's content hash, read in 1 MiB blocks (bundles hold files of gigabytes)."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def atomic_copy(source: Path, path: Path) -> None:
+    """Copies `source` onto `path` atomically (a reader never sees half a file)."""
+
+    def write(tmp: Path) -> None:
+        shutil.copyfile(source, tmp)
+
+    atomic_file(Path(path), write)
 
 
 def atomic_write_text(path: Path, text: str) -> None:

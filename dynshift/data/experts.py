@@ -11,21 +11,26 @@ as a policy file. The unit that reaches the end writes the shipped pair: the exp
 checkpoint) and the medium (D4RL's rule, the first checkpoint whose evaluation reaches a third
 of the expert's return).
 
-A lost work folder costs the run from its last milestone: it starts again from step 0 (the
-replay buffer cannot be rebuilt), while what landed stays committed.
+Each unit also lands the SB3 checkpoint at its milestone (`resume.zip`: the actor, the critics
+and their optimisers, 3 MB, without the 200 MB replay buffer), replaced by the next unit's. A
+unit whose work folder is gone (another machine) warm-restarts the run from it
+(`SACRun.warm_start`): the buffer refills with random actions for `learning_starts` steps,
+then training goes on from the landed weights. What that costs in return is measured in
+docs/collect.md; the run records the step it restarted at.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dynshift.core.files import atomic_write_text
+from dynshift.core.errors import DynshiftError
+from dynshift.core.files import atomic_copy, atomic_write_text, sha256_of
 from dynshift.core.provenance import machine, source_revision
 from dynshift.core.ranges import SEED, check_seed
 from dynshift.data.minari_io import normalised_score, versions
@@ -79,6 +84,7 @@ def _record(unit: ExpertUnit, run: SACRun, state: RunState) -> dict[str, Any]:
         "sac": asdict(unit.sac()),
         "sac_run": run.folder.name,
         "steps": state.steps,
+        "warm_from": state.warm_from,
         "evals": scored(unit.env, state.evals),
         "versions": versions(),
         "machine": machine(),
@@ -97,12 +103,34 @@ def _policy(run: SACRun, record: dict[str, Any], quality: str, step: int, path: 
     )
 
 
+RESUME = "resume.zip"
+
+
+def _warm_restart(run: SACRun, folder: Path) -> int | None:
+    """Warm-restarts `run` from what landed in `folder` when its work folder is gone and a
+    unit landed before; returns the step, or None (a resume, or a fresh run)."""
+    landed = folder / "run.json"
+    if run.load_state().steps or not landed.exists():
+        return None
+    record = json.loads(landed.read_text())
+    if record.get("sac_run") != run.folder.name:
+        raise DynshiftError(
+            f"{landed} records run {record.get('sac_run')}, not {run.folder.name} (other "
+            "settings or seed): move it aside to start another run"
+        )
+    if not (folder / RESUME).exists():
+        raise DynshiftError(f"{folder} has no {RESUME} to warm-restart the run from")
+    evals = [{k: e[k] for k in ("step", "return", "std")} for e in record["evals"]]
+    return run.warm_start(folder / RESUME, evals).steps
+
+
 def run_expert_unit(
     unit: ExpertUnit,
     workdir: Path,
     results: Path,
     policies: Path | None = None,
     progress: ProgressHook | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Trains the env's run to `unit.milestone` and lands it (module doc); returns run.json.
 
@@ -111,13 +139,18 @@ def run_expert_unit(
     """
     sac = unit.sac()
     run = SACRun(Path(workdir), unit.env, "", unit.seed, sac)
+    folder = Path(results) / unit.env
+    warm = _warm_restart(run, folder)
+    if warm is not None and log is not None:
+        log(f"{run.folder} is gone: warm restart from the landed step {warm}")
     state = run.train(progress, until=unit.milestone)
     record = _record(unit, run, state)
-    folder = Path(results) / unit.env
     folder.mkdir(parents=True, exist_ok=True)
     policy = folder / f"step-{state.steps}.safetensors"
     landed = {"step": state.steps, "policy": policy.name}
     landed["sha256"] = _policy(run, record, "checkpoint", state.steps, policy)
+    atomic_copy(run.checkpoint(state.steps), folder / RESUME)
+    landed["resume"], landed["resume_sha256"] = RESUME, sha256_of(folder / RESUME)
     if state.steps == sac.total_steps and policies is not None:
         expert = record["evals"][-1]
         medium = medium_checkpoint(state, MEDIUM_FRACTION)

@@ -27,6 +27,7 @@ from gymnasium.spaces import Box
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import (
     MARKER,
+    atomic_copy,
     atomic_file,
     atomic_write_text,
     exclusive_lock,
@@ -123,6 +124,7 @@ class RunState:
 
     steps: int = 0
     evals: list[dict[str, float]] = field(default_factory=list)
+    warm_from: int | None = None  # the step of a warm restart (`SACRun.warm_start`), if any
 
 
 class SACRun:
@@ -173,7 +175,7 @@ class SACRun:
                 "or use another --workdir"
             )
         data = json.loads(path.read_text())
-        state = RunState(steps=data["steps"], evals=data["evals"])
+        state = RunState(data["steps"], data["evals"], data.get("warm_from"))
         if state.steps and not self.buffer(state.steps).exists():
             raise DynshiftError(
                 f"{self.folder}: no replay buffer {self.buffer(state.steps).name} (a run an "
@@ -183,7 +185,30 @@ class SACRun:
 
     def _commit(self, state: RunState) -> None:
         record = {**self.identity, "steps": state.steps, "evals": state.evals}
+        if state.warm_from is not None:
+            record["warm_from"] = state.warm_from
         atomic_write_text(self.folder / "run.json", json.dumps(record, indent=2) + "\n")
+
+    def warm_start(self, checkpoint: Path, evals: list[dict[str, float]]) -> RunState:
+        """Begins this run again from a landed actor-critic checkpoint (an SB3 checkpoint
+        without its replay buffer): the way back when the work folder is lost.
+
+        The buffer starts empty and the next `learning_starts` steps refill it with random
+        actions before the updates resume, as the run's own start did; the run records the
+        step it was warm-restarted at, and its buffer no longer holds the run's history
+        (`replay` refuses it). docs/collect.md measures what the restart costs in return.
+        """
+        if self.load_state().steps:
+            raise DynshiftError(f"{self.folder} holds this run already; it resumes from there")
+        step = int(evals[-1]["step"])
+        write_marker(self.folder, RUN_KIND, manifest=False)
+        atomic_copy(checkpoint, self.checkpoint(step))
+        model = self._load(step, self.make_env(), "cpu")  # refuses a checkpoint with pickles
+        assert model.replay_buffer is not None
+        _save_buffer(model.replay_buffer, self.buffer(step))  # empty
+        state = RunState(step, [dict(e) for e in evals], warm_from=step)
+        self._commit(state)
+        return state
 
     def make_env(self) -> gymnasium.Env:
         """The run's training env (the shifted one), with Gymnasium's standard wrappers."""
@@ -239,6 +264,10 @@ class SACRun:
                 model = self._load(state.steps, env)
                 assert model.replay_buffer is not None
                 _restore_buffer(model.replay_buffer, _read_buffer(self.buffer(state.steps)))
+                # a warm restart's buffer holds fewer steps than the run has done: random
+                # actions refill it to learning_starts first (a plain resume changes nothing)
+                missing = self.sac.learning_starts - model.replay_buffer.pos
+                model.learning_starts = state.steps + max(0, missing)
             # A logger with no outputs: SB3's default makes an empty SB3-<time> folder in the
             # system temp dir on every learn() call.
             model.set_logger(Logger(folder=None, output_formats=[]))
@@ -256,7 +285,8 @@ class SACRun:
             self._save(model, step)
             self._save_states(env.states(), state.steps, step)
             previous = state.steps
-            state = RunState(step, [*state.evals, {"step": step, "return": mean, "std": std}])
+            evals = [*state.evals, {"step": step, "return": mean, "std": std}]
+            state = RunState(step, evals, state.warm_from)
             self._commit(state)
             if previous:
                 self.buffer(previous).unlink(missing_ok=True)
@@ -322,7 +352,13 @@ class SACRun:
 
     def replay(self, end: int) -> Transitions:
         """The first `end` transitions the run experienced, from its final replay buffer."""
-        arrays = _read_buffer(self.buffer(self.load_state().steps))
+        state = self.load_state()
+        if state.warm_from is not None:
+            raise DynshiftError(
+                f"{self.folder} was warm-restarted at step {state.warm_from}: its buffer lacks "
+                "the run's first steps, so it records no replay dataset"
+            )
+        arrays = _read_buffer(self.buffer(state.steps))
         return _buffer_transitions(arrays, cast(Box, self.make_env().action_space), end)
 
     def _load(self, step: int, env: gymnasium.Env | None, device: str | None = None) -> SAC:

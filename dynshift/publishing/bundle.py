@@ -14,7 +14,6 @@ checksum and names what changed, went missing or was added.
 
 from __future__ import annotations
 
-import hashlib
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +28,7 @@ from dynshift.core.files import (
     check_replaceable,
     check_writable_dir,
     read_marker,
+    sha256_of,
 )
 from dynshift.data.minari_io import (
     datasets_root,
@@ -79,14 +79,6 @@ def check_license(license_id: str) -> None:
         )
 
 
-def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def bundle_files(folder: Path) -> list[Path]:
     """The files the checksums cover: every regular file but SHA256SUMS and the marker."""
     return sorted(
@@ -97,7 +89,7 @@ def bundle_files(folder: Path) -> list[Path]:
 
 
 def write_sums(folder: Path) -> None:
-    lines = [f"{sha256(folder / rel)}  {rel.as_posix()}" for rel in bundle_files(folder)]
+    lines = [f"{sha256_of(folder / rel)}  {rel.as_posix()}" for rel in bundle_files(folder)]
     (folder / SUMS).write_text("\n".join(lines) + "\n")
 
 
@@ -221,7 +213,7 @@ def verify(folder: Path) -> Verdict:
     changed = tuple(
         name
         for name in sorted(expected)
-        if name in present and name not in irregular and sha256(folder / name) != expected[name]
+        if name in present and name not in irregular and sha256_of(folder / name) != expected[name]
     )
     return Verdict(
         len(expected),
