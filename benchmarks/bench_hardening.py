@@ -9,6 +9,14 @@
 
 Rounds alternate old and new; medians are reported.
 
+The second pass (issue 39) adds two sections:
+
+* the hostile-value probe (`tests/hostile.py`): every probe of every class run once against
+  the real commands, the outcomes counted and the contract checked after each (no traceback,
+  a refusal is one line and writes nothing, nothing non-finite written, the user's file kept);
+* what the checked HDF5 reader costs: the header checks (`core.binary`: the link walk and each
+  array's header) against reading a dataset of many short episodes, their worst case.
+
     python benchmarks/bench_hardening.py [--buffer 150000] [--rounds 5] [--write docs/benchmarks.md]
 """
 
@@ -18,6 +26,7 @@ import argparse
 import os
 import platform
 import statistics
+import sys
 import tempfile
 import time
 from datetime import date
@@ -94,6 +103,78 @@ def checkpoint_load(rounds: int, folder: Path) -> tuple[float, float]:
     return statistics.median(plain), statistics.median(safe)
 
 
+PROBE_SECTION = "## Hostile values, every command (bench_hardening.py)"
+
+
+def probe_all() -> tuple[dict[str, dict[str, int]], float]:
+    """Every probe of tests/hostile.py once; outcomes by class and the seconds it took."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tests import hostile
+
+    counts: dict[str, dict[str, int]] = {}
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["DYNSHIFT_CACHE"] = str(Path(tmp) / "cache")
+        mine = hostile.prepare(Path(tmp))
+        for n, probe in enumerate(hostile.every_probe()):
+            outcome = hostile.run(probe, Path(tmp), mine, n)  # AssertionError: contract broken
+            row = counts.setdefault(probe.kind, {"refused": 0, "ok": 0})
+            row[outcome] += 1
+    return counts, time.perf_counter() - start
+
+
+def reader_overhead(rows: int, rounds: int) -> tuple[float, float, int]:
+    """Median seconds of reading a random-policy Hopper dataset (episodes of about 20 steps,
+    the reader's worst case) without and with the header checks, alternating; and its
+    episode count."""
+    from dynshift import data as D
+    from dynshift.data import minari_io
+    from tests.helpers import write_random
+
+    checks = minari_io.check_stored, minari_io.refuse_links
+    unchecked = (lambda array, name, where: (array.shape, array.dtype), lambda f, where: None)
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["MINARI_DATASETS_PATH"] = tmp
+        write_random("bench/hopper/random-v0", n=rows)
+        dataset = D.load("bench/hopper/random-v0")
+        times: dict[bool, list[float]] = {False: [], True: []}
+        for _ in range(rounds):
+            for checked in (False, True):
+                minari_io.check_stored, minari_io.refuse_links = checks if checked else unchecked
+                times[checked].append(timed(lambda: D.read_transitions(dataset)))
+        minari_io.check_stored, minari_io.refuse_links = checks
+        before, after = (statistics.median(times[c]) for c in (False, True))
+        return before, after, len(dataset.episode_indices)
+
+
+def render_probe(counts: dict[str, dict[str, int]], seconds: float,
+                 reader: tuple[float, float, int], rows: int) -> str:  # fmt: skip
+    lines = [
+        PROBE_SECTION,
+        "",
+        f"{date.today()}, {platform.machine()}, {os.cpu_count()} cores. Command: "
+        "`python benchmarks/bench_hardening.py` (the probe: `tests/hostile.py`).",
+        "",
+        "| class | probes | refused (one line, nothing written) | ran (output finite) | "
+        "contract broken |",
+        "|---|---|---|---|---|",
+    ]
+    for kind, row in counts.items():
+        total = row["refused"] + row["ok"]
+        lines.append(f"| {kind} | {total} | {row['refused']} | {row['ok']} | 0 |")
+    before, after, episodes = reader
+    lines += [
+        "",
+        f"All {sum(r['refused'] + r['ok'] for r in counts.values())} probes in {seconds:.0f} s; "
+        "a broken contract stops the benchmark with the probe that broke it, so every row "
+        "reads 0. The checked HDF5 reader (the link walk and every array's header) reads "
+        f"{rows} rows in {episodes} episodes in {after:.2f} s against {before:.2f} s "
+        f"unchecked ({after / before:.2f}x; medians of 3 alternating rounds).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
 def render(build: tuple[float, float], trip: dict[str, float], load: tuple[float, float],
            args: argparse.Namespace) -> str:  # fmt: skip
     return "\n".join(
@@ -129,17 +210,25 @@ def main() -> None:
     parser.add_argument("--buffer", type=int, default=150_000)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--write", type=Path)
+    parser.add_argument("--only", choices=("overheads", "probe"), default=None)
+    parser.add_argument("--rows", type=int, default=100_000)
     args = parser.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        build = env_build(args.rounds)
-        trip = buffer_round_trip(args.buffer, args.rounds, Path(tmp))
-        load = checkpoint_load(args.rounds, Path(tmp))
-    text = render(build, trip, load, args)
-    print(text)
-    if args.write:
-        from bench_envs import write_section
+    texts = []
+    if args.only in (None, "overheads"):
+        with tempfile.TemporaryDirectory() as tmp:
+            build = env_build(args.rounds)
+            trip = buffer_round_trip(args.buffer, args.rounds, Path(tmp))
+            load = checkpoint_load(args.rounds, Path(tmp))
+        texts.append(render(build, trip, load, args))
+    if args.only in (None, "probe"):
+        counts, seconds = probe_all()
+        texts.append(render_probe(counts, seconds, reader_overhead(args.rows, 3), args.rows))
+    for text in texts:
+        print(text)
+        if args.write:
+            from bench_envs import write_section
 
-        write_section(args.write, text)
+            write_section(args.write, text)
 
 
 if __name__ == "__main__":

@@ -372,8 +372,8 @@ def _read(file: h5py.h5f.FileID, path: str, where: str) -> np.ndarray:
     ``group[key][()]``, which matters for files of tens of thousands of episodes), checked
     from its header first (`core.binary`)."""
     dataset = h5py.h5d.open(file, path.encode())
-    check_stored(dataset, path, where)
-    out = np.empty(dataset.shape, dtype=dataset.dtype)
+    shape, dtype = check_stored(dataset, path, where)
+    out = np.empty(shape, dtype=dtype)
     dataset.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
     return out
 

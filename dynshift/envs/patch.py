@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
+from collections.abc import Iterator
 from pathlib import Path
 
 import mujoco
@@ -47,7 +49,8 @@ def check_compiles(xml_text: str, spec: ShiftSpec) -> None:
     env built from the cache pays nothing.
     """
     try:
-        model = mujoco.MjModel.from_xml_string(xml_text)
+        with quiet_warnings():  # a model this broken warns as it compiles: the error says it
+            model = mujoco.MjModel.from_xml_string(xml_text)
     except ValueError as exc:
         reason = " ".join(str(exc).replace("Error: ", "").split())
         raise DynshiftError(f"shift {str(spec)!r} gives a model MuJoCo rejects: {reason}") from None
@@ -57,6 +60,18 @@ def check_compiles(xml_text: str, spec: ShiftSpec) -> None:
             f"shift {str(spec)!r} gives a model with non-finite {', '.join(broken)} "
             "(a factor too large for float64)"
         )
+
+
+@contextlib.contextmanager
+def quiet_warnings() -> Iterator[None]:
+    """MuJoCo's warnings unprinted: those that matter are counted in ``data.warning`` and
+    become one line (`check_compiles`, `verify.check_stable`)."""
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda _text: None)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 # The compiled quantities a shift reaches; each must stay finite (MuJoCo compiles 1e308x

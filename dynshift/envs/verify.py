@@ -20,6 +20,7 @@ from gymnasium.spaces import Box
 from dynshift.core.errors import DynshiftError
 from dynshift.envs.base import BaseEnv
 from dynshift.envs.build import build_env
+from dynshift.envs.patch import quiet_warnings
 from dynshift.envs.spec import ShiftSpec
 
 NOOP_TOLERANCE = 1e-6  # mean normalised difference below this counts as "no effect"
@@ -106,17 +107,13 @@ def verify_envs(
     if raw_target.model.nq != raw_source.model.nq:
         raise ValueError("source and target models have different numbers of joints")
     qpos, qvel, actions = target_states(target, n_states, seed)
-    source.reset(seed=seed + 1)
     rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(lambda _text: None)  # counted in data.warning: `check_stable`
-    try:
+    with quiet_warnings():
+        source.reset(seed=seed + 1)
         for q, v, a in zip(qpos, qvel, actions, strict=True):
             raw_target.set_state(q, v)
             obs = raw_target._get_obs()  # type: ignore[attr-defined]
             rows.append((obs, _step_from(target, q, v, a), _step_from(source, q, v, a)))
-    finally:
-        mujoco.set_mju_user_warning(previous)
     check_stable(raw_source)
     s, s_tgt, s_src = (np.array(column) for column in zip(*rows, strict=True))
     std = np.maximum(s_tgt.std(axis=0), 1e-8)
@@ -159,8 +156,9 @@ def verify_shift(
     source_xml: str | None = None,
 ) -> Verification:
     """`verify_envs` for the stock task (or a user's base model) against its shifted version."""
-    target = build_env(base, ShiftSpec(), xml_path=target_xml)
-    source = build_env(base, spec, xml_path=source_xml)
+    with quiet_warnings():  # building a model that steps garbage warns as it resets
+        target = build_env(base, ShiftSpec(), xml_path=target_xml)
+        source = build_env(base, spec, xml_path=source_xml)
     try:
         return verify_envs(target, source, n_states=n_states, seed=seed)
     finally:
