@@ -29,21 +29,23 @@ SETTINGS = {  # command -> (key=value option, settings file option, what they co
 }
 
 
-def check_workdir(raw: Any, where: str) -> Path:
-    """The recipe's workdir as an absolute folder path, or a one-line error: it must name a
-    folder ('/' , '.' or '..' name none) that is not a file."""
-    if raw is not None and (not isinstance(raw, str) or not raw.strip()):
+def check_workdir(raw: Any, where: str) -> Path | None:
+    """The recipe's workdir as an absolute folder path (None when it gives none), or a
+    one-line error: it must name a folder of its own ('/', '.' and '..' name none) that is not
+    a file."""
+    if raw is None:
+        return None
+    if not isinstance(raw, str) or not raw.strip():
         raise DynshiftError(f"{where}: workdir must be a folder path, got {raw!r}")
-    path = Path(raw).absolute() if raw is not None else None
-    if path is not None:
-        if path.name in ("", ".", ".."):
-            raise DynshiftError(
-                f"{where}: workdir {raw!r} names no folder of its own; give e.g. workdir/NAME"
-            )
-        if path.exists() and not path.is_dir():
-            raise DynshiftError(f"{where}: workdir {raw!r} is not a folder")
-        check_path_fits(path, f"{where}: workdir {clipped(raw or '')}", "/.pipeline")
-    return path if path is not None else Path()
+    path = Path(raw).absolute()
+    if path.name in ("", ".", ".."):
+        raise DynshiftError(
+            f"{where}: workdir {raw!r} names no folder of its own; give e.g. workdir/NAME"
+        )
+    if path.exists() and not path.is_dir():
+        raise DynshiftError(f"{where}: workdir {raw!r} is not a folder")
+    check_path_fits(path, f"{where}: workdir {clipped(raw)}", "/.pipeline")
+    return path
 
 
 def check_values(recipe: Recipe) -> None:
@@ -54,15 +56,13 @@ def check_values(recipe: Recipe) -> None:
         for key, value in step.options.items():
             for item in value if isinstance(value, list) else [value]:
                 if not (isinstance(item, str) and item.startswith("@")):
-                    _check_value(recipe, step, key, options[key], item, where)
+                    _check_value(recipe, key, options[key], item, where)
         _check_output(recipe, step, where)
         if step.run in SETTINGS:
             _check_settings(recipe, step, where)
 
 
-def _check_value(
-    recipe: Recipe, step: Step, key: str, option: click.Option, value: Any, where: str
-) -> None:
+def _check_value(recipe: Recipe, key: str, option: click.Option, value: Any, where: str) -> None:
     if option.is_flag:
         if not isinstance(value, bool):
             raise DynshiftError(f"{where}: option {key} is a flag: true or false, got {value!r}")

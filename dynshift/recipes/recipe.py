@@ -262,11 +262,11 @@ def load_recipe(path: Path, budget: str | None = None) -> Recipe:
     if duplicate:
         raise DynshiftError(f"recipe {path}: two steps are called {duplicate!r}")
     name = str(raw.get("name") or Path(path).stem)
-    # absolute from where the recipe is run: every worker (a Ray node too) sees the same paths
     from dynshift.recipes.checks import check_values, check_workdir
 
-    given = check_workdir(raw.get("workdir"), f"recipe {path}")
-    workdir = given if "workdir" in raw else Path(f"workdir/{name}").absolute()
+    # absolute from where the recipe is run: every worker (a Ray node too) sees the same paths
+    workdir = check_workdir(raw.get("workdir"), f"recipe {path}") or Path(f"workdir/{name}")
+    workdir = workdir.absolute()
     minari_root = Path(raw.get("minari-root") or workdir / "minari").absolute()
     if budget is not None:
         workdir = workdir.with_name(f"{workdir.name}-{budget}")
