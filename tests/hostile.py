@@ -18,6 +18,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import h5py
 import numpy as np
 from click.testing import CliRunner
 
@@ -49,106 +50,58 @@ BASES: dict[str, str] = {
     "info": "info {x}",
     "unit": "unit --seed 0 --size 600 --budget 20 --horizon 40 --eval-every 10 --work {dir}/w "
     "--results {dir}/r --shift {x}",
+    "subset-fraction": f"subset {TARGET} --dataset-id {{id}} --fraction {{x}}",
+    "subset-transitions": f"subset {TARGET} --dataset-id {{id}} --transitions {{x}}",
+    "label": f"label {SOURCE} --output {{id}} --target-env {{x}}",
+    "export": f"export {TARGET} {{x}}",
+    "import": "import {x} --env hopper --dataset-id {id}",
+    "collect-policy": "collect --env hopper --quality medium --size 60 --dataset-id {id} "
+    "--policy-file {x}",
+    "expert-unit": "expert-unit --env hopper --sac total_steps=300 --sac learning_starts=100 "
+    "--sac eval_every=150 --sac eval_episodes=1 --workdir {dir}/w --results {dir}/r "
+    "--milestone {x}",
 }
 
 NUMBERS = ["-1", "0", "nan", "inf", "-inf", "1e308", "1e20", "2147483648", "x", ""]
+SAC = "net_arch=1000000000 batch_size=1e23 learning_rate=1e308 learning_rate=nan total_steps=-1"
+SAC += " gamma=2 tau=nan"
+SCORER = "train_threads=100000 hidden=1000000000 lr=nan lr=1e308 updates=1e20 batch=0"
+IQL = "hidden=1000000000 max_adv_weight=1e308 batch=1e20 lr=1e308 beta=nan expectile=2"
+IQL += " reward_multiplier=inf"
+SHIFTS = "gravity=1e308x mass:foot=1e308x mass:foot=1e-300x damping:thigh_joint=1e308x"
+SHIFTS += " body-pos:foot=1e30,0,0 action-noise:0=1e308 gravity=nanx ; mass:foot=0.5x"
+IDS = ["../../etc/x-v0", "hopper-v0", "A/B-v0", "", f"x/{'a' * 300}-v0", "x/y", "x/y-v"]
+IDS += ["x/y-v0\n"]
+SCORERS = "..foo:bar : :x os:system builtins:print json:loads no_module:X bogus"
+LICENSES = ["", "mit\ntags: [x]", "bogus-1.0", "MIT OR Apache-2.0", "cc-by-4.0"]
+IMPORTS = "{files}/complex.hdf5 {files}/softloop.hdf5 {files}/lying.hdf5 {files}/extlink.hdf5"
+IMPORTS += " /dev/zero /etc/hostname {files}/ok.hdf5"
+POLICIES = "{files}/nanpolicy.safetensors {files}/deep.safetensors {files}/noenv.safetensors"
+POLICIES += " /dev/zero hopper-medium"
 
 # class -> (base, values); every value is one argument (spaces and newlines included)
 PROBES: dict[str, tuple[tuple[str, list[str]], ...]] = {
     "unbounded settings": (
-        (
-            "collect-sac",
-            [
-                "net_arch=1000000000",
-                "batch_size=1e23",
-                "learning_rate=1e308",
-                "learning_rate=nan",
-                "total_steps=-1",
-                "gamma=2",
-                "tau=nan",
-            ],
-        ),
-        (
-            "filter-set",
-            [
-                "train_threads=100000",
-                "hidden=1000000000",
-                "lr=nan",
-                "lr=1e308",
-                "updates=1e20",
-                "batch=0",
-            ],
-        ),
-        (
-            "train-iql",
-            [
-                "hidden=1000000000",
-                "max_adv_weight=1e308",
-                "batch=1e20",
-                "lr=1e308",
-                "beta=nan",
-                "expectile=2",
-                "reward_multiplier=inf",
-            ],
-        ),
+        ("collect-sac", SAC.split()),
+        ("filter-set", SCORER.split()),
+        ("train-iql", IQL.split()),
+        ("expert-unit", ["-1", "0", "7", "1e20", "nan", "300"]),
     ),
-    "non-finite numbers": (
-        ("train-alpha", NUMBERS),
-        ("filter-xi", NUMBERS),
-        ("collect-size", NUMBERS),
-        ("collect", NUMBERS),
+    "non-finite numbers": tuple(
+        (base, NUMBERS)
+        for base in ("train-alpha", "filter-xi", "collect-size", "collect", "subset-fraction")
     ),
-    "shifts past physics": (
-        (
-            "make-env",
-            [
-                "gravity=1e308x",
-                "mass:foot=1e308x",
-                "mass:foot=1e-300x",
-                "damping:thigh_joint=1e308x",
-                "body-pos:foot=1e30,0,0",
-                "action-noise:0=1e308",
-                "gravity=nanx",
-                "",
-                ";",
-                "mass:foot=0.5x",
-            ],
-        ),
-        ("unit", ["", ";", " "]),
-    ),
+    "shifts past physics": (("make-env", ["", *SHIFTS.split()]), ("unit", ["", ";", " "])),
     "names and ids": (
-        (
-            "collect-id",
-            [
-                "../../etc/x-v0",
-                "hopper-v0",
-                "A/B-v0",
-                "",
-                "x/" + "a" * 300 + "-v0",
-                "x/y",
-                "x/y-v",
-                "x/y-v0\n",
-            ],
-        ),
+        ("collect-id", IDS),
         ("info", ["../../etc/passwd-v0", "hopper-v0", "", "x/none-v0"]),
         ("train-seeds", ["0,,1", ",", "0,0", "x", "-1", "0 1"]),
+        ("subset-transitions", ["-1", "0", "1e20", "x", "999999999"]),
+        ("label", ["", "nope", "../x", "hopper-morph"]),
+        ("export", ["/dev/null", "/proc/dynshift/x.hdf5", "", "/"]),
     ),
-    "outside scorers and licenses": (
-        (
-            "leaderboard",
-            [
-                "..foo:bar",
-                ":",
-                ":x",
-                "os:system",
-                "builtins:print",
-                "json:loads",
-                "no_module:X",
-                "bogus",
-            ],
-        ),
-        ("publish", ["", "mit\ntags: [x]", "bogus-1.0", "MIT OR Apache-2.0", "cc-by-4.0"]),
-    ),
+    "outside scorers and licenses": (("leaderboard", SCORERS.split()), ("publish", LICENSES)),
+    "damaged files": (("import", IMPORTS.split()), ("collect-policy", POLICIES.split())),
 }
 
 
@@ -160,10 +113,11 @@ class Probe:
     base: str
     value: str
 
-    def args(self, folder: Path, dataset_id: str) -> list[str]:
+    def args(self, folder: Path, dataset_id: str, files: Path) -> list[str]:
         parts = BASES[self.base].split()
         filled = [p.replace("{dir}", str(folder)).replace("{id}", dataset_id) for p in parts]
-        return [self.value if p == "{x}" else p for p in filled]
+        value = self.value.replace("{files}", str(files))
+        return [value if p == "{x}" else p for p in filled]
 
 
 def every_probe() -> Iterator[Probe]:
@@ -183,7 +137,55 @@ def prepare(root: Path) -> Path:
     mine = root / "mine"
     mine.mkdir()
     (mine / "thesis.tex").write_text("years of work")
+    _damaged_files(root / "files")
     return mine
+
+
+def _d4rl(f: h5py.File, skip: str = "") -> None:
+    arrays = {
+        "observations": np.zeros((40, 11)),
+        "actions": np.zeros((40, 3), np.float32),
+        "rewards": np.zeros(40),
+        "terminals": np.zeros(40, dtype=bool),
+        "timeouts": np.arange(40) % 20 == 19,
+    }
+    for key, value in arrays.items():
+        if key != skip:
+            f[key] = value
+
+
+def _damaged_files(files: Path) -> None:
+    """HDF5 imports that lie or link elsewhere, and policy files that are damaged."""
+    from safetensors.numpy import save
+
+    from dynshift.data.policy_file import RECORD_KEY, actor_arrays, read_policy
+
+    files.mkdir()
+    with h5py.File(files / "ok.hdf5", "w") as f:
+        _d4rl(f)
+    with h5py.File(files / "complex.hdf5", "w") as f:
+        _d4rl(f, "observations")
+        f["observations"] = np.zeros((40, 11), np.complex64)
+    with h5py.File(files / "softloop.hdf5", "w") as f:
+        _d4rl(f, "rewards")
+        f["rewards"] = h5py.SoftLink("/rewards")
+    with h5py.File(files / "extlink.hdf5", "w") as f:
+        _d4rl(f, "rewards")
+        f["rewards"] = h5py.ExternalLink(str(files / "ok.hdf5"), "/rewards")
+    with h5py.File(files / "lying.hdf5", "w") as f:
+        _d4rl(f, "observations")
+        f.create_dataset("observations", (10**10, 11), "f8", chunks=(1000, 11))
+    policy = read_policy("hopper-medium")
+    record = {"format": 1, **policy.record}
+    arrays = actor_arrays(policy.actor)
+    nan = {**arrays, "layer0.weight": np.full_like(arrays["layer0.weight"], np.nan)}
+    no_env = {k: v for k, v in record.items() if k != "env"}
+    for name, weights, meta in (
+        ("nanpolicy", nan, json.dumps(record)),
+        ("deep", arrays, "[" * 100_000 + "]" * 100_000),
+        ("noenv", arrays, json.dumps(no_env)),
+    ):
+        (files / f"{name}.safetensors").write_bytes(save(weights, metadata={RECORD_KEY: meta}))
 
 
 def _files(root: Path) -> set[str]:
@@ -196,7 +198,8 @@ def run(probe: Probe, root: Path, mine: Path, n: int) -> str:
     folder = root / f"p{n}"
     dataset_id = f"hv/out/p{n}-v0"
     before = _files(root)
-    result = CliRunner().invoke(main, probe.args(folder, dataset_id), prog_name="dynshift")
+    args = probe.args(folder, dataset_id, root / "files")
+    result = CliRunner().invoke(main, args, prog_name="dynshift")
     output = result.output
     where = f"{probe.base} {probe.value!r}: exit {result.exit_code}\n{output}"
     assert result.exit_code in (0, 2), where
