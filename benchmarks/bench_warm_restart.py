@@ -34,6 +34,19 @@ from dynshift.data.sac import SACRun
 SECTION = "## Expert SAC: a warm restart after a lost machine (bench_warm_restart.py)"
 
 
+def went_on(run: Path, stop: int, patience: float = 3600.0) -> dict[int, dict[str, float]]:
+    """The original run's evaluations once it has reached `stop` (it may still be training
+    beside this benchmark: waited for, up to `patience` seconds)."""
+    deadline = time.monotonic() + patience
+    while True:
+        evals = {int(e["step"]): e for e in json.loads((run / "run.json").read_text())["evals"]}
+        if stop in evals:
+            return evals
+        if time.monotonic() > deadline:
+            raise SystemExit(f"{run} has no evaluation at step {stop}")
+        time.sleep(30)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--run", type=Path, required=True, help="a SAC run folder that went on")
@@ -43,9 +56,6 @@ def main() -> None:
     args = parser.parse_args()
     record = json.loads((args.run / "run.json").read_text())
     env = record["env"]
-    original = {int(e["step"]): e for e in record["evals"]}
-    if args.stop not in original:
-        raise SystemExit(f"{args.run} has no evaluation at step {args.stop} yet")
     sac = ExpertUnit(env=env, seed=record["seed"]).sac()
     with tempfile.TemporaryDirectory() as tmp:
         copy = SACRun(Path(tmp), env, "", record["seed"], sac)
@@ -56,10 +66,11 @@ def main() -> None:
         began = time.perf_counter()
         state = copy.train(until=args.stop)
         seconds = time.perf_counter() - began
+    original = went_on(args.run, args.stop)
     warm = {int(e["step"]): e for e in state.evals if e["step"] > args.start}
     steps = sorted(warm)
     rows = [(s, scored(env, [original[s]])[0], scored(env, [warm[s]])[0]) for s in steps]
-    went_on = statistics.mean(o["d4rl_score"] for _, o, _ in rows)
+    kept = statistics.mean(o["d4rl_score"] for _, o, _ in rows)
     restarted = statistics.mean(w["d4rl_score"] for _, _, w in rows)
     at_start = scored(env, [original[args.start]])[0]["d4rl_score"]
     lines = [
@@ -80,7 +91,7 @@ def main() -> None:
         "",
         f"At step {args.start} the run scored {at_start:.1f}. Over the next "
         f"{args.stop - args.start} steps the run that kept its buffer averages "
-        f"{went_on:.1f}, the warm restart {restarted:.1f} ({restarted - went_on:+.1f}); the "
+        f"{kept:.1f}, the warm restart {restarted:.1f} ({restarted - kept:+.1f}); the "
         f"restart's first {sac.learning_starts} steps refill the buffer with random actions "
         f"(its {args.stop - args.start} steps took {seconds / 60:.0f} min). One seed and "
         "consecutive evaluations of a noisy env: a difference within the run's own "
