@@ -57,6 +57,11 @@ BASES: dict[str, str] = {
     "import": "import {x} --env hopper --dataset-id {id}",
     "collect-policy": "collect --env hopper --quality medium --size 60 --dataset-id {id} "
     "--policy-file {x}",
+    "pipeline": "pipeline run {x} --dry-run",
+    "compare": "compare {x}",
+    "export-policy": f"export-policy {TARGET} {{dir}}/p.safetensors --workdir {{x}}",
+    "envs": "envs --env {x}",
+    "demo": "demo --workdir {dir}/demo --sac-steps 300 --target-size 200 --xi {x}",
     "expert-unit": "expert-unit --env hopper --sac total_steps=300 --sac learning_starts=100 "
     "--sac eval_every=150 --sac eval_episodes=1 --workdir {dir}/w --results {dir}/r "
     "--milestone {x}",
@@ -78,6 +83,19 @@ IMPORTS = "{files}/complex.hdf5 {files}/softloop.hdf5 {files}/lying.hdf5 {files}
 IMPORTS += " /dev/zero /etc/hostname {files}/ok.hdf5"
 POLICIES = "{files}/nanpolicy.safetensors {files}/deep.safetensors {files}/noenv.safetensors"
 POLICIES += " /dev/zero hopper-medium"
+RECIPES = {  # hostile recipes: a step value its command refuses, a root workdir, an alias bomb
+    "negsize": "steps:\n  - id: d\n    run: collect\n    with: {env: hopper, quality: random, "
+    "dataset-id: x/y-v0, size: -5}\n",
+    "rootwork": "workdir: /\nsteps:\n  - id: d\n    run: collect\n    with: {env: hopper, "
+    "quality: random, dataset-id: x/y-v0}\n",
+    "deep": "steps: " + "[" * 5000 + "]" * 5000 + "\n",
+    "bomb": "\n".join(
+        ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+        + [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 10)}]" for i in range(1, 9)]
+    )
+    + "\nsteps: [1]\n",
+}
+NUMERIC = ("train-alpha", "filter-xi", "collect-size", "collect", "subset-fraction")
 
 # class -> (base, values); every value is one argument (spaces and newlines included)
 PROBES: dict[str, tuple[tuple[str, list[str]], ...]] = {
@@ -87,21 +105,28 @@ PROBES: dict[str, tuple[tuple[str, list[str]], ...]] = {
         ("train-iql", IQL.split()),
         ("expert-unit", ["-1", "0", "7", "1e20", "nan", "300"]),
     ),
-    "non-finite numbers": tuple(
-        (base, NUMBERS)
-        for base in ("train-alpha", "filter-xi", "collect-size", "collect", "subset-fraction")
+    "non-finite numbers": (
+        *((base, NUMBERS) for base in NUMERIC),
+        ("demo", ["nan", "inf", "0", "2", "-1", "1e308"]),  # each refused: no demo runs
     ),
     "shifts past physics": (("make-env", ["", *SHIFTS.split()]), ("unit", ["", ";", " "])),
     "names and ids": (
         ("collect-id", IDS),
         ("info", ["../../etc/passwd-v0", "hopper-v0", "", "x/none-v0"]),
         ("train-seeds", ["0,,1", ",", "0,0", "x", "-1", "0 1"]),
+        ("envs", ["", "nope", "../hopper", "hopper"]),
         ("subset-transitions", ["-1", "0", "1e20", "x", "999999999"]),
         ("label", ["", "nope", "../x", "hopper-morph"]),
         ("export", ["/dev/null", "/proc/dynshift/x.hdf5", "", "/"]),
     ),
     "outside scorers and licenses": (("leaderboard", SCORERS.split()), ("publish", LICENSES)),
-    "damaged files": (("import", IMPORTS.split()), ("collect-policy", POLICIES.split())),
+    "damaged files": (
+        ("import", IMPORTS.split()),
+        ("collect-policy", POLICIES.split()),
+        ("pipeline", [f"{{files}}/{name}.yaml" for name in RECIPES] + ["/dev/zero", ""]),
+        ("compare", ["/", "/dev/null", "{files}", ""]),
+        ("export-policy", ["/dev/null", "/", "", "{files}"]),
+    ),
 }
 
 
@@ -175,6 +200,8 @@ def _damaged_files(files: Path) -> None:
     with h5py.File(files / "lying.hdf5", "w") as f:
         _d4rl(f, "observations")
         f.create_dataset("observations", (10**10, 11), "f8", chunks=(1000, 11))
+    for name, text in RECIPES.items():
+        (files / f"{name}.yaml").write_text(text)
     policy = read_policy("hopper-medium")
     record = {"format": 1, **policy.record}
     arrays = actor_arrays(policy.actor)
