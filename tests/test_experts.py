@@ -6,13 +6,20 @@ Real SB3 SAC in Hopper-v5 at a tiny budget (600 steps in chunks of 200).
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
+import pytest
+import torch
 from click.testing import CliRunner, Result
+from stable_baselines3 import SAC
 
 from dynshift.cli import main
+from dynshift.core.errors import DynshiftError
 from dynshift.data.policy_file import read_policy
+from dynshift.data.sac import _check_finite
 from dynshift.envs.base import get_base_env
+from dynshift.envs.build import make_env
 
 TINY = ["--sac", "total_steps=600", "--sac", "learning_starts=100", "--sac", "eval_every=200",
         "--sac", "eval_episodes=2"]  # fmt: skip
@@ -52,8 +59,6 @@ def test_units_continue_one_run_and_the_last_writes_the_expert_and_its_medium(
 
 
 def test_a_lost_work_folder_warm_restarts_from_the_landed_checkpoint(tmp_path: Path) -> None:
-    import shutil
-
     assert _unit(tmp_path, "--milestone", "400").exit_code == 0
     folder = tmp_path / "results" / "hopper"
     landed = json.loads((folder / "run.json").read_text())
@@ -75,3 +80,14 @@ def test_a_milestone_off_the_schedule_is_one_line_and_trains_nothing(tmp_path: P
     assert result.exit_code == 2 and result.output.startswith("error: ")
     assert "multiple of eval_every (200)" in result.output
     assert not (tmp_path / "results").exists()
+
+
+def test_a_sac_run_whose_weights_turn_non_finite_stops_before_saving(tmp_path: Path) -> None:
+    model = SAC("MlpPolicy", make_env("hopper"), policy_kwargs={"net_arch": [8, 8]}, seed=0)
+    _check_finite(model, 100.0, 200, 0, tmp_path)  # a healthy model passes
+    with pytest.raises(DynshiftError, match="non-finite by step 400 \\(its chunk of step 200"):
+        _check_finite(model, float("nan"), 400, 200, tmp_path)
+    with torch.no_grad():
+        next(model.policy.actor.parameters())[0, 0] = float("inf")
+    with pytest.raises(DynshiftError, match="nothing committed yet"):
+        _check_finite(model, 100.0, 200, 0, tmp_path)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -282,6 +283,7 @@ class SACRun:
             _cut_running_episode(model.replay_buffer)
             mean, std = self.evaluate(model, chunk)
             step = int(model.num_timesteps)
+            _check_finite(model, mean, step, state.steps, self.folder)
             self._save(model, step)
             self._save_states(env.states(), state.steps, step)
             previous = state.steps
@@ -392,6 +394,23 @@ def _logger(folder: Path) -> logging.Logger:
         log.addHandler(handler)
         log.setLevel(logging.INFO)
     return log
+
+
+def _check_finite(model: SAC, mean: float, step: int, last: int, folder: Path) -> None:
+    """Stops a run whose weights or evaluation turned non-finite, before that chunk is saved:
+    the last committed chunk stays the run's last good one."""
+    import torch
+
+    weights = list(model.policy.parameters())
+    if getattr(model, "log_ent_coef", None) is not None:  # learned entropy coefficient
+        weights.append(model.log_ent_coef)
+    if math.isfinite(mean) and all(bool(torch.isfinite(w).all()) for w in weights):
+        return
+    kept = f"its chunk of step {last} is kept" if last else "nothing committed yet"
+    raise DynshiftError(
+        f"SAC run {folder.name}: its weights or evaluation turned non-finite by step {step} "
+        f"({kept}); lower learning_rate or check the env's rewards"
+    )
 
 
 def _cut_running_episode(buffer: ReplayBuffer) -> None:
