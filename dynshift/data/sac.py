@@ -401,9 +401,10 @@ def _check_finite(model: SAC, mean: float, step: int, last: int, folder: Path) -
     the last committed chunk stays the run's last good one."""
     import torch
 
-    weights = list(model.policy.parameters())
-    if getattr(model, "log_ent_coef", None) is not None:  # learned entropy coefficient
-        weights.append(model.log_ent_coef)
+    weights: list[torch.Tensor] = list(model.policy.parameters())
+    entropy = getattr(model, "log_ent_coef", None)  # None for a fixed entropy coefficient
+    if entropy is not None:
+        weights.append(entropy)
     if math.isfinite(mean) and all(bool(torch.isfinite(w).all()) for w in weights):
         return
     kept = f"its chunk of step {last} is kept" if last else "nothing committed yet"
