@@ -6,7 +6,8 @@ later: every option's value through its click type (ranges, choices, numbers), d
 Minari's rules, each output a step may replace (a foreign folder is never replaced), the
 settings files and key=value settings of SAC and IQL through their configs, and the recipe's
 workdir. Values that name another step's output (``@ID``) are checked when that step's own
-output is. What only a command's body can judge (a dataset's contents, a pair of options that
+output is, and an input path of a step that needs other steps may not exist yet (they may
+make it). What only a command's body can judge (a dataset's contents, a pair of options that
 exclude each other) is still checked when the step starts, before its work.
 """
 
@@ -56,13 +57,15 @@ def check_values(recipe: Recipe) -> None:
         for key, value in step.options.items():
             for item in value if isinstance(value, list) else [value]:
                 if not (isinstance(item, str) and item.startswith("@")):
-                    _check_value(recipe, key, options[key], item, where)
+                    _check_value(recipe, step, key, options[key], item, where)
         _check_output(recipe, step, where)
         if step.run in SETTINGS:
             _check_settings(recipe, step, where)
 
 
-def _check_value(recipe: Recipe, key: str, option: click.Option, value: Any, where: str) -> None:
+def _check_value(
+    recipe: Recipe, step: Step, key: str, option: click.Option, value: Any, where: str
+) -> None:
     if option.is_flag:
         if not isinstance(value, bool):
             raise DynshiftError(f"{where}: option {key} is a flag: true or false, got {value!r}")
@@ -71,7 +74,8 @@ def _check_value(recipe: Recipe, key: str, option: click.Option, value: Any, whe
         path = Path(str(value))
         path = path if path.is_absolute() else recipe.workdir / path
         check_path_fits(path, f"{where}: option {key} {clipped(str(value))}")
-        if option.type.exists and not path.exists():
+        # a step that needs others may read what they make: its inputs need not exist yet
+        if option.type.exists and not step.needs and not path.exists():
             raise DynshiftError(f"{where}: option {key}: {clipped(str(value))} does not exist")
         return
     try:
@@ -109,6 +113,8 @@ def _check_settings(recipe: Recipe, step: Step, where: str) -> None:
     path = None if file is None else Path(str(file))
     if path is not None and not path.is_absolute():
         path = recipe.workdir / path
+    if path is not None and step.needs and not path.exists():
+        path = None  # another step may write it: its settings are checked when the step runs
     try:
         settings = read_settings([str(i) for i in items], f"--{items_key}", path)
         if kind == "sac":
