@@ -61,8 +61,10 @@ def test_the_card_and_the_weights(bundle: tuple[Path, Path]) -> None:
     front = card.split("---")[1]
     for key in ("license: cc-by-4.0", "size_categories:\n- n<1K", "- curated"):
         assert key in front, front
+    d4rl = "D4RL score (100 * (R - random) / (expert - random), D4RL's hopper random and expert"
     for part in ("## Dynamics", "geom-size:torso_geom=0.125", "verified: over 500", "## Curation",
-                 "Kept 100 of 400", "## Provenance", "content `", " torch threads)"):  # fmt: skip
+                 "Kept 100 of 400", "## Provenance", "content `", " torch threads)",
+                 f"{d4rl} returns: -20.2723 and 3234.3)", "by the dataset's own"):  # fmt: skip
         assert part in card, part
     from safetensors.torch import load_file
 

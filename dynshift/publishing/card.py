@@ -111,12 +111,19 @@ def data(summary: dict[str, Any]) -> list[str]:
             "- the `segments` layout makes each maximal run of kept transitions an episode, so "
             "these returns are of fragments, not of whole episodes"
         )
+    if "d4rl_score" in s:
+        d = s["d4rl_score"]
+        lines.append(
+            f"- D4RL score (100 * (R - random) / (expert - random), {d['reference']}: "
+            f"{d['ref_min_score']:.6g} and {d['ref_max_score']:.6g}): {d['mean']:.2f} +- "
+            f"{d['std']:.2f}, the scale of the field's tables"
+        )
     if "normalised_return" in s:
         n = s["normalised_return"]
         lines.append(
-            f"- normalised (100 * (R - ref_min) / (ref_max - ref_min)): {n['mean']:.2f} +- "
-            f"{n['std']:.2f}, with ref_min {s['ref_min_score']:.6g} and ref_max "
-            f"{s['ref_max_score']:.6g}"
+            f"- normalised by the dataset's own references (ref_min {s['ref_min_score']:.6g}, "
+            f"ref_max {s['ref_max_score']:.6g}; {n['reference']}): {n['mean']:.2f} +- "
+            f"{n['std']:.2f}"
         )
     return lines
 
