@@ -16,7 +16,7 @@ and their optimisers, 3 MB, without the 200 MB replay buffer), replaced by the n
 unit whose work folder is gone (another machine) warm-restarts the run from it
 (`SACRun.warm_start`): the buffer refills with random actions for `learning_starts` steps,
 then training goes on from the landed weights. What that costs in return is measured in
-docs/collect.md; the run records the step it restarted at.
+docs/benchmarks.md (`bench_warm_restart.py`); the run records the step it restarted at.
 """
 
 from __future__ import annotations

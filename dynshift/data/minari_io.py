@@ -30,7 +30,7 @@ from minari.dataset.minari_dataset import parse_dataset_id
 from minari.storage import get_dataset_path
 
 from dynshift.core.binary import check_stored, refuse_links
-from dynshift.core.documents import MAX_DOCUMENT_BYTES, parse_json
+from dynshift.core.documents import parse_json
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import (
     check_path_fits,
@@ -108,12 +108,21 @@ def load(dataset_id: str) -> minari.MinariDataset:
     _check_folder(dataset_id)
     try:
         return minari.load_dataset(dataset_id)
-    # a damaged folder or metadata
-    except (OSError, ValueError, KeyError, TypeError, AttributeError, AssertionError) as exc:
+    # a damaged folder or metadata (Minari asserts, indexes and recurses into what it reads)
+    except (
+        OSError,
+        ValueError,
+        KeyError,
+        TypeError,
+        AttributeError,
+        AssertionError,
+        RecursionError,
+    ) as exc:
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise DynshiftError(f"cannot read dataset {dataset_id!r}: {reason}") from None
 
 
+MAX_METADATA_BYTES = 16 * 2**20  # a curated dataset's metadata takes about 11 KB
 METADATA_FIELDS = {"dataset_id": str, "total_steps": int, "total_episodes": int}
 METADATA_FIELDS |= {"observation_space": str, "action_space": str, "data_format": str}
 
@@ -124,7 +133,7 @@ def _check_folder(dataset_id: str) -> None:
     data = get_dataset_path() / dataset_id / "data"
     where = f"cannot read dataset {dataset_id!r}"
     try:
-        text = read_bounded(data / "metadata.json", MAX_DOCUMENT_BYTES, "its metadata")
+        text = read_bounded(data / "metadata.json", MAX_METADATA_BYTES, "its metadata")
         metadata = parse_json(text, "its metadata.json")
     except DynshiftError as exc:
         raise DynshiftError(f"{where}: {exc}") from None

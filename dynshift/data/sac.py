@@ -197,7 +197,7 @@ class SACRun:
         The buffer starts empty and the next `learning_starts` steps refill it with random
         actions before the updates resume, as the run's own start did; the run records the
         step it was warm-restarted at, and its buffer no longer holds the run's history
-        (`replay` refuses it). docs/collect.md measures what the restart costs in return.
+        (`replay` refuses it). docs/benchmarks.md measures what the restart costs in return.
         """
         if self.load_state().steps:
             raise DynshiftError(f"{self.folder} holds this run already; it resumes from there")
