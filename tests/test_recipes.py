@@ -123,7 +123,14 @@ def test_a_killed_run_resumes_and_finishes_the_same(tmp_path: Path) -> None:
         (("size: 300,", "size: 300, sac: [net_arch=0],"), "SAC setting net_arch must be in"),
         (("size: 300,", "size: 300, sac-config: /etc/hostname,"), "/etc/hostname is not valid"),
         (("out: runs", "out: runs, iql: [lr=5]"), "step iql: IQL setting lr must be in (0, 1]"),
-        (("out: runs", "out: {foreign}"), "is not a folder dynshift wrote"),
+        (
+            (
+                "  - id: table\n",
+                "  - id: env\n    run: make-env\n    args: [hopper]\n"
+                "    with: {{preset: hopper-morph, out: {foreign}}}\n  - id: table\n",
+            ),
+            "is not a folder dynshift wrote",
+        ),
         (("workdir: {workdir}", "workdir: /"), "workdir '/' names no folder of its own"),
         (("workdir: {workdir}", "workdir: .."), "workdir '..' names no folder of its own"),
         (("workdir: {workdir}", 'workdir: ""'), "workdir must be a folder path, got ''"),

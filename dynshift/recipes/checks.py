@@ -3,7 +3,7 @@
 `load_recipe` checks a recipe's shape (steps, options, outputs); this module checks what the
 steps will be given, so that `pipeline run --dry-run` refuses what the run would refuse hours
 later: every option's value through its click type (ranges, choices, numbers), dataset ids by
-Minari's rules, each output a step may replace (a foreign folder is never replaced), the
+Minari's rules, each output folder a step's --force replaces (a foreign one never is), the
 settings files and key=value settings of SAC and IQL through their configs, and the recipe's
 workdir. Values that name another step's output (``@ID``) are checked when that step's own
 output is, and an input path of a step that needs other steps may not exist yet (they may
@@ -19,7 +19,7 @@ from typing import Any
 import click
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import check_path_fits, check_replaceable, clipped
+from dynshift.core.files import check_path_fits, check_replaceable, clipped, read_marker
 from dynshift.core.overrides import read_settings, with_settings
 from dynshift.recipes.recipe import OUTPUTS, Recipe, Step, option_names
 
@@ -91,16 +91,21 @@ def _check_value(
             raise DynshiftError(f"{where}: option {key}: {exc}") from None
 
 
+REPLACED = ("make-env", "publish")  # their --force replaces the output folder itself
+
+
 def _check_output(recipe: Recipe, step: Step, where: str) -> None:
-    """A folder output is one the run may replace: absent, empty or dynshift's own."""
-    key, kind = OUTPUTS[step.run]
-    value = step.options.get(str(key))
-    if kind == "folder" and isinstance(value, str) and not value.startswith("@"):
+    """An output folder the step's --force would replace is absent, empty or dynshift's own
+    (train writes one folder per run inside its output, a leaderboard resumes into its own;
+    both check their folders themselves)."""
+    value = step.options.get(str(OUTPUTS[step.run][0]))
+    if step.run in REPLACED and isinstance(value, str) and not value.startswith("@"):
         path = Path(value) if Path(value).is_absolute() else recipe.workdir / value
-        try:
-            check_replaceable(path, force=True)  # the runner passes --force
-        except DynshiftError as exc:
-            raise DynshiftError(f"{where}: {exc}") from None
+        if read_marker(path) is None:  # a marked one is the step's own: it checks its files
+            try:
+                check_replaceable(path, force=True)  # the runner passes --force
+            except DynshiftError as exc:
+                raise DynshiftError(f"{where}: {exc}") from None
 
 
 def _check_settings(recipe: Recipe, step: Step, where: str) -> None:
