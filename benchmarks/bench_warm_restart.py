@@ -8,7 +8,7 @@ in a fresh folder, trains the copy to `--to`, and sets the copy's evaluations be
 original's at the same steps (same settings, same seeds per chunk, so the two differ by the
 lost buffer alone).
 
-    python benchmarks/bench_warm_restart.py --run workdir/experts/hopper-seed0-XXXX \\
+    python benchmarks/bench_warm_restart.py --run workdir/experts/hopper-seed0-DIGEST \\
         --from 150000 --to 200000 [--write docs/benchmarks.md]
 """
 

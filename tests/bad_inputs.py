@@ -461,7 +461,7 @@ def prepare(root: Path) -> dict[str, str]:
 
     Needs $MINARI_DATASETS_PATH set to a folder under `root`.
     """
-    from tests.helpers import write_random
+    from tests.helpers import write_damaged_files, write_random
 
     write_random(TARGET, "hopper", n=300)
     write_random(SOURCE, "hopper-morph", n=300, seed=1)
@@ -497,7 +497,7 @@ def prepare(root: Path) -> dict[str, str]:
         f.create_group("rewards")
         f["terminals"] = np.zeros(10, dtype=bool)
         f["timeouts"] = np.zeros(10, dtype=bool)
-    _hostile_binaries(files)
+    write_damaged_files(files)
     run = files / "run"  # a real run with two evaluations
     train = f"{TRAIN_TO} {run} --eval-every 3 --eval-episodes 1 --iql hidden=8,8"
     assert CliRunner().invoke(main, train.replace("--steps 5", "--steps 6").split()).exit_code == 0
@@ -518,41 +518,6 @@ HOSTILE = {"aliasbomb": "yaml", "deepyaml": "yaml", "selfalias": "yaml", "deepjs
 HOSTILE["longid"] = "yaml"  # a recipe whose one step writes an id too long for a file name
 HOSTILE |= {"negsize": "yaml", "rootwork": "yaml"}  # recipes with values their steps refuse
 HOSTILE |= {"complex": "hdf5", "softloop": "hdf5", "lying": "hdf5", "nanpolicy": "safetensors"}
-
-
-def _d4rl_arrays(f: h5py.File, skip: str) -> None:
-    arrays = {
-        "observations": np.zeros((40, 11)),
-        "actions": np.zeros((40, 3), np.float32),
-        "rewards": np.zeros(40),
-        "terminals": np.zeros(40, dtype=bool),
-        "timeouts": np.arange(40) % 20 == 19,
-    }
-    for key, value in arrays.items():
-        if key != skip:
-            f[key] = value
-
-
-def _hostile_binaries(files: Path) -> None:
-    """HDF5 imports whose headers lie or link, and a policy file with a NaN weight."""
-    from safetensors.numpy import save
-
-    from dynshift.data.policy_file import RECORD_KEY, actor_arrays, read_policy
-
-    with h5py.File(files / "complex.hdf5", "w") as f:
-        _d4rl_arrays(f, "observations")
-        f["observations"] = np.zeros((40, 11), np.complex64)
-    with h5py.File(files / "softloop.hdf5", "w") as f:
-        _d4rl_arrays(f, "rewards")
-        f["rewards"] = h5py.SoftLink("/rewards")
-    with h5py.File(files / "lying.hdf5", "w") as f:
-        _d4rl_arrays(f, "observations")
-        f.create_dataset("observations", (10**10, 11), "f8", chunks=(1000, 11))
-    policy = read_policy("hopper-medium")
-    arrays = actor_arrays(policy.actor)
-    arrays["layer0.weight"][0, 0] = np.nan
-    record = json.dumps({"format": 1, **policy.record})
-    (files / "nanpolicy.safetensors").write_bytes(save(arrays, metadata={RECORD_KEY: record}))
 
 
 def _hostile_documents(files: Path) -> None:

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import gymnasium
+import h5py
 import minari
 import mujoco
 import numpy as np
@@ -59,3 +63,58 @@ def write_random(
 def step_info(dataset: minari.MinariDataset, key: str) -> np.ndarray:
     """A per-step info of every transition, read with Minari's own episode reader."""
     return np.concatenate([np.asarray(ep.infos[key])[1:] for ep in dataset.iterate_episodes()])
+
+
+def _d4rl_arrays(f: h5py.File, skip: str = "") -> None:
+    """A tiny valid D4RL-layout import (40 Hopper steps, two episodes), but for `skip`."""
+    arrays = {
+        "observations": np.zeros((40, 11)),
+        "actions": np.zeros((40, 3), np.float32),
+        "rewards": np.zeros(40),
+        "terminals": np.zeros(40, dtype=bool),
+        "timeouts": np.arange(40) % 20 == 19,
+    }
+    for key, value in arrays.items():
+        if key != skip:
+            f[key] = value
+
+
+def write_damaged_files(files: Path) -> None:
+    """Files a careless or hostile user gives, under `files` (made): HDF5 imports (`ok` valid;
+    `complex` observations, a `softloop`, an `extlink` to another file, `extstorage` in a raw
+    file, a `lying` header declaring 1e10 rows) and policy files (`nanpolicy`, a `deep`
+    record, `noenv`: a record without its env)."""
+    from safetensors.numpy import save
+
+    from dynshift.data.policy_file import RECORD_KEY, actor_arrays, read_policy
+
+    files.mkdir(parents=True, exist_ok=True)
+    with h5py.File(files / "ok.hdf5", "w") as f:
+        _d4rl_arrays(f)
+    with h5py.File(files / "complex.hdf5", "w") as f:
+        _d4rl_arrays(f, "observations")
+        f["observations"] = np.zeros((40, 11), np.complex64)
+    with h5py.File(files / "softloop.hdf5", "w") as f:
+        _d4rl_arrays(f, "rewards")
+        f["rewards"] = h5py.SoftLink("/rewards")
+    with h5py.File(files / "extlink.hdf5", "w") as f:
+        _d4rl_arrays(f, "rewards")
+        f["rewards"] = h5py.ExternalLink(str(files / "ok.hdf5"), "/rewards")
+    np.zeros(40).tofile(files / "raw.bin")
+    with h5py.File(files / "extstorage.hdf5", "w") as f:
+        _d4rl_arrays(f, "rewards")
+        f.create_dataset("rewards", (40,), "f8", external=[(str(files / "raw.bin"), 0, 320)])
+    with h5py.File(files / "lying.hdf5", "w") as f:  # 1e10 rows of fill values: 2.9 KB
+        _d4rl_arrays(f, "observations")
+        f.create_dataset("observations", (10**10, 11), "f8", chunks=(1000, 11))
+    policy = read_policy("hopper-medium")
+    record = {"format": 1, **policy.record}
+    arrays = actor_arrays(policy.actor)
+    nan = {**arrays, "layer0.weight": np.full_like(arrays["layer0.weight"], np.nan)}
+    no_env = {k: v for k, v in record.items() if k != "env"}
+    for name, weights, meta in (
+        ("nanpolicy", nan, json.dumps(record)),
+        ("deep", arrays, "[" * 100_000 + "]" * 100_000),
+        ("noenv", arrays, json.dumps(no_env)),
+    ):
+        (files / f"{name}.safetensors").write_bytes(save(weights, metadata={RECORD_KEY: meta}))

@@ -18,7 +18,6 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
 import numpy as np
 from click.testing import CliRunner
 
@@ -166,53 +165,13 @@ def prepare(root: Path) -> Path:
     return mine
 
 
-def _d4rl(f: h5py.File, skip: str = "") -> None:
-    arrays = {
-        "observations": np.zeros((40, 11)),
-        "actions": np.zeros((40, 3), np.float32),
-        "rewards": np.zeros(40),
-        "terminals": np.zeros(40, dtype=bool),
-        "timeouts": np.arange(40) % 20 == 19,
-    }
-    for key, value in arrays.items():
-        if key != skip:
-            f[key] = value
-
-
 def _damaged_files(files: Path) -> None:
-    """HDF5 imports that lie or link elsewhere, and policy files that are damaged."""
-    from safetensors.numpy import save
+    """The damaged imports and policy files (`tests.helpers`), and hostile recipes."""
+    from tests.helpers import write_damaged_files
 
-    from dynshift.data.policy_file import RECORD_KEY, actor_arrays, read_policy
-
-    files.mkdir()
-    with h5py.File(files / "ok.hdf5", "w") as f:
-        _d4rl(f)
-    with h5py.File(files / "complex.hdf5", "w") as f:
-        _d4rl(f, "observations")
-        f["observations"] = np.zeros((40, 11), np.complex64)
-    with h5py.File(files / "softloop.hdf5", "w") as f:
-        _d4rl(f, "rewards")
-        f["rewards"] = h5py.SoftLink("/rewards")
-    with h5py.File(files / "extlink.hdf5", "w") as f:
-        _d4rl(f, "rewards")
-        f["rewards"] = h5py.ExternalLink(str(files / "ok.hdf5"), "/rewards")
-    with h5py.File(files / "lying.hdf5", "w") as f:
-        _d4rl(f, "observations")
-        f.create_dataset("observations", (10**10, 11), "f8", chunks=(1000, 11))
+    write_damaged_files(files)
     for name, text in RECIPES.items():
         (files / f"{name}.yaml").write_text(text)
-    policy = read_policy("hopper-medium")
-    record = {"format": 1, **policy.record}
-    arrays = actor_arrays(policy.actor)
-    nan = {**arrays, "layer0.weight": np.full_like(arrays["layer0.weight"], np.nan)}
-    no_env = {k: v for k, v in record.items() if k != "env"}
-    for name, weights, meta in (
-        ("nanpolicy", nan, json.dumps(record)),
-        ("deep", arrays, "[" * 100_000 + "]" * 100_000),
-        ("noenv", arrays, json.dumps(no_env)),
-    ):
-        (files / f"{name}.safetensors").write_bytes(save(weights, metadata={RECORD_KEY: meta}))
 
 
 def _files(root: Path) -> set[str]:

@@ -17,72 +17,25 @@ from dynshift import data as D
 from dynshift.cli import main
 from dynshift.core import binary
 from dynshift.core.errors import DynshiftError
-from tests.helpers import random_data, write_random
+from tests.helpers import random_data, write_damaged_files, write_random
 
-N = 40
-
-
-def _arrays(f: h5py.File, skip: str = "") -> None:
-    arrays = {
-        "observations": np.zeros((N, 11)),
-        "actions": np.zeros((N, 3), np.float32),
-        "rewards": np.zeros(N),
-        "terminals": np.zeros(N, bool),
-        "timeouts": np.arange(N) % 20 == 19,
-    }
-    for key, value in arrays.items():
-        if key != skip:
-            f[key] = value
-
-
-def _complex(f: h5py.File, folder: Path) -> None:
-    _arrays(f, skip="observations")
-    f["observations"] = np.zeros((N, 11), np.complex64)
-
-
-def _soft_loop(f: h5py.File, folder: Path) -> None:
-    _arrays(f, skip="rewards")
-    f["rewards"] = h5py.SoftLink("/rewards")
-
-
-def _external_link(f: h5py.File, folder: Path) -> None:
-    with h5py.File(folder / "other.hdf5", "w") as other:
-        other["rewards"] = np.zeros(N)
-    _arrays(f, skip="rewards")
-    f["rewards"] = h5py.ExternalLink(str(folder / "other.hdf5"), "/rewards")
-
-
-def _external_storage(f: h5py.File, folder: Path) -> None:
-    np.zeros(N).tofile(folder / "raw.bin")
-    _arrays(f, skip="rewards")
-    f.create_dataset("rewards", (N,), "f8", external=[(str(folder / "raw.bin"), 0, 8 * N)])
-
-
-def _lying_header(f: h5py.File, folder: Path) -> None:  # 1e10 rows of fill values: 2.9 KB
-    _arrays(f, skip="observations")
-    f.create_dataset("observations", (10**10, 11), "f8", chunks=(1000, 11))
-
-
-HOSTILE: dict[str, tuple[Callable[[h5py.File, Path], None], str]] = {
-    "complex observations": (_complex, "observations holds complex64 values; valid: real"),
-    "a soft link to itself": (_soft_loop, "rewards is a soft link"),
-    "an external link": (_external_link, "rewards is an external link"),
-    "external raw storage": (_external_storage, "rewards keeps its data in other files"),
-    "a header declaring 1e10 rows": (_lying_header, "declares (10000000000, 11) (819.6 GiB)"),
+HOSTILE = {  # a file of tests.helpers.write_damaged_files -> what its import says
+    "complex": "observations holds complex64 values; valid: real",
+    "softloop": "rewards is a soft link",
+    "extlink": "rewards is an external link",
+    "extstorage": "rewards keeps its data in other files",
+    "lying": "declares (10000000000, 11) (819.6 GiB)",
 }
 
 
-@pytest.mark.parametrize("case", list(HOSTILE))
+@pytest.mark.parametrize("name", list(HOSTILE))
 def test_hostile_hdf5_is_refused_before_reading(
-    case: str, tmp_path: Path, minari_root: Path
+    name: str, tmp_path: Path, minari_root: Path
 ) -> None:
-    build, message = HOSTILE[case]
-    path = tmp_path / "in.hdf5"
-    with h5py.File(path, "w") as f:
-        build(f, tmp_path)
-    args = ["import", str(path), "--env", "hopper", "--dataset-id", "tt/imp/x-v0"]
-    result = CliRunner().invoke(main, args)
-    assert result.exit_code == 2 and message in result.output, result.output
+    write_damaged_files(tmp_path)
+    args = ["import", str(tmp_path / f"{name}.hdf5"), "--env", "hopper", "--dataset-id"]
+    result = CliRunner().invoke(main, [*args, "tt/imp/x-v0"])
+    assert result.exit_code == 2 and HOSTILE[name] in result.output, result.output
     assert result.output.count("\n") == 1
     assert not (minari_root / "tt").exists()
 
@@ -90,9 +43,8 @@ def test_hostile_hdf5_is_refused_before_reading(
 def test_arrays_past_the_memory_budget_are_refused(
     tmp_path: Path, minari_root: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    path = tmp_path / "in.hdf5"
-    with h5py.File(path, "w") as f:
-        _arrays(f)
+    write_damaged_files(tmp_path)
+    path = tmp_path / "ok.hdf5"
     spare = binary.memory_budget
     monkeypatch.setattr(binary, "memory_budget", lambda: 1000)
     args = ["import", str(path), "--env", "hopper", "--dataset-id", "tt/imp/x-v0"]
