@@ -117,21 +117,31 @@ def landed_table(units: list[Path]) -> str:
     and the data's hashes (the 100% target's as each part drew it: the same unless the parts
     ran on machines whose rollouts differ)."""
     lines = [
-        "| seed | budget | landed | machine | target (sha256) | source (sha256) "
-        "| 100% target (sha256) |",
-        "|---|---|---|---|---|---|---|",
+        "| seed | budget | landed | machine | policy (sha256) | target (sha256) "
+        "| source (sha256) | 100% target (sha256) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+    policies = {}
     for unit in units:
         u = json.loads((unit / "unit.json").read_text())
         stack, full = u["parts"]["stack"], u["parts"]["full"]
+        for part in (stack, full):
+            policies.setdefault(part["policy"]["policy_sha256"][:12], unit)
         machines = {f"{p['machine']['cpu']}, {p['machine']['cores']} cores" for p in (stack, full)}
         whole = [p["data"]["target_full"]["content_sha256"][:12] for p in (stack, full)]
         lines.append(
             f"| {u['config']['seed']} | {u['config']['budget']} "
             f"| {max(stack['ended'], full['ended'])[:10]} | {'; '.join(sorted(machines))} "
+            f"| {stack['policy']['policy_sha256'][:12]} "
             f"| {stack['data']['target']['content_sha256'][:12]} "
             f"| {stack['data']['source']['content_sha256'][:12]} "
             f"| {' / '.join(dict.fromkeys(whole))} |"
+        )
+    if len(policies) > 1:  # seeds of one table must share the behaviour policy
+        raise SystemExit(
+            "the units were recorded by different policies: "
+            + ", ".join(f"{h} ({unit})" for h, unit in policies.items())
+            + "; report them apart (--units of one policy) or rerun the odd ones"
         )
     return "\n".join(lines) + "\n"
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -100,6 +101,17 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
     # the page's scores are D4RL's, since a unit's measured expert may sit below its medium
     d4rl = run_score(tmp_path / "results" / "s0" / "b40" / "target-only", 3, "d4rl")
     assert f"| target-only | {d4rl:.1f} +- 0.0 |" in text and "D4RL's expert = 100" in text
+
+    # another seed recorded by another policy is not averaged in
+    other = tmp_path / "results" / "s1" / "b40"
+    shutil.copytree(tmp_path / "results" / "s0" / "b40", other)
+    record = json.loads((other / "unit.json").read_text())
+    record["config"]["seed"] = 1
+    for part in record["parts"].values():
+        part["policy"]["policy_sha256"] = "f" * 64
+    (other / "unit.json").write_text(json.dumps(record))
+    with pytest.raises(SystemExit, match=r"recorded by different policies: .*ffffffffffff"):
+        _grid_report().units_report(tmp_path / "results", 40, tmp_path / "report2")
 
 
 def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
