@@ -63,7 +63,8 @@ class Fit:
 
     def __init__(
         self, train: Transitions, source: Transitions, hidden: tuple[int, ...], members: int,
-        seed: int, shared: tuple[int, ...] | None = None, lr: float = 1e-3, batch: int = 256,
+        seed: int, shared: tuple[int, ...] | None = None, lr: float = 1e-3,
+        cosine_over: int | None = None, batch: int = 256,
     ) -> None:  # fmt: skip
         torch.manual_seed(seed)
         self.gen = torch.Generator().manual_seed(seed)
@@ -80,6 +81,9 @@ class Fit:
             self.head = EnsembleMLP(members, self.x.shape[1], shared, dims)
             params += list(self.head.parameters())
         self.opt = torch.optim.Adam(params, lr=lr)
+        self.sched = None
+        if cosine_over is not None:  # lr decays to 0 over the run's `cosine_over` updates
+            self.sched = torch.optim.lr_scheduler.CosineAnnealingLR(self.opt, cosine_over)
         self.members, self.batch, self.done = members, batch, 0
 
     def rows(self, data: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
@@ -102,6 +106,8 @@ class Fit:
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
             self.opt.step()
+            if self.sched is not None:
+                self.sched.step()
             self.done += 1
 
     @torch.inference_mode()
@@ -164,8 +170,9 @@ def widths(text: str) -> tuple[int, ...]:
 def key(row: dict[str, Any]) -> tuple[Any, ...]:
     """What one row measured: the setting and the checkpoint."""
     shared = row.get("shared")
+    rate = (row.get("lr", 1e-3), row.get("schedule", "constant"))
     return (row["size"], tuple(row["hidden"]), row["members"], row["updates"], row["seed"],
-            shared and tuple(shared))  # fmt: skip
+            shared and tuple(shared), *rate)  # fmt: skip
 
 
 DIMS = {  # observation dimensions by name (Gymnasium's v5 docs)
@@ -178,7 +185,9 @@ def setting_name(row: dict[str, Any]) -> str:
     model = f"f_S + head {'x'.join(map(str, shared))}" if shared else "target model"
     width = "x".join(map(str, row["hidden"]))
     members = f", {row['members']} members" if row["members"] > 1 else ""
-    return f"{model}, {width}{members}"
+    rate = row.get("lr", 1e-3), row.get("schedule", "constant")
+    lr = "" if rate == (1e-3, "constant") else f", lr {rate[0]:g} {rate[1]}"
+    return f"{model}, {width}{members}{lr}"
 
 
 def report(folder: Path) -> str:
@@ -255,6 +264,11 @@ def main() -> None:
     )
     parser.add_argument("--checkpoints", default="2000,7000,20000,50000")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument(
+        "--schedule", choices=("constant", "cosine"), default="constant",
+        help="cosine: one fit per checkpoint, its lr decaying to 0 at that checkpoint",
+    )  # fmt: skip
     parser.add_argument("--xi", type=float, default=0.25)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--report-only", action="store_true", help="rewrite study.md only")
@@ -285,29 +299,30 @@ def main() -> None:
         "versions": versions(), "machine": machine(),
     }  # fmt: skip
     (args.out / "study.json").write_text(json.dumps(meta, indent=2) + "\n")
+    cosine = args.schedule == "cosine"
     for members in [int(m) for m in args.members.split(",")]:
         for hidden in hiddens:
             for size in sizes:
                 setting = {"size": size, "hidden": list(hidden), "members": members,
-                           "seed": args.seed, "shared": shared and list(shared)}  # fmt: skip
-                if all(key({**setting, "updates": c}) in done for c in checkpoints):
-                    continue
-                train = target.take(np.arange(size))
-                fit = Fit(train, source, hidden, members, args.seed, shared)
-                start = time.perf_counter()
-                for c in checkpoints:
-                    fit.train_to(c)
-                    row = evaluate(fit, held, source, s_t, args.xi)
-                    row |= {**setting, "seconds": time.perf_counter() - start}
-                    with rows_path.open("a") as f:
-                        f.write(json.dumps(row) + "\n")
-                    print(
-                        f"size {size} hidden {hidden} members {members} updates {c}: held-out "
-                        f"{row['held_out_error']:.4f} source error {row['source_error']:.4f} "
-                        f"gap {row['source_gap']:.4f} precision {row['residual_precision']:.3f} "
-                        f"whitened {row['whitened_precision']:.3f}",
-                        flush=True,
-                    )
+                           "seed": args.seed, "shared": shared and list(shared),
+                           "lr": args.lr, "schedule": args.schedule}  # fmt: skip
+                left = [c for c in checkpoints if key({**setting, "updates": c}) not in done]
+                for stops in [[c] for c in left] if cosine else [left] if left else []:
+                    fit = Fit(
+                        target.take(np.arange(size)), source, hidden, members, args.seed,
+                        shared, args.lr, stops[-1] if cosine else None,
+                    )  # fmt: skip
+                    start = time.perf_counter()
+                    for c in stops:
+                        fit.train_to(c)
+                        row = evaluate(fit, held, source, s_t, args.xi)
+                        row |= {**setting, "seconds": time.perf_counter() - start}
+                        with rows_path.open("a") as f:
+                            f.write(json.dumps(row) + "\n")
+                        print(f"{setting_name(row)}, {size} rows, {c} updates: held-out "
+                              f"{row['held_out_error']:.4f}, source error "
+                              f"{row['source_error']:.4f}, precision "
+                              f"{row['residual_precision']:.3f}", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
