@@ -22,7 +22,7 @@ from dynshift.envs.base import get_base_env
 from dynshift.envs.build import make_env
 
 TINY = ["--sac", "total_steps=600", "--sac", "learning_starts=100", "--sac", "eval_every=200",
-        "--sac", "eval_episodes=2"]  # fmt: skip
+        "--sac", "eval_episodes=2", "--confirm-top", "2", "--confirm-episodes", "2"]  # fmt: skip
 
 
 def _unit(tmp_path: Path, *args: str) -> Result:
@@ -51,11 +51,29 @@ def test_units_continue_one_run_and_the_last_writes_the_expert_and_its_medium(
     assert record["evals"][:2] == landed_first  # continued, not redone
     expert = read_policy(str(tmp_path / "policies" / "hopper-expert.safetensors"))
     medium = read_policy(str(tmp_path / "policies" / "hopper-medium.safetensors"))
-    assert expert.record["checkpoint"]["step"] == 600 and expert.record["quality"] == "expert"
-    third = record["evals"][-1]["return"] / 3
+    chosen = record["expert_checkpoint"]
+    confirmed = chosen["confirmed"]  # the two best by the run's evaluations, measured afresh
+    best_two = sorted(record["evals"], key=lambda e: -e["return"])[:2]
+    assert [c["step"] for c in confirmed] == [e["step"] for e in best_two]
+    best = max(confirmed, key=lambda c: c["return"])
+    assert chosen["step"] == best["step"] and chosen["expert_return"] == best["return"]
+    assert all(len(c) == 4 and "d4rl_score" in c for c in confirmed)
+    assert expert.record["checkpoint"]["step"] == best["step"]
+    assert expert.record["quality"] == "expert"
+    third = best["return"] / 3
     first_above = next((e for e in record["evals"] if e["return"] >= third), None)
     if first_above is not None:
         assert medium.record["checkpoint"]["step"] == first_above["step"]
+
+
+def test_the_final_rule_ships_the_last_checkpoint(tmp_path: Path) -> None:
+    last = _unit(tmp_path, "--milestone", "600", "--policies", str(tmp_path / "policies"),
+                 "--expert-rule", "final")  # fmt: skip
+    assert last.exit_code == 0, last.output
+    record = json.loads((tmp_path / "results" / "hopper" / "run.json").read_text())
+    assert record["expert_checkpoint"]["rule"] == "final"
+    expert = read_policy(str(tmp_path / "policies" / "hopper-expert.safetensors"))
+    assert expert.record["checkpoint"]["step"] == 600
 
 
 def test_a_lost_work_folder_warm_restarts_from_the_landed_checkpoint(tmp_path: Path) -> None:

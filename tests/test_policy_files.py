@@ -72,9 +72,11 @@ def test_collect_with_a_policy_file_is_reproducible_and_says_so(made: Path) -> N
     assert not (made / "none").exists()  # no SAC run was made or needed
     data = D.read_transitions(D.load("test/morph/file0-v0"))
     assert data.gaps is not None and data.gaps.mean() > 0
-    # its expert reference is the shipped expert's measured return, not its own run's
+    # its expert reference is the shipped expert's measured return (its fresh evaluation where
+    # the rule picked the best checkpoint), not its own run's
     expert = read_policy("hopper-expert")
-    assert hashes[0]["ref_max_score"] == expert.record["checkpoint"]["return"]
+    measured = expert.record.get("measured") or expert.record["checkpoint"]
+    assert hashes[0]["ref_max_score"] == measured["return"]
     assert hashes[0]["ref_max_source"].startswith(
         f"measured: shipped hopper-expert (sha256 {expert.sha256[:12]}"
     )

@@ -240,12 +240,14 @@ def shipped_expert_reference(base: BaseEnv, ref_min: float) -> tuple[float, str]
         return base.d4rl_expert, f"D4RL constant (no shipped {name})"
     expert = read_policy(name)
     checkpoint = expert.record.get("checkpoint") or {}
-    measured = float(checkpoint.get("return", ref_min))
+    fresh = expert.record.get("measured") or {}  # fresh episodes, when the rule picked the best
+    measured = float(fresh.get("return", checkpoint.get("return", ref_min)))
     if expert.record.get("shift") or measured <= ref_min:
         return base.d4rl_expert, f"D4RL constant (the shipped {name} is no stock-env expert)"
     return measured, (
         f"measured: shipped {name} (sha256 {expert.sha256[:12]}, {expert.record['sac_run']} "
-        f"step {checkpoint.get('step')})"
+        f"step {checkpoint.get('step')}"
+        + (f", {fresh['episodes']} fresh episodes)" if "episodes" in fresh else ")")
     )
 
 

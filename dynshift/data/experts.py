@@ -7,9 +7,15 @@ for 1e6 steps, as D4RL trained its experts. That is about 3.5 hours of one core 
 a run advances in units: each trains the resumable `SACRun` (its replay buffer and checkpoints
 in the work folder) to the next milestone of the same schedule and lands what a stranger needs
 in `results/ENV/`: every evaluation so far with its D4RL score, and the policy at the milestone
-as a policy file. The unit that reaches the end writes the shipped pair: the expert (the final
-checkpoint) and the medium (D4RL's rule, the first checkpoint whose evaluation reaches a third
-of the expert's return).
+as a policy file. The unit that reaches the end writes the shipped pair: the expert and the
+medium (D4RL's rule, the first checkpoint whose evaluation reaches a third of the expert's
+return). The expert is, by default (``expert_rule = "best"``), the best checkpoint by a fresh
+evaluation of the run's best few by their own: SAC on Hopper swings between 30 and 90 on
+D4RL's scale from one checkpoint to the next (docs/results/experts), so the final checkpoint
+is a draw, and picking the single best 10-episode evaluation picks its luck as well; the fresh
+episodes (`confirm_episodes`, seeds no evaluation used) measure the candidates without that
+bias, and the medium's bar is a third of that fresh return. ``"final"`` takes the last
+checkpoint, as D4RL did.
 
 Each unit also lands the SB3 checkpoint at its milestone (`resume.zip`: the actor, the critics
 and their optimisers, 3 MB, without the 200 MB replay buffer), replaced by the next unit's. A
@@ -32,14 +38,17 @@ import numpy as np
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_copy, atomic_write_text, sha256_of
 from dynshift.core.provenance import machine, source_revision
-from dynshift.core.ranges import SEED, check_seed
+from dynshift.core.ranges import AT_LEAST_ONE, SEED, check_ranges, check_seed
 from dynshift.data.minari_io import normalised_score, versions
 from dynshift.data.policy_file import write_policy
 from dynshift.data.qualities import medium_checkpoint
+from dynshift.data.rollouts import episode_returns
 from dynshift.data.sac import ProgressHook, RunState, SACConfig, SACRun
 from dynshift.envs.base import BASE_ENVS, get_base_env
 
 MEDIUM_FRACTION = 1 / 3  # D4RL's medium: a third of the expert's return
+EXPERT_RULES = ("best", "final")
+CONFIRM_SEED = 20_000_000  # fresh episodes: the run's own evaluations seed from 10_000_000
 
 
 @dataclass(frozen=True)
@@ -52,16 +61,30 @@ class ExpertUnit:
         seed: The SAC run's seed.
         sac_settings: SAC settings over RL Zoo's (key -> value as text); every unit of one run
             must give the same, or it is another run.
+        expert_rule: Which checkpoint the run's last unit ships as the expert: "best" (the
+            best of the `confirm_top` best evaluations by `confirm_episodes` fresh episodes)
+            or "final" (the last checkpoint).
+        confirm_top: Checkpoints, the best by the run's own evaluations, measured afresh.
+        confirm_episodes: Fresh deterministic episodes per candidate checkpoint.
     """
 
     env: str = field(metadata={"choices": tuple(BASE_ENVS)})
     milestone: int = 250_000
     seed: int = field(default=0, metadata={"range": SEED})
     sac_settings: Mapping[str, str] = field(default_factory=dict)
+    expert_rule: str = field(default="best", metadata={"choices": EXPERT_RULES})
+    confirm_top: int = field(default=5, metadata={"range": AT_LEAST_ONE})
+    confirm_episodes: int = field(default=50, metadata={"range": AT_LEAST_ONE})
 
     def __post_init__(self) -> None:
         get_base_env(self.env)
         check_seed(self.seed)
+        check_ranges(self, "expert unit", {"confirm_top": AT_LEAST_ONE,
+                                           "confirm_episodes": AT_LEAST_ONE})  # fmt: skip
+        if self.expert_rule not in EXPERT_RULES:
+            raise DynshiftError(
+                f"unknown expert rule {self.expert_rule!r}; valid: {', '.join(EXPERT_RULES)}"
+            )
 
     def sac(self) -> SACConfig:
         """RL Zoo's settings, 1e6 steps and 10 evaluation episodes, then `sac_settings`."""
@@ -92,10 +115,16 @@ def _record(unit: ExpertUnit, run: SACRun, state: RunState) -> dict[str, Any]:
     }
 
 
-def _policy(run: SACRun, record: dict[str, Any], quality: str, step: int, path: Path) -> str:
-    """Writes the run's policy at `step` as a policy file; returns its sha256."""
+def _policy(
+    run: SACRun, record: dict[str, Any], quality: str, step: int, path: Path,
+    measured: dict[str, Any] | None = None,
+) -> str:  # fmt: skip
+    """Writes the run's policy at `step` as a policy file (with `measured`, its fresh
+    evaluation, which data it records is normalised by); returns its sha256."""
     checkpoint = next(e for e in record["evals"] if e["step"] == step)
     meta = {k: record[k] for k in ("env", "shift", "seed", "sac", "sac_run")}
+    if measured is not None:
+        meta["measured"] = measured
     return write_policy(
         path,
         run.load_policy(step),
@@ -122,6 +151,35 @@ def _warm_restart(run: SACRun, folder: Path) -> int | None:
         raise DynshiftError(f"{folder} has no {RESUME} to warm-restart the run from")
     evals = [{k: e[k] for k in ("step", "return", "std")} for e in record["evals"]]
     return run.warm_start(folder / RESUME, evals).steps
+
+
+def _expert(unit: ExpertUnit, run: SACRun, evals: list[dict[str, Any]]) -> dict[str, Any]:
+    """The shipped expert's checkpoint by `unit.expert_rule`, with the return its medium's bar
+    is a third of (`expert_return`) and, for "best", every candidate's fresh evaluation."""
+    if unit.expert_rule == "final":
+        return {**evals[-1], "rule": "final", "expert_return": evals[-1]["return"]}
+    candidates = sorted(evals, key=lambda e: -e["return"])[: unit.confirm_top]
+    env = run.make_env()
+    seed = CONFIRM_SEED + unit.seed * 1000  # the same fresh episodes for every candidate
+    try:
+        measured = []
+        for e in candidates:
+            actor = run.load_policy(int(e["step"]))
+            returns = episode_returns(env, actor, unit.confirm_episodes, seed)
+            measured.append({"step": e["step"], "return": float(np.mean(returns)),
+                             "std": float(np.std(returns))})  # fmt: skip
+    finally:
+        env.close()
+    best = max(measured, key=lambda m: m["return"])
+    own = next(e for e in evals if e["step"] == best["step"])
+    fresh = scored(unit.env, measured)
+    return {
+        **own,
+        "rule": f"best of the {len(candidates)} best evaluations by {unit.confirm_episodes} "
+        "fresh episodes",
+        "expert_return": best["return"],
+        "confirmed": fresh,
+    }
 
 
 def run_expert_unit(
@@ -152,17 +210,18 @@ def run_expert_unit(
     atomic_copy(run.checkpoint(state.steps), folder / RESUME)
     landed["resume"], landed["resume_sha256"] = RESUME, sha256_of(folder / RESUME)
     if state.steps == sac.total_steps and policies is not None:
-        expert = record["evals"][-1]
-        medium = medium_checkpoint(state, MEDIUM_FRACTION)
+        expert = _expert(unit, run, record["evals"])
+        medium = medium_checkpoint(state, MEDIUM_FRACTION, expert_return=expert["expert_return"])
         record["expert_checkpoint"], record["medium_checkpoint"] = expert, medium
-        for quality, step in (("expert", expert["step"]), ("medium", medium["step"])):
-            _policy(
-                run,
-                record,
-                quality,
-                int(step),
-                Path(policies) / f"{unit.env}-{quality}.safetensors",
-            )
+        fresh = next((c for c in expert.get("confirmed", []) if c["step"] == expert["step"]), None)
+        if fresh is not None:
+            fresh = {**fresh, "episodes": unit.confirm_episodes}
+        for quality, step, measured in (
+            ("expert", expert["step"], fresh),
+            ("medium", medium["step"], None),
+        ):
+            path = Path(policies) / f"{unit.env}-{quality}.safetensors"
+            _policy(run, record, quality, int(step), path, measured)
     atomic_write_text(
         folder / "run.json", json.dumps({**record, "landed": landed}, indent=2) + "\n"
     )
