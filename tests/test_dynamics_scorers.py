@@ -14,7 +14,8 @@ from dynshift.scoring import make_scorer, scorer_entry
 from dynshift.scoring.otdf import OTDFConfig, transported_cost, unit_rows
 from tests.helpers import random_data
 
-DYNAMICS = ("model-delta", "model-ensemble", "model-domain", "model-domain-contrast")
+DYNAMICS = ("model-delta", "model-ensemble", "model-domain", "model-domain-contrast",
+            "model-shared", "model-shared-white")  # fmt: skip
 FEW = {"updates": "300"}
 
 
@@ -42,13 +43,17 @@ def test_dynamics_scorers_keep_the_stock_half(hopper, name: str) -> None:
 
 def test_otdf_and_the_predicted_gap_beat_random(hopper) -> None:
     target, source, truth = hopper
-    for name, settings in (("otdf", {"iterations": "50"}), ("model-domain-gap", FEW)):
+    for name, settings in (
+        ("otdf", {"iterations": "50"}),
+        ("model-domain-gap", FEW),
+        ("model-shared-gap", FEW),
+    ):
         scorer = make_scorer(name, overrides=settings)
         scorer.fit(target, source)
         assert precision(scorer.score(source), truth) > 0.52, name
 
 
-@pytest.mark.parametrize("name", [*DYNAMICS, "model-domain-gap", "otdf"])
+@pytest.mark.parametrize("name", [*DYNAMICS, "model-domain-gap", "model-shared-gap", "otdf"])
 def test_td_weights_lie_in_zero_alpha(hopper, name: str) -> None:
     target, source, _ = hopper
     settings = {"iterations": "5"} if name == "otdf" else FEW
@@ -74,6 +79,37 @@ def test_the_ensemble_disagrees_and_the_discount_lowers_residuals(hopper) -> Non
     assert (discounted.score(source) >= plain.score(source) - 1e-6).all()
 
 
+def test_the_shared_model_fits_the_source_and_its_head_the_targets_difference(hopper) -> None:
+    target, source, truth = hopper
+    scorer = make_scorer("model-shared-white", overrides=FEW)
+    scorer.fit(target, source)
+    scale = scorer.error_scale
+    assert scale is not None and scale.shape == (target.observations.shape[1],)
+    assert abs(float(scale.pow(2).mean().sqrt()) - 1) < 1e-4  # relative to the mean error
+    s, a = (torch.as_tensor(x, dtype=torch.float32) for x in (source.observations, source.actions))
+    with torch.no_grad():
+        on_target, on_source = scorer._predict(s, a)
+    s_next = torch.as_tensor(source.next_observations, dtype=torch.float32) / scorer.scale.sigma
+    stock, shifted = torch.as_tensor(truth), ~torch.as_tensor(truth)
+    # f_S fits the source, so the shifted half sits closer to it than to the target's f_S + h
+    assert float((s_next - on_source)[shifted].pow(2).mean()) < float(
+        (s_next - on_target)[shifted].pow(2).mean()
+    )
+    assert float((s_next - on_target)[stock].pow(2).mean()) < float(
+        (s_next - on_target)[shifted].pow(2).mean()
+    )
+
+
+def test_a_cosine_schedule_changes_the_fit_from_the_same_seed(hopper) -> None:
+    target, source, _ = hopper
+    scores = []
+    for schedule in ("constant", "cosine"):
+        scorer = make_scorer("model-delta", overrides={**FEW, "lr_schedule": schedule})
+        scorer.fit(target, source)
+        scores.append(scorer.score(source))
+    assert not np.allclose(scores[0], scores[1])
+
+
 def test_rows_near_the_target_set_pay_less_transport_cost() -> None:
     gen = torch.Generator().manual_seed(0)
     e1, e2 = torch.eye(4)[0], torch.eye(4)[1]
@@ -91,6 +127,9 @@ def test_rows_near_the_target_set_pay_less_transport_cost() -> None:
         ("model-ensemble", {"discount": "bogus"}, "unknown discount 'bogus'; valid: none"),
         ("model-delta", {"discount": "subtract"}, "discount subtract needs members >= 2"),
         ("model-domain", {"batch": "1"}, "batch must be >= 2"),
+        ("model-shared", {"head": "0"}, "head must be"),
+        ("model-delta", {"lr_schedule": "linear"}, "unknown lr_schedule 'linear'; valid: constant"),
+        ("model-shared", {"score_by": "gap"}, "score_by"),
         ("otdf", {"epsilon": "0"}, "epsilon must be > 0"),
         ("otdf", {"inputs": "pixels"}, "unknown inputs 'pixels'; valid: raw, normalised"),
         ("model-ensemble", {"members": "3"}, "members"),

@@ -102,6 +102,15 @@ def check_data(target: Transitions, source: Transitions) -> None:
 
 
 # The settings every torch scorer has, with their valid ranges (`dynshift.core.ranges`).
+LR_SCHEDULES = ("constant", "cosine")
+
+
+def check_lr_schedule(value: str) -> None:
+    """One line for a learning-rate schedule that is not one of `LR_SCHEDULES`."""
+    if value not in LR_SCHEDULES:
+        raise DynshiftError(f"unknown lr_schedule {value!r}; valid: {', '.join(LR_SCHEDULES)}")
+
+
 SCORER_RANGES = {
     "updates": COUNT,
     "hidden": WIDTH,
@@ -155,7 +164,8 @@ class TorchScorer(ABC):
     and optionally held-out metrics (`after_fit`) and its optimiser. Training, batched scoring
     and saving/loading as plain tensors live here, once.
 
-    Its config must have `seed`, `lr`, `updates`, `score_batch` and `train_threads`.
+    Its config must have `seed`, `lr`, `updates`, `score_batch` and `train_threads`, and may
+    have `lr_schedule` ("constant" or "cosine": the step size decays to 0 over the updates).
     """
 
     name: str
@@ -228,12 +238,17 @@ class TorchScorer(ABC):
             data = self.training_data(target, source, gen)
             params = [p for net in self.nets.values() for p in net.parameters()]
             optimiser = self.optimiser(params)
+            decay = None  # a config's lr_schedule = "cosine": lr decays to 0 over the updates
+            if getattr(self.config, "lr_schedule", "constant") == "cosine":
+                decay = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, self.config.updates)
             losses = []
             for update in range(self.config.updates):
                 loss = self.loss(data, gen)
                 optimiser.zero_grad(set_to_none=True)
                 loss.backward()
                 optimiser.step()
+                if decay is not None:
+                    decay.step()
                 if update % 100 == 0:
                     losses.append(loss.item())
             self.metrics = self.after_fit(data, source)

@@ -22,7 +22,7 @@ three-env leaderboard (docs/leaderboard.md), level with `model-delta` within the
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import torch
@@ -31,7 +31,7 @@ from dynshift.core.errors import DynshiftError
 from dynshift.core.nets import as_tensor, mlp
 from dynshift.core.ranges import OPEN_UNIT, check_ranges
 from dynshift.core.transitions import Transitions
-from dynshift.scoring.base import SCORER_RANGES, target_rows
+from dynshift.scoring.base import LR_SCHEDULES, SCORER_RANGES, check_lr_schedule, target_rows
 from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
 from dynshift.scoring.residual import LabelScale, LabelUnitScorer, residual_weight, rms
 
@@ -48,6 +48,7 @@ class DomainModelConfig:
         hidden: Hidden layers of the model.
         updates: Adam updates.
         lr: Adam step size.
+        lr_schedule: "constant", or "cosine" (the step size decays to 0 over the updates).
         batch: Rows per update, half from each domain.
         holdout: Fraction of target transitions kept out of training (target scores, reports).
         seed: Seeds initialisation, batches and the hold-out split.
@@ -59,6 +60,7 @@ class DomainModelConfig:
     hidden: tuple[int, ...] = (256, 256)
     updates: int = 7000
     lr: float = 1e-3
+    lr_schedule: str = field(default="constant", metadata={"choices": LR_SCHEDULES})
     batch: int = 256
     holdout: float = 0.1
     seed: int = 0
@@ -68,6 +70,7 @@ class DomainModelConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
         check_ranges(self, "scorer", {**SCORER_RANGES, "holdout": OPEN_UNIT})
+        check_lr_schedule(self.lr_schedule)
         if self.score_by not in SCORE_BY:
             raise DynshiftError(f"unknown score_by {self.score_by!r}; valid: {', '.join(SCORE_BY)}")
         if self.batch < 2:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import torch
@@ -32,7 +32,13 @@ from dynshift.core.errors import DynshiftError
 from dynshift.core.nets import as_tensor
 from dynshift.core.ranges import AT_LEAST_ONE, OPEN_UNIT, check_ranges
 from dynshift.core.transitions import Transitions
-from dynshift.scoring.base import SCORER_RANGES, TorchScorer, target_rows
+from dynshift.scoring.base import (
+    LR_SCHEDULES,
+    SCORER_RANGES,
+    TorchScorer,
+    check_lr_schedule,
+    target_rows,
+)
 from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
 
 DISCOUNTS = ("none", "subtract", "penalise")
@@ -82,6 +88,7 @@ class ResidualConfig:
         hidden: Hidden layers of each model.
         updates: Adam updates (every member each update).
         lr: Adam step size.
+        lr_schedule: "constant", or "cosine" (the step size decays to 0 over the updates).
         batch: Target transitions per member per update.
         holdout: Fraction of target transitions kept out of training (target scores, reports).
         seed: Seeds initialisation, batches and the hold-out split.
@@ -94,6 +101,7 @@ class ResidualConfig:
     hidden: tuple[int, ...] = (256, 256)
     updates: int = 7000
     lr: float = 1e-3
+    lr_schedule: str = field(default="constant", metadata={"choices": LR_SCHEDULES})
     batch: int = 256
     holdout: float = 0.1
     seed: int = 0
@@ -103,6 +111,7 @@ class ResidualConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
         extra = {"members": AT_LEAST_ONE, "holdout": OPEN_UNIT}
+        check_lr_schedule(self.lr_schedule)
         check_ranges(self, "scorer", {**SCORER_RANGES, **extra})
         if self.discount not in DISCOUNTS:
             raise DynshiftError(

@@ -1,0 +1,213 @@
+"""A model of the source's dynamics plus a small head for the target's difference.
+
+A residual scorer's score is the true gap plus the model's own error at the source's states,
+and on a mass shift that error is the larger part: with the board's 1e4 target rows, a target
+model trained for 7000 updates errs by 0.041 (in the label's units) on the source's rows of
+Hopper's foot at half mass, where the lighter foot moves s' by 0.009 (docs/leaderboard.md,
+"Where the error comes from"). More target rows would cut that error. The source has ten
+times as many, from dynamics that differ only a little. So one MLP
+f_S(s, a) learns the source's state change, and a small head h(s, a) the target's difference:
+the target's prediction is f_S + h. Each update draws `batch` rows of each dataset, f_S fits
+the source's and f_S + h the target's. The many source rows train what both dynamics share;
+the few target rows only train the small difference, which needs fewer of them. A source
+transition scores, in the units of the ground-truth labels (`dynshift.scoring.residual`):
+
+* ``score_by = "residual"``: minus the residual of its s' under f_S + h;
+* ``"whitened"``: the same residual with each dimension divided by the model's held-out
+  error there (relative to their mean, so a target row's score keeps its size): a dimension
+  the model predicts precisely (positions, a few velocities) speaks louder than one it cannot
+  (the torso's angular velocity, whose error is several times its gap);
+* ``"predicted-gap"``: minus the RMS of h(s, a), the difference the model believes there
+  is, blind to the row's own s'.
+
+A kept row's Q-loss weight is alpha * exp(score), as for the other residual scorers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+
+from dynshift.core.errors import DynshiftError
+from dynshift.core.nets import as_tensor, mlp
+from dynshift.core.ranges import OPEN_UNIT, check_ranges
+from dynshift.core.transitions import Transitions
+from dynshift.scoring.base import LR_SCHEDULES, SCORER_RANGES, check_lr_schedule, target_rows
+from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
+from dynshift.scoring.residual import LabelScale, LabelUnitScorer, residual_weight, rms
+
+SCORE_BY = ("residual", "whitened", "predicted-gap")
+FLOOR = 0.01  # a dimension's error scale at least this share of the mean: no division by ~0
+
+
+@dataclass(frozen=True)
+class SharedModelConfig:
+    """Settings of the shared model and its target head.
+
+    Attributes:
+        score_by: What a source row scores: "residual", "whitened" or "predicted-gap" (module
+            doc).
+        hidden: Hidden layers of f_S, the source's model.
+        head: Hidden layers of h, the target's difference.
+        updates: Adam updates (each fits both datasets).
+        lr: Adam step size.
+        lr_schedule: "constant", or "cosine" (the step size decays to 0 over the updates).
+        batch: Rows of each dataset per update.
+        holdout: Fraction of target transitions kept out of training (the whitening scale,
+            target scores, reports).
+        seed: Seeds initialisation, batches and the hold-out split.
+        score_batch: Transitions per forward pass when scoring.
+        train_threads: Torch threads while training.
+    """
+
+    score_by: str = "residual"
+    hidden: tuple[int, ...] = (256, 256)
+    head: tuple[int, ...] = (64, 64)
+    updates: int = 7000
+    lr: float = 1e-3
+    lr_schedule: str = field(default="constant", metadata={"choices": LR_SCHEDULES})
+    batch: int = 256
+    holdout: float = 0.1
+    seed: int = 0
+    score_batch: int = 4096
+    train_threads: int = 1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hidden", tuple(self.hidden))
+        object.__setattr__(self, "head", tuple(self.head))
+        ranges = {**SCORER_RANGES, "head": SCORER_RANGES["hidden"], "holdout": OPEN_UNIT}
+        check_ranges(self, "scorer", ranges)
+        check_lr_schedule(self.lr_schedule)
+        if self.score_by not in SCORE_BY:
+            raise DynshiftError(f"unknown score_by {self.score_by!r}; valid: {', '.join(SCORE_BY)}")
+
+
+NAMES = {
+    "residual": "model-shared",
+    "whitened": "model-shared-white",
+    "predicted-gap": "model-shared-gap",
+}
+
+
+class SharedModelScorer(LabelUnitScorer):
+    """f_S(s, a) of the source's state change and a head h: the target's is f_S + h."""
+
+    config_class = SharedModelConfig
+
+    def __init__(
+        self, config: SharedModelConfig, obs_dim: int | None = None, act_dim: int | None = None
+    ) -> None:
+        self.name = NAMES[config.score_by]
+        self.error_scale: torch.Tensor | None = None
+        super().__init__(config, obs_dim, act_dim)
+
+    def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
+        cfg = self.config
+        return {
+            "shared": mlp(obs_dim + act_dim, cfg.hidden, obs_dim),
+            "head": mlp(obs_dim + act_dim, cfg.head, obs_dim),
+        }
+
+    def _inputs(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return torch.cat([self.normalise(s), a], dim=1)
+
+    def training_data(
+        self, target: Transitions, source: Transitions, gen: torch.Generator
+    ) -> dict[str, Any]:
+        rows = target_rows(target, self.config.holdout, gen)
+        self.scale = LabelScale.fit(target)
+        s_src, s_next_src = as_tensor(source.observations), as_tensor(source.next_observations)
+        return {
+            "held_out": rows["held_out"],
+            "target_x": self._inputs(rows["s"], rows["a"]),
+            "target_y": self.scale.standard_delta(rows["s"], rows["s_next"]),
+            "source_x": self._inputs(s_src, as_tensor(source.actions)),
+            "source_y": self.scale.standard_delta(s_src, s_next_src),
+        }
+
+    def loss(self, data: dict[str, Any], gen: torch.Generator) -> torch.Tensor:
+        n = self.config.batch
+        t = torch.randint(len(data["target_x"]), (n,), generator=gen)
+        s = torch.randint(len(data["source_x"]), (n,), generator=gen)
+        x_t = data["target_x"][t]
+        shared = self.nets["shared"](torch.cat([x_t, data["source_x"][s]]))
+        on_target = shared[:n] + self.nets["head"](x_t)
+        return (on_target - data["target_y"][t]).pow(2).mean() + (
+            shared[n:] - data["source_y"][s]
+        ).pow(2).mean()
+
+    def _predict(self, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The predicted next state under the target's and the source's dynamics, in label
+        units."""
+        assert self.scale is not None
+        x = self._inputs(s, a)
+        shared = self.nets["shared"](x)
+        on_target = self.scale.next_state(s, shared + self.nets["head"](x))
+        return on_target / self.scale.sigma, self.scale.next_state(s, shared) / self.scale.sigma
+
+    def _target_residuals(self, data: Transitions) -> torch.Tensor:
+        """(rows, dims) s' less the target's prediction, in label units."""
+        assert self.scale is not None
+        with torch.inference_mode():
+            s, a = as_tensor(data.observations), as_tensor(data.actions)
+            return as_tensor(data.next_observations) / self.scale.sigma - self._predict(s, a)[0]
+
+    def after_fit(self, data: dict[str, Any], source: Transitions) -> dict[str, float]:
+        """The held-out residual (label units) and, from it, each dimension's error scale."""
+        self.held_out = data["held_out"]
+        if self.held_out is None:  # too few target rows to hold any out: no whitening
+            self.error_scale = torch.ones(self.obs_dim)
+            return {}
+        residuals = self._target_residuals(self.held_out)
+        per_dim = residuals.pow(2).mean(dim=0).sqrt()
+        mean = rms(per_dim)
+        self.error_scale = (per_dim / mean).clamp(min=FLOOR) if mean > 0 else per_dim + 1
+        return {"held_out_residual_mean": float(rms(residuals).mean())}
+
+    def extra_tensors(self) -> dict[str, torch.Tensor]:
+        assert self.error_scale is not None
+        return {**super().extra_tensors(), "error_scale": self.error_scale}
+
+    def load_extra(self, tensors: dict[str, torch.Tensor]) -> None:
+        super().load_extra(tensors)
+        self.error_scale = tensors["error_scale"]
+
+    def score_rows(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
+        assert self.scale is not None and self.error_scale is not None
+        on_target, on_source = self._predict(s, a)
+        if self.config.score_by == "predicted-gap":
+            return -rms(on_source - on_target)
+        residual = s_next / self.scale.sigma - on_target
+        if self.config.score_by == "whitened":
+            residual = residual / self.error_scale
+        return -rms(residual)
+
+
+def _maker(score_by: str) -> Any:
+    def make(seed: int, settings: Mapping[str, str]) -> SharedModelScorer:
+        config = SharedModelConfig(seed=seed, score_by=score_by)
+        return SharedModelScorer(configured(config, settings, fixed=("seed", "score_by")))
+
+    return make
+
+
+SUMMARIES = {
+    "residual": "minus the residual of s' under a source model plus a small target head",
+    "whitened": "that residual with each dimension in units of the model's held-out error",
+    "predicted-gap": "minus the size of the target head: the gap that model predicts",
+}
+for _by, _name in NAMES.items():
+    SCORERS.add(
+        _name,
+        ScorerEntry(
+            _name,
+            _maker(_by),
+            SharedModelScorer.load,
+            "similarity",
+            SUMMARIES[_by],
+            td_weight=residual_weight,
+        ),
+    )
