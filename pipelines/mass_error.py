@@ -190,6 +190,25 @@ def setting_name(row: dict[str, Any]) -> str:
     return f"{model}, {width}{members}{lr}"
 
 
+JUDGED_BLOCK = ("<!-- mass-judged: {} -->", "<!-- end mass-judged -->")
+
+
+def judged_table(folder: Path) -> str:
+    """The registered scorers judged on the study's data (`mass_judge.py`'s rows): precision
+    per seed and the mean fit-and-score time, in the order first judged."""
+    rows = [json.loads(line) for line in (folder / "judged.jsonl").read_text().splitlines()]
+    by: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        text = ", ".join(f"{k}={v}" for k, v in r["settings"].items())
+        by.setdefault((r["scorer"], text), []).append(r)
+    lines = ["| scorer (settings) | precision, seeds 0 / 1 | fit + score (s) |", "|---|---|---|"]
+    for (name, text), rs in by.items():
+        label = f"`{name}`" + (f" ({text})" if text else "")
+        seeds = " / ".join(f"{r['precision']:.3f}" for r in sorted(rs, key=lambda r: r["seed"]))
+        lines.append(f"| {label} | {seeds} | {np.mean([r['seconds'] for r in rs]):.0f} |")
+    return "\n".join(lines) + "\n"
+
+
 def report(folder: Path) -> str:
     """The study's markdown: every checkpoint's errors and precisions, then the errors and
     gaps by dimension of the most precise checkpoint."""
@@ -247,6 +266,13 @@ def report(folder: Path) -> str:
             for g, e in zip(best["source_gap_by_dim"], best["source_error_by_dim"], strict=True)
         ]
         lines.append("| gap / error | " + " | ".join(f"{v:.2f}" for v in ratio) + " |")
+    if (folder / "judged.jsonl").exists():
+        lines += [
+            "",
+            "The registered scorers on this data (`mass_judge.py`):",
+            "",
+            judged_table(folder),
+        ]
     return "\n".join(lines) + "\n"
 
 

@@ -133,3 +133,15 @@ def test_the_learner_report_is_its_committed_runs(monkeypatch: pytest.MonkeyPatc
         "regenerate with `python pipelines/learner_report.py --results docs/results/learner`"
     )
     assert {r["data"] for r in runs} == {"257348b4"}  # every learner on the same rows
+
+
+def test_leaderboard_md_holds_the_scorers_judged_on_the_mass_study() -> None:
+    """docs/leaderboard.md's table of scorers on the mass-shift study is its committed rows."""
+    study = _pipeline("mass_error")
+    results = Path("docs/results/mass-error")
+    start, end = (marker.format(results) for marker in study.JUDGED_BLOCK)
+    page = (ROOT / "docs" / "leaderboard.md").read_text()
+    block = page.split(start, 1)[1].split(end, 1)[0]
+    assert block == "\n" + study.judged_table(ROOT / results), (
+        "regenerate the block from `pipelines/mass_error.judged_table`"
+    )

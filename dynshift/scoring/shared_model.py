@@ -20,6 +20,10 @@ transition scores, in the units of the ground-truth labels (`dynshift.scoring.re
 * ``"predicted-gap"``: minus the RMS of h(s, a), the difference the model believes there
   is, blind to the row's own s'.
 
+Its defaults (2.5e4 updates, the step size 3e-3 decaying to 0 on a cosine) are the most
+precise settings measured on that case; they cost about 6 times `model-delta`'s fit
+(docs/leaderboard.md).
+
 A kept row's Q-loss weight is alpha * exp(score), as for the other residual scorers.
 """
 
@@ -66,9 +70,9 @@ class SharedModelConfig:
     score_by: str = "residual"
     hidden: tuple[int, ...] = (256, 256)
     head: tuple[int, ...] = (64, 64)
-    updates: int = 7000
-    lr: float = 1e-3
-    lr_schedule: str = field(default="constant", metadata={"choices": LR_SCHEDULES})
+    updates: int = 25_000
+    lr: float = 3e-3
+    lr_schedule: str = field(default="cosine", metadata={"choices": LR_SCHEDULES})
     batch: int = 256
     holdout: float = 0.1
     seed: int = 0
