@@ -193,10 +193,12 @@ def setting_name(row: dict[str, Any]) -> str:
 JUDGED_BLOCK = ("<!-- mass-judged: {} -->", "<!-- end mass-judged -->")
 
 
-def judged_table(folder: Path) -> str:
-    """The registered scorers judged on the study's data (`mass_judge.py`'s rows): precision
-    per seed and the mean fit-and-score time, in the order first judged."""
+def judged_table(folder: Path, case: str = "") -> str:
+    """The registered scorers judged on the study's data, or on a board `case`
+    (`mass_judge.py`'s rows): precision per seed and the mean fit-and-score time, in the order
+    first judged."""
     rows = [json.loads(line) for line in (folder / "judged.jsonl").read_text().splitlines()]
+    rows = [r for r in rows if r.get("case", "") == case]
     by: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in rows:
         text = ", ".join(f"{k}={v}" for k, v in r["settings"].items())

@@ -110,15 +110,17 @@ def _pipeline(name: str) -> ModuleType:
     return module
 
 
-def test_results_md_holds_the_grid_units_that_landed() -> None:
-    """docs/results.md's grid table is rebuilt from the committed units (docs/results/grid)."""
+@pytest.mark.parametrize("folder", ["docs/results/grid", "docs/results/grid-v2"])
+def test_results_md_holds_the_grid_units_that_landed(folder: str) -> None:
+    """docs/results.md's grid tables are rebuilt from the committed units (the old learner's
+    and v2's)."""
     grid_report = _pipeline("grid_report")
-    results = Path("docs/results/grid")
+    results = Path(folder)
     start, end = (marker.format(results) for marker in grid_report.BLOCK)
     page = (ROOT / "docs" / "results.md").read_text()
     block = page.split(start, 1)[1].split(end, 1)[0]
     assert block == "\n" + grid_report.summary(ROOT / results), (
-        "regenerate with `python pipelines/grid_report.py --units docs/results/grid "
+        f"regenerate with `python pipelines/grid_report.py --units {folder} "
         "--update docs/results.md`"
     )
 
