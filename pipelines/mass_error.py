@@ -211,6 +211,23 @@ def judged_table(folder: Path, case: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+CASES_BLOCK = ("<!-- mass-judged-cases: {} -->", "<!-- end mass-judged-cases -->")
+
+
+def cases_table(folder: Path) -> str:
+    """The scorers judged on board cases (`mass_judge.py --case`): precision per seed."""
+    rows = [json.loads(line) for line in (folder / "judged.jsonl").read_text().splitlines()]
+    by: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in (r for r in rows if r.get("case")):
+        by.setdefault((r["case"], r["scorer"]), []).append(r)
+    lines = ["| case | scorer | precision (seeds) | fit + score (s) |", "|---|---|---|---|"]
+    for (case, name), rs in by.items():
+        seeds = ", ".join(f"{r['precision']:.3f} ({r['seed']})" for r in rs)
+        seconds = np.mean([r["seconds"] for r in rs])
+        lines.append(f"| {case} | `{name}` | {seeds} | {seconds:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
 def report(folder: Path) -> str:
     """The study's markdown: every checkpoint's errors and precisions, then the errors and
     gaps by dimension of the most precise checkpoint."""

@@ -147,3 +147,8 @@ def test_leaderboard_md_holds_the_scorers_judged_on_the_mass_study() -> None:
     assert block == "\n" + study.judged_table(ROOT / results), (
         "regenerate the block from `pipelines/mass_error.judged_table`"
     )
+    start, end = (marker.format(results) for marker in study.CASES_BLOCK)
+    block = page.split(start, 1)[1].split(end, 1)[0]
+    assert block == "\n" + study.cases_table(ROOT / results), (
+        "regenerate the block from `pipelines/mass_error.cases_table`"
+    )
