@@ -10,7 +10,7 @@ in `results/ENV/`: every evaluation so far with its D4RL score, and the policy a
 as a policy file. The unit that reaches the end writes the shipped pair: the expert and the
 medium (D4RL's rule, the first checkpoint whose evaluation reaches a third of the expert's
 return). The expert is, by default (``expert_rule = "best"``), the best checkpoint by a fresh
-evaluation of the run's best few by their own: SAC on Hopper swings between 30 and 90 on
+evaluation of the run's best few by their own: SAC on Hopper swings between 30 and 100 on
 D4RL's scale from one checkpoint to the next (docs/results/experts), so the final checkpoint
 is a draw, and picking the single best 10-episode evaluation picks its luck as well; the fresh
 episodes (`confirm_episodes`, seeds no evaluation used) measure the candidates without that
@@ -38,7 +38,7 @@ import numpy as np
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_copy, atomic_write_text, sha256_of
 from dynshift.core.provenance import machine, source_revision
-from dynshift.core.ranges import AT_LEAST_ONE, SEED, check_ranges, check_seed
+from dynshift.core.ranges import COUNT, SEED, check_ranges, check_seed
 from dynshift.data.minari_io import normalised_score, versions
 from dynshift.data.policy_file import write_policy
 from dynshift.data.qualities import medium_checkpoint
@@ -73,14 +73,14 @@ class ExpertUnit:
     seed: int = field(default=0, metadata={"range": SEED})
     sac_settings: Mapping[str, str] = field(default_factory=dict)
     expert_rule: str = field(default="best", metadata={"choices": EXPERT_RULES})
-    confirm_top: int = field(default=5, metadata={"range": AT_LEAST_ONE})
-    confirm_episodes: int = field(default=50, metadata={"range": AT_LEAST_ONE})
+    confirm_top: int = field(default=5, metadata={"range": COUNT})
+    confirm_episodes: int = field(default=50, metadata={"range": COUNT})
 
     def __post_init__(self) -> None:
         get_base_env(self.env)
         check_seed(self.seed)
-        check_ranges(self, "expert unit", {"confirm_top": AT_LEAST_ONE,
-                                           "confirm_episodes": AT_LEAST_ONE})  # fmt: skip
+        check_ranges(self, "expert unit", {"confirm_top": COUNT,
+                                           "confirm_episodes": COUNT})  # fmt: skip
         if self.expert_rule not in EXPERT_RULES:
             raise DynshiftError(
                 f"unknown expert rule {self.expert_rule!r}; valid: {', '.join(EXPERT_RULES)}"
