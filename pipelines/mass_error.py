@@ -193,14 +193,20 @@ def setting_name(row: dict[str, Any]) -> str:
 JUDGED_BLOCK = ("<!-- mass-judged: {} -->", "<!-- end mass-judged -->")
 
 
+def precision(row: dict[str, Any]) -> float:
+    return row["residual_precision"]
+
+
+def judged_rows(folder: Path) -> list[dict[str, Any]]:
+    """`mass_judge.py`'s rows, in the order judged."""
+    return [json.loads(line) for line in (folder / "judged.jsonl").read_text().splitlines()]
+
+
 def judged_table(folder: Path, case: str = "") -> str:
-    """The registered scorers judged on the study's data, or on a board `case`
-    (`mass_judge.py`'s rows): precision per seed and the mean fit-and-score time, in the order
-    first judged."""
-    rows = [json.loads(line) for line in (folder / "judged.jsonl").read_text().splitlines()]
-    rows = [r for r in rows if r.get("case", "") == case]
+    """The registered scorers judged on the study's data, or on a board `case`: precision
+    per seed and the mean fit-and-score time, in the order first judged."""
     by: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for r in rows:
+    for r in (r for r in judged_rows(folder) if r.get("case", "") == case):
         text = ", ".join(f"{k}={v}" for k, v in r["settings"].items())
         by.setdefault((r["scorer"], text), []).append(r)
     lines = ["| scorer (settings) | precision, seeds 0 / 1 | fit + score (s) |", "|---|---|---|"]
@@ -216,9 +222,8 @@ CASES_BLOCK = ("<!-- mass-judged-cases: {} -->", "<!-- end mass-judged-cases -->
 
 def cases_table(folder: Path) -> str:
     """The scorers judged on board cases (`mass_judge.py --case`): precision per seed."""
-    rows = [json.loads(line) for line in (folder / "judged.jsonl").read_text().splitlines()]
     by: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for r in (r for r in rows if r.get("case")):
+    for r in (r for r in judged_rows(folder) if r.get("case")):
         by.setdefault((r["case"], r["scorer"]), []).append(r)
     lines = ["| case | scorer | precision (seeds) | fit + score (s) |", "|---|---|---|---|"]
     for (case, name), rs in by.items():
@@ -253,16 +258,15 @@ def report(folder: Path) -> str:
             f"| {r['seconds']:.0f} |"
         )
     names = DIMS.get(meta["env"], "").split(",")
-    for title, pick in (
-        ("the board's target size (1e4 rows), most updates", lambda r: r["size"] == 10_000),
-        ("the most precise checkpoint", lambda r: True),
-    ):
-        chosen = [r for r in rows if pick(r) and not r.get("shared") and r["members"] == 1]
-        if not chosen:
-            continue
-        best = max(chosen, key=lambda r: (r["updates"], r["residual_precision"]))
-        if title.startswith("the most"):
-            best = max(chosen, key=lambda r: r["residual_precision"])
+    plain = [r for r in rows if not r.get("shared") and r["members"] == 1]
+    board = [r for r in plain if r["size"] == 10_000]
+    picks = []
+    if board:
+        last = max(board, key=lambda r: (r["updates"], r["residual_precision"]))
+        picks.append(("the board's target size (1e4 rows), most updates", last))
+    if plain:
+        picks.append(("the most precise checkpoint", max(plain, key=precision)))
+    for title, best in picks:
         dims = names if len(names) == len(best["source_gap_by_dim"]) else [
             str(d) for d in range(len(best["source_gap_by_dim"]))
         ]  # fmt: skip

@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from dynshift.data.minari_io import load, read_transitions
-from dynshift.filtering.select import label_agreement, select_top
+from dynshift.leaderboard.judge import judged
 from dynshift.leaderboard.suite import PAPER, SUITES, env_cases, read_case, record_case
 from dynshift.scoring import make_scorer
 
@@ -56,17 +55,10 @@ def main() -> None:
         name, _, text = spec.partition(":")
         settings = dict(item.split("=", 1) for item in text.split(";")) if text else {}
         for seed in (int(s) for s in args.seeds.split(",")):
-            start = time.perf_counter()
-            scorer = make_scorer(name, seed, settings)
-            scorer.fit(target, source)
-            scores = scorer.score(source)
-            keep, _ = select_top(scores, 0.25)
-            agree = label_agreement(scores, np.asarray(source.gaps), keep)
+            measured = judged(make_scorer(name, seed, settings), name, target, source, 0.25)
             row = {
-                "scorer": name, "settings": settings, "seed": seed,
-                "config": scorer.config_dict(), "precision": agree["precision"],
-                "spearman": agree["spearman_score_vs_negative_gap"],
-                "seconds": time.perf_counter() - start,
+                "scorer": name, "settings": settings, "seed": seed, "config": measured["config"],
+                **{k: measured[k] for k in ("precision", "spearman", "seconds")},
                 "target": data["target"], "target_rows": len(target), "source": data["source"],
                 **({"case": args.case} if args.case else {}),
             }  # fmt: skip

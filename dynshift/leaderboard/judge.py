@@ -99,9 +99,16 @@ def measure(
     name: str, target: Transitions, source: Transitions, xi: float, seed: int
 ) -> dict[str, Any]:
     """One scorer fitted with `seed` and judged against the source's labels."""
+    return judged(scorer_factory(name)(seed), name, target, source, xi)
+
+
+def judged(
+    scorer: Scorer, name: str, target: Transitions, source: Transitions, xi: float
+) -> dict[str, Any]:
+    """A fresh scorer (any settings) fitted on the case and judged against its labels: the
+    board's measures, its fit-and-score time, its config and its fit's metrics."""
     if source.gaps is None:
         raise DynshiftError("the source has no dynamics-gap labels to judge against")
-    scorer = scorer_factory(name)(seed)
     start = time.perf_counter()
     report = scorer.fit(target, source)
     scores = np.asarray(scorer.score(source), dtype=np.float64)

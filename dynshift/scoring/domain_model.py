@@ -21,19 +21,17 @@ three-env leaderboard (docs/leaderboard.md), level with `model-delta` within the
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import torch
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.nets import as_tensor, mlp
+from dynshift.core.nets import mlp
 from dynshift.core.ranges import OPEN_UNIT, check_ranges
 from dynshift.core.transitions import Transitions
-from dynshift.scoring.base import LR_SCHEDULES, SCORER_RANGES, check_lr_schedule, target_rows
-from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
-from dynshift.scoring.residual import LabelScale, LabelUnitScorer, residual_weight, rms
+from dynshift.scoring.base import LR_SCHEDULES, SCORER_RANGES, check_lr_schedule
+from dynshift.scoring.residual import LabelUnitScorer, register_score_by, rms
 
 SCORE_BY = ("residual", "predicted-gap", "contrast")
 
@@ -106,16 +104,7 @@ class DomainModelScorer(LabelUnitScorer):
     def training_data(
         self, target: Transitions, source: Transitions, gen: torch.Generator
     ) -> dict[str, Any]:
-        rows = target_rows(target, self.config.holdout, gen)
-        self.scale = LabelScale.fit(target)
-        s_src, s_next_src = as_tensor(source.observations), as_tensor(source.next_observations)
-        return {
-            "held_out": rows["held_out"],
-            "target_x": self._inputs(rows["s"], rows["a"], 1.0),
-            "target_y": self.scale.standard_delta(rows["s"], rows["s_next"]),
-            "source_x": self._inputs(s_src, as_tensor(source.actions), 0.0),
-            "source_y": self.scale.standard_delta(s_src, s_next_src),
-        }
+        return self.both_domains(target, source, gen, self._inputs)
 
     def loss(self, data: dict[str, Any], gen: torch.Generator) -> torch.Tensor:
         half = self.config.batch // 2
@@ -144,28 +133,9 @@ class DomainModelScorer(LabelUnitScorer):
         return -(r_target.pow(2) - r_source.pow(2)).clamp(min=0).sqrt()
 
 
-def _maker(score_by: str) -> Any:
-    def make(seed: int, settings: Mapping[str, str]) -> DomainModelScorer:
-        config = DomainModelConfig(seed=seed, score_by=score_by)
-        return DomainModelScorer(configured(config, settings, fixed=("seed", "score_by")))
-
-    return make
-
-
 SUMMARIES = {
     "residual": "minus the residual of s' under f(s, a, target) of a model trained on both domains",
     "predicted-gap": "minus the distance between f(s, a, source) and f(s, a, target) of that model",
     "contrast": "that model's residual under the target condition less the one under the source's",
 }
-for _by, _name in NAMES.items():
-    SCORERS.add(
-        _name,
-        ScorerEntry(
-            _name,
-            _maker(_by),
-            DomainModelScorer.load,
-            "similarity",
-            SUMMARIES[_by],
-            td_weight=residual_weight,
-        ),
-    )
+register_score_by(DomainModelScorer, NAMES, SUMMARIES)

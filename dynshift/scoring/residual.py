@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -175,6 +175,46 @@ class LabelUnitScorer(TorchScorer):
 
     def load_extra(self, tensors: dict[str, torch.Tensor]) -> None:
         self.scale = LabelScale.from_tensors(tensors)
+
+    def both_domains(
+        self,
+        target: Transitions,
+        source: Transitions,
+        gen: torch.Generator,
+        inputs: Callable[[torch.Tensor, torch.Tensor, float], torch.Tensor],
+    ) -> dict[str, Any]:
+        """A two-domain model's training tensors: the target's rows less its hold-out and
+        every source row, as `inputs(s, a, domain)` (1.0 the target, 0.0 the source), their
+        state changes standardised by the target's `LabelScale` (fitted here)."""
+        rows = target_rows(target, self.config.holdout, gen)
+        self.scale = LabelScale.fit(target)
+        s_src, s_next_src = as_tensor(source.observations), as_tensor(source.next_observations)
+        return {
+            "held_out": rows["held_out"],
+            "target_x": inputs(rows["s"], rows["a"], 1.0),
+            "target_y": self.scale.standard_delta(rows["s"], rows["s_next"]),
+            "source_x": inputs(s_src, as_tensor(source.actions), 0.0),
+            "source_y": self.scale.standard_delta(s_src, s_next_src),
+        }
+
+
+def register_score_by(
+    scorer: type[LabelUnitScorer], names: Mapping[str, str], summaries: Mapping[str, str]
+) -> None:
+    """Registers one model's scores (its config's ``score_by`` -> name), each weighing a kept
+    row alpha * exp(score)."""
+    for by, name in names.items():
+
+        def make(seed: int, settings: Mapping[str, str], by: str = by) -> LabelUnitScorer:
+            config = scorer.config_class(seed=seed, score_by=by)
+            return scorer(configured(config, settings, fixed=("seed", "score_by")))
+
+        SCORERS.add(
+            name,
+            ScorerEntry(
+                name, make, scorer.load, "similarity", summaries[by], td_weight=residual_weight
+            ),
+        )
 
 
 class ResidualScorer(LabelUnitScorer):

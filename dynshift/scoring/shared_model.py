@@ -29,7 +29,6 @@ A kept row's Q-loss weight is alpha * exp(score), as for the other residual scor
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,9 +38,8 @@ from dynshift.core.errors import DynshiftError
 from dynshift.core.nets import as_tensor, mlp
 from dynshift.core.ranges import OPEN_UNIT, check_ranges
 from dynshift.core.transitions import Transitions
-from dynshift.scoring.base import LR_SCHEDULES, SCORER_RANGES, check_lr_schedule, target_rows
-from dynshift.scoring.registry import SCORERS, ScorerEntry, configured
-from dynshift.scoring.residual import LabelScale, LabelUnitScorer, residual_weight, rms
+from dynshift.scoring.base import LR_SCHEDULES, SCORER_RANGES, check_lr_schedule
+from dynshift.scoring.residual import LabelUnitScorer, register_score_by, rms
 
 SCORE_BY = ("residual", "whitened", "predicted-gap")
 FLOOR = 0.01  # a dimension's error scale at least this share of the mean: no division by ~0
@@ -121,16 +119,7 @@ class SharedModelScorer(LabelUnitScorer):
     def training_data(
         self, target: Transitions, source: Transitions, gen: torch.Generator
     ) -> dict[str, Any]:
-        rows = target_rows(target, self.config.holdout, gen)
-        self.scale = LabelScale.fit(target)
-        s_src, s_next_src = as_tensor(source.observations), as_tensor(source.next_observations)
-        return {
-            "held_out": rows["held_out"],
-            "target_x": self._inputs(rows["s"], rows["a"]),
-            "target_y": self.scale.standard_delta(rows["s"], rows["s_next"]),
-            "source_x": self._inputs(s_src, as_tensor(source.actions)),
-            "source_y": self.scale.standard_delta(s_src, s_next_src),
-        }
+        return self.both_domains(target, source, gen, lambda s, a, _: self._inputs(s, a))
 
     def loss(self, data: dict[str, Any], gen: torch.Generator) -> torch.Tensor:
         n = self.config.batch
@@ -190,28 +179,9 @@ class SharedModelScorer(LabelUnitScorer):
         return -rms(residual)
 
 
-def _maker(score_by: str) -> Any:
-    def make(seed: int, settings: Mapping[str, str]) -> SharedModelScorer:
-        config = SharedModelConfig(seed=seed, score_by=score_by)
-        return SharedModelScorer(configured(config, settings, fixed=("seed", "score_by")))
-
-    return make
-
-
 SUMMARIES = {
     "residual": "minus the residual of s' under a source model plus a small target head",
     "whitened": "that residual with each dimension in units of the model's held-out error",
     "predicted-gap": "minus the size of the target head: the gap that model predicts",
 }
-for _by, _name in NAMES.items():
-    SCORERS.add(
-        _name,
-        ScorerEntry(
-            _name,
-            _maker(_by),
-            SharedModelScorer.load,
-            "similarity",
-            SUMMARIES[_by],
-            td_weight=residual_weight,
-        ),
-    )
+register_score_by(SharedModelScorer, NAMES, SUMMARIES)
