@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The reproduction grid in units (`dynshift unit`): per seed, its own data drawn from the
-# shipped Hopper medium policy, every method of the grid as one stack on 10% of the target and
-# the behaviour-matched source, then target-only on 100%, all to BUDGET IQL steps of a HORIZON-
-# step schedule. Each finished unit lands its small outputs in docs/results/grid-v2/ and is
+# Hopper medium policy (POLICY, pinned below), every method of the grid as one stack on 10% of
+# the target and the behaviour-matched source, then target-only on 100%, all to BUDGET IQL
+# steps of a HORIZON-step schedule. Each finished unit lands its small outputs in docs/results/grid-v2/ and is
 # committed (COMMIT=1), then the report and docs/results.md's table are rebuilt from whatever
 # has landed. A unit killed midway lands nothing; the same command resumes it, and with the
 # work folder kept, BUDGET=300000 continues every seed from its 150000-step checkpoints.
@@ -20,6 +20,9 @@ RESULTS=${RESULTS:-docs/results/grid-v2}  # docs/results/grid: the units of IQL 
 WORK=${WORK:-workdir/grid}
 COMMIT=${COMMIT:-1}
 PART=${PART:-all}
+# the policy that records every unit's data, pinned by its bytes: grid v2 began on the Hopper
+# medium shipped before the experts issue, and a unit recorded by another policy is refused
+POLICY=${POLICY:-docs/results/policies/hopper-medium-b2ec29bb.safetensors}
 UNIT_ARGS=${UNIT_ARGS:-}  # e.g. "--size 2000 --horizon 400 --eval-every 100" for a smoke run
 D=${DYNSHIFT:-dynshift}
 PY=${PYTHON:-python}
@@ -29,7 +32,7 @@ commit=()
 for seed in $SEEDS; do
   # shellcheck disable=SC2086
   $D unit --seed "$seed" --budget "$BUDGET" --part "$PART" --work "$WORK" --results "$RESULTS" \
-      $UNIT_ARGS "${commit[@]}"
+      --policy-file "$POLICY" $UNIT_ARGS "${commit[@]}"
 done
 $PY "$here/grid_report.py" --units "$RESULTS" --budget "$BUDGET" --out "$RESULTS/report-b$BUDGET" \
   || echo "no unit has landed whole at $BUDGET steps: no report yet"

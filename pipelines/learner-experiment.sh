@@ -20,12 +20,14 @@ EVAL_EPISODES=${EVAL_EPISODES:-10}
 WORK=${WORK:-workdir/learner}
 RESULTS=${RESULTS:-docs/results/learner}
 PARTS=${PARTS:-default bc standardised as-before d3rlpy-returns d3rlpy-none}
+POLICY=${POLICY:-docs/results/policies/hopper-medium-b2ec29bb.safetensors}  # the grid's
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 
-DATASET=$("$PYTHON" - "$SIZE" <<'EOF'
+DATASET=$("$PYTHON" - "$SIZE" "$POLICY" <<'EOF'
 import sys
 from dynshift.offline.units import UnitConfig, draw_data
-drawn = draw_data(UnitConfig(seed=0, size=int(sys.argv[1])), ("target_full",), lambda m: None)
+cfg = UnitConfig(seed=0, size=int(sys.argv[1]), policy_file=sys.argv[2])
+drawn = draw_data(cfg, ("target_full",), lambda m: None)
 print(drawn["target_full"]["id"])
 EOF
 )

@@ -14,6 +14,7 @@ import pytest
 from click.testing import CliRunner, Result
 
 from dynshift.cli import main
+from dynshift.data.policy_file import resolve_policy
 from dynshift.offline.compare import run_score
 from dynshift.offline.units import FULL_BC, FULL_RUN, RUN_NAMES, budgets, landed_units
 
@@ -128,9 +129,14 @@ def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
     assert "seed 1 at 20 steps: the full part landed" in summary and "--part stack" in summary
     other = _unit(tmp_path, "--seed", "1", "--budget", "20", "--part", "stack", "--size", "700")
     assert other.exit_code == 2 and "other settings (size)" in other.output, other.output
+    # the policy is the same policy by its bytes, not by its name: a pinned copy goes on
+    expert = _unit(tmp_path, "--seed", "1", "--budget", "20", "--policy-file", "hopper-expert")
+    assert expert.exit_code == 2 and "other settings (policy_file)" in expert.output
+    pinned = tmp_path / "pinned.safetensors"
+    shutil.copy(resolve_policy("hopper-medium"), pinned)
 
     stack = _unit(
-        tmp_path, "--seed", "1", "--budget", "20", "--log-every", "1"
+        tmp_path, "--seed", "1", "--budget", "20", "--log-every", "1", "--policy-file", str(pinned)
     )  # only the stack left
     assert stack.exit_code == 0, stack.output
     assert "the full part of seed 1 at 20 steps has landed already" in stack.output

@@ -366,9 +366,15 @@ def check_same_unit(folder: Path, cfg: UnitConfig) -> None:
     record = Path(folder) / "unit.json"
     if not record.exists():
         return
-    landed = json.loads(record.read_text())["config"]
-    shared = {k: v for k, v in _config(cfg).items() if k != "log_every"}  # log_every: display
+    unit = json.loads(record.read_text())
+    landed = unit["config"]
+    # log_every is display; the policy is compared by its bytes below, so that a unit landed
+    # with a shipped name can go on from a pinned copy of the same file
+    shared = {k: v for k, v in _config(cfg).items() if k not in ("log_every", "policy_file")}
     differ = sorted(k for k, v in shared.items() if landed.get(k) != v)
+    policies = {part["policy"]["policy_sha256"] for part in unit["parts"].values()}
+    if policies != {read_policy(cfg.policy_file).sha256}:
+        differ.append("policy_file")
     if differ:
         raise DynshiftError(
             f"{folder} holds a part landed with other settings ({', '.join(differ)}); "
