@@ -60,10 +60,15 @@ def test_units_continue_one_run_and_the_last_writes_the_expert_and_its_medium(
     assert all(len(c) == 4 and "d4rl_score" in c for c in confirmed)
     assert expert.record["checkpoint"]["step"] == best["step"]
     assert expert.record["quality"] == "expert"
-    third = best["return"] / 3
-    first_above = next((e for e in record["evals"] if e["return"] >= third), None)
-    if first_above is not None:
-        assert medium.record["checkpoint"]["step"] == first_above["step"]
+    # the medium: of the first kept checkpoints past a third of the expert's fresh return,
+    # the first whose fresh return lies in a quarter to a half of it (else the first)
+    chosen = record["medium_checkpoint"]
+    past = [e["step"] for e in record["evals"] if e["return"] >= best["return"] / 3][:2]
+    tried = chosen["tried"]
+    assert [t["step"] for t in tried] == (past or [best_two[0]["step"]])
+    in_band = [t for t in tried if best["return"] / 4 <= t["return"] <= best["return"] / 2]
+    assert chosen["step"] == (in_band or tried)[0]["step"] == medium.record["checkpoint"]["step"]
+    assert medium.record["measured"]["return"] == (in_band or tried)[0]["return"]
 
 
 def test_the_final_rule_ships_the_last_checkpoint(tmp_path: Path) -> None:
@@ -82,8 +87,11 @@ def test_a_lost_work_folder_warm_restarts_from_the_landed_checkpoint(tmp_path: P
     landed = json.loads((folder / "run.json").read_text())
     assert landed["landed"]["resume"] == "resume.zip" and landed["warm_from"] is None
     assert (folder / "resume.zip").stat().st_size < 5 * 2**20  # the weights, not the buffer
+    # beside the milestone's, the actors the last unit may choose from land (both, of two)
+    assert landed["landed"]["kept"] == [200] and (folder / "step-200.safetensors").is_file()
     shutil.rmtree(tmp_path / "work")  # another machine: the replay buffer is gone
-    again = _unit(tmp_path, "--milestone", "600")
+    (folder / "step-200.safetensors").unlink()  # and, here, the landed actor of step 200
+    again = _unit(tmp_path, "--milestone", "600", "--policies", str(tmp_path / "policies"))
     assert again.exit_code == 0, again.output
     assert "warm restart from the landed step 400" in again.stderr
     record = json.loads((folder / "run.json").read_text())
@@ -91,6 +99,10 @@ def test_a_lost_work_folder_warm_restarts_from_the_landed_checkpoint(tmp_path: P
     assert record["evals"][:2] == landed["evals"]  # what landed stays; the run goes on
     run = next((tmp_path / "work").iterdir())
     assert json.loads((run / "run.json").read_text())["warm_from"] == 400
+    # the pair is chosen among the checkpoints still kept: 400 (landed) and 600
+    confirmed = {c["step"] for c in record["expert_checkpoint"]["confirmed"]}
+    tried = {t["step"] for t in record["medium_checkpoint"]["tried"]}
+    assert confirmed == {400, 600} and tried <= {400, 600}
 
 
 def test_a_milestone_off_the_schedule_is_one_line_and_trains_nothing(tmp_path: Path) -> None:

@@ -38,7 +38,7 @@ class Normaliser:
             for x in states
             for i in range(0, len(x), block)
         )
-        mean = total / n
+        mean = np.asarray(total / n)
         square = sum(
             ((x[i : i + block] - mean) ** 2).sum(axis=0)
             for x in states

@@ -15,8 +15,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from dynshift.core.errors import DynshiftError
 from dynshift.data.minari_io import load, provenance, read_transitions
 from dynshift.data.sac import SACConfig, SACRun
@@ -83,5 +81,4 @@ def _check_spaces(run: SACRun, env: str, shift: str, dataset_id: str) -> None:
 
 def mean_return(dataset_id: str) -> float:
     """The mean undiscounted episode return of a dataset (its episodes as stored)."""
-    data = read_transitions(load(dataset_id))
-    return float(np.mean([data.rewards[a:b].sum() for a, b in data.episode_bounds()]))
+    return float(read_transitions(load(dataset_id)).episode_returns().mean())  # as `summary`

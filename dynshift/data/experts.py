@@ -23,6 +23,15 @@ unit whose work folder is gone (another machine) warm-restarts the run from it
 (`SACRun.warm_start`): the buffer refills with random actions for `learning_starts` steps,
 then training goes on from the landed weights. What that costs in return is measured in
 docs/benchmarks.md (`bench_warm_restart.py`); the run records the step it restarted at.
+
+A lost work folder also loses the checkpoints the last unit chooses the pair from, so every
+unit lands, beside its milestone's, the actors (0.3 MB each) of the checkpoints that may be
+chosen: the run's `confirm_top` best evaluations so far (the expert's candidates) and the
+first evaluation to reach each of `MEDIUM_LEVELS` on D4RL's scale (the medium's, whatever the
+expert's return turns out to be). The last unit chooses among the checkpoints still kept (the
+work folder's and the landed ones), and says so. The medium is then measured on the same fresh
+episodes as the expert: the first kept checkpoint past the bar whose fresh return lies in a
+quarter to a half of the expert's ships (SAC's 10-episode evaluations swing by half on Hopper).
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -40,13 +50,14 @@ from dynshift.core.files import atomic_copy, atomic_write_text, sha256_of
 from dynshift.core.provenance import machine, source_revision
 from dynshift.core.ranges import COUNT, SEED, check_ranges, check_seed
 from dynshift.data.minari_io import normalised_score, versions
-from dynshift.data.policy_file import write_policy
-from dynshift.data.qualities import medium_checkpoint
+from dynshift.data.policy_file import read_policy, write_policy
 from dynshift.data.rollouts import episode_returns
-from dynshift.data.sac import ProgressHook, RunState, SACConfig, SACRun
+from dynshift.data.sac import NumpyActor, ProgressHook, RunState, SACConfig, SACRun
 from dynshift.envs.base import BASE_ENVS, get_base_env
 
 MEDIUM_FRACTION = 1 / 3  # D4RL's medium: a third of the expert's return
+MEDIUM_BAND = (1 / 4, 1 / 2)  # a medium's fresh return, as a share of the expert's
+MEDIUM_LEVELS = tuple(range(10, 65, 5))  # D4RL scores whose first crossing every unit lands
 EXPERT_RULES = ("best", "final")
 CONFIRM_SEED = 20_000_000  # fresh episodes: the run's own evaluations seed from 10_000_000
 
@@ -116,20 +127,48 @@ def _record(unit: ExpertUnit, run: SACRun, state: RunState) -> dict[str, Any]:
 
 
 def _policy(
-    run: SACRun, record: dict[str, Any], quality: str, step: int, path: Path,
+    actor: NumpyActor, record: dict[str, Any], quality: str, step: int, path: Path,
     measured: dict[str, Any] | None = None,
 ) -> str:  # fmt: skip
-    """Writes the run's policy at `step` as a policy file (with `measured`, its fresh
-    evaluation, which data it records is normalised by); returns its sha256."""
+    """Writes the actor of the run's checkpoint at `step` as a policy file (with `measured`,
+    its fresh evaluation, which data it records is normalised by); returns its sha256."""
     checkpoint = next(e for e in record["evals"] if e["step"] == step)
     meta = {k: record[k] for k in ("env", "shift", "seed", "sac", "sac_run")}
     if measured is not None:
         meta["measured"] = measured
     return write_policy(
-        path,
-        run.load_policy(step),
-        {**meta, "quality": quality, "checkpoint": checkpoint, "trained_with": record},
+        path, actor, {**meta, "quality": quality, "checkpoint": checkpoint, "trained_with": record}
     )
+
+
+Actors = dict[int, Callable[[], NumpyActor]]
+
+
+def kept_actors(run: SACRun, folder: Path) -> Actors:
+    """The checkpoints whose actor still exists, by step: those landed in `folder` (policy
+    files) and the run folder's (SB3 checkpoints; after a warm restart, only the later ones)."""
+    kept: Actors = {}
+    for path in folder.glob("step-*.safetensors"):
+        kept[int(path.stem.removeprefix("step-"))] = partial(_landed_actor, path)
+    for path in (run.folder / "checkpoints").glob("step_*.zip"):
+        step = int(path.stem.removeprefix("step_"))
+        kept[step] = partial(run.load_policy, step)
+    return kept
+
+
+def _landed_actor(path: Path) -> NumpyActor:
+    return read_policy(str(path)).actor
+
+
+def worth_keeping(evals: list[dict[str, float]], top: int) -> set[int]:
+    """The steps the last unit may choose the pair from (module doc), by the run's evaluations
+    (with their D4RL scores) so far."""
+    keep = {int(e["step"]) for e in sorted(evals, key=lambda e: -e["return"])[:top]}
+    for level in MEDIUM_LEVELS:
+        first = next((e for e in evals if e["d4rl_score"] >= level), None)
+        if first is not None:
+            keep.add(int(first["step"]))
+    return keep
 
 
 RESUME = "resume.zip"
@@ -153,33 +192,73 @@ def _warm_restart(run: SACRun, folder: Path) -> int | None:
     return run.warm_start(folder / RESUME, evals).steps
 
 
-def _expert(unit: ExpertUnit, run: SACRun, evals: list[dict[str, Any]]) -> dict[str, Any]:
+def _fresh(unit: ExpertUnit, run: SACRun, actors: Actors, steps: list[int]) -> list[dict[str, Any]]:
+    """Each checkpoint's return on the same fresh episodes (seeds no evaluation used)."""
+    env = run.make_env()
+    seed = CONFIRM_SEED + unit.seed * 1000
+    try:
+        measured = []
+        for step in steps:
+            returns = episode_returns(env, actors[step](), unit.confirm_episodes, seed)
+            measured.append({"step": step, "return": float(np.mean(returns)),
+                             "std": float(np.std(returns))})  # fmt: skip
+    finally:
+        env.close()
+    return scored(unit.env, measured)
+
+
+def _expert(
+    unit: ExpertUnit, run: SACRun, actors: Actors, evals: list[dict[str, Any]]
+) -> dict[str, Any]:
     """The shipped expert's checkpoint by `unit.expert_rule`, with the return its medium's bar
     is a third of (`expert_return`) and, for "best", every candidate's fresh evaluation."""
     if unit.expert_rule == "final":
         return {**evals[-1], "rule": "final", "expert_return": evals[-1]["return"]}
-    candidates = sorted(evals, key=lambda e: -e["return"])[: unit.confirm_top]
-    env = run.make_env()
-    seed = CONFIRM_SEED + unit.seed * 1000  # the same fresh episodes for every candidate
-    try:
-        measured = []
-        for e in candidates:
-            actor = run.load_policy(int(e["step"]))
-            returns = episode_returns(env, actor, unit.confirm_episodes, seed)
-            measured.append({"step": e["step"], "return": float(np.mean(returns)),
-                             "std": float(np.std(returns))})  # fmt: skip
-    finally:
-        env.close()
-    best = max(measured, key=lambda m: m["return"])
-    own = next(e for e in evals if e["step"] == best["step"])
-    fresh = scored(unit.env, measured)
+    kept = [e for e in evals if e["step"] in actors]
+    candidates = sorted(kept, key=lambda e: -e["return"])[: unit.confirm_top]
+    fresh = _fresh(unit, run, actors, [int(e["step"]) for e in candidates])
+    best = max(fresh, key=lambda m: m["return"])
     return {
-        **own,
-        "rule": f"best of the {len(candidates)} best evaluations by {unit.confirm_episodes} "
-        "fresh episodes",
+        **next(e for e in evals if e["step"] == best["step"]),
+        "rule": f"best of the {len(candidates)} best kept evaluations by "
+        f"{unit.confirm_episodes} fresh episodes",
         "expert_return": best["return"],
         "confirmed": fresh,
     }
+
+
+def _medium(
+    unit: ExpertUnit, run: SACRun, actors: Actors, evals: list[dict[str, Any]], expert: float
+) -> dict[str, Any]:
+    """D4RL's medium among the kept checkpoints (the first whose evaluation reaches a third of
+    the expert's return), measured on the expert's fresh episodes: the first of the next few
+    whose fresh return lies in `MEDIUM_BAND` of the expert's ships, else the first of them.
+    None past the bar (a short run): the best kept checkpoint stands in."""
+    kept = [e for e in evals if e["step"] in actors]
+    past = [e for e in kept if e["return"] >= MEDIUM_FRACTION * expert][: unit.confirm_top]
+    candidates = past or [max(kept, key=lambda e: e["return"])]
+    fresh = _fresh(unit, run, actors, [int(e["step"]) for e in candidates])
+    low, high = (share * expert for share in MEDIUM_BAND)
+    chosen = next((m for m in fresh if low <= m["return"] <= high), fresh[0])
+    return {
+        **next(e for e in evals if e["step"] == chosen["step"]),
+        "rule": f"the first kept evaluation >= {MEDIUM_FRACTION:.4g} x the expert's whose "
+        f"{unit.confirm_episodes} fresh episodes return {MEDIUM_BAND[0]:.4g}-"
+        f"{MEDIUM_BAND[1]:.4g} x the expert's",
+        "measured": {**chosen, "episodes": unit.confirm_episodes},
+        "tried": fresh,
+    }
+
+
+def _land_kept(run: SACRun, record: dict[str, Any], folder: Path, top: int) -> list[int]:
+    """Lands the actors worth keeping (module doc) that only the work folder holds."""
+    landed = []
+    for step in sorted(worth_keeping(record["evals"], top)):
+        path = folder / f"step-{step}.safetensors"
+        if not path.exists() and run.checkpoint(step).exists():
+            _policy(run.load_policy(step), record, "checkpoint", step, path)
+            landed.append(step)
+    return landed
 
 
 def run_expert_unit(
@@ -205,23 +284,26 @@ def run_expert_unit(
     record = _record(unit, run, state)
     folder.mkdir(parents=True, exist_ok=True)
     policy = folder / f"step-{state.steps}.safetensors"
-    landed = {"step": state.steps, "policy": policy.name}
-    landed["sha256"] = _policy(run, record, "checkpoint", state.steps, policy)
+    landed: dict[str, Any] = {"step": state.steps, "policy": policy.name}
+    landed["sha256"] = _policy(run.load_policy(state.steps), record, "checkpoint", state.steps,
+                               policy)  # fmt: skip
+    landed["kept"] = _land_kept(run, record, folder, unit.confirm_top)
     atomic_copy(run.checkpoint(state.steps), folder / RESUME)
     landed["resume"], landed["resume_sha256"] = RESUME, sha256_of(folder / RESUME)
     if state.steps == sac.total_steps and policies is not None:
-        expert = _expert(unit, run, record["evals"])
-        medium = medium_checkpoint(state, MEDIUM_FRACTION, expert_return=expert["expert_return"])
+        actors = kept_actors(run, folder)
+        expert = _expert(unit, run, actors, record["evals"])
+        medium = _medium(unit, run, actors, record["evals"], expert["expert_return"])
         record["expert_checkpoint"], record["medium_checkpoint"] = expert, medium
         fresh = next((c for c in expert.get("confirmed", []) if c["step"] == expert["step"]), None)
         if fresh is not None:
             fresh = {**fresh, "episodes": unit.confirm_episodes}
         for quality, step, measured in (
-            ("expert", expert["step"], fresh),
-            ("medium", medium["step"], None),
+            ("expert", int(expert["step"]), fresh),
+            ("medium", int(medium["step"]), medium["measured"]),
         ):
             path = Path(policies) / f"{unit.env}-{quality}.safetensors"
-            _policy(run, record, quality, int(step), path, measured)
+            _policy(actors[step](), record, quality, step, path, measured)
     atomic_write_text(
         folder / "run.json", json.dumps({**record, "landed": landed}, indent=2) + "\n"
     )

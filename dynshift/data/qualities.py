@@ -67,19 +67,17 @@ def medium_checkpoint(
     state: RunState,
     fraction: float,
     target_return: float | None = None,
-    expert_return: float | None = None,
 ) -> dict[str, float]:
     """The first checkpoint whose evaluation reaches `fraction` of the expert's return (the
-    final evaluation's unless `expert_return` gives it), or with `target_return` the
-    checkpoint whose evaluation is closest to it (earliest on ties).
+    final evaluation's), or with `target_return` the checkpoint whose evaluation is closest
+    to it (earliest on ties).
 
     A final return below 0 (a short HalfCheetah run) makes the fraction a bar above the expert
     that no checkpoint may reach: then the best checkpoint stands in.
     """
     if target_return is not None:
         return min(state.evals, key=lambda e: abs(e["return"] - target_return))
-    expert = state.evals[-1]["return"] if expert_return is None else expert_return
-    threshold = fraction * expert
+    threshold = fraction * state.evals[-1]["return"]
     best = max(state.evals, key=lambda e: e["return"])
     return next((e for e in state.evals if e["return"] >= threshold), best)
 
