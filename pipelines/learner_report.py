@@ -8,6 +8,12 @@ best, the episode lengths at the end; a 95% bootstrap interval over seeds; the d
 hash of every run) and ``curves.png`` (each run's D4RL score at every evaluation).
 
     python pipelines/learner_report.py --results docs/results/learner
+
+``--also LEARNER=GLOB`` adds runs recorded elsewhere as a learner of their own: the default
+adds the old grid's 100%-target runs (dynshift's IQL before the fix, on 1e6 rows of the same
+policy, the same schedule, three seeds and three draws of their own) as ``as-before (grid)``.
+A row lists the content hash of every draw its seeds trained on: rows drawn on another machine
+(another CPU's floating point) are the same distribution, not the same bytes.
 """
 
 from __future__ import annotations
@@ -22,10 +28,15 @@ import numpy as np
 
 from dynshift.offline.compare import bootstrap_interval, evaluation_scores, evaluations
 
+ALSO = ("as-before (grid)=docs/results/grid/s*/b150000/target-only-100pct",)
 
-def run_summary(folder: Path, at: int | None = None) -> dict[str, Any] | None:
+
+def run_summary(
+    folder: Path, at: int | None = None, learner: str | None = None
+) -> dict[str, Any] | None:
     """One run's scores on D4RL's scale up to step `at` (all: None) and what it trained on;
-    None for a run that has not reached `at`."""
+    None for a run that has not reached `at`. `learner`: the run's row, when its folder's
+    parent does not name it (then the method is target-only)."""
     run = json.loads((folder / "run.json").read_text())
     steps, scores = evaluation_scores(folder, "d4rl", run)
     rows = evaluations(folder)
@@ -43,8 +54,8 @@ def run_summary(folder: Path, at: int | None = None) -> dict[str, Any] | None:
     seed = run["seed"] if "seed" in run else run["config"]["seed"]
     return {
         "folder": folder,
-        "learner": folder.parent.name,
-        "method": folder.name.rsplit("-s", 1)[0],
+        "learner": learner or folder.parent.name,
+        "method": "target-only" if learner else folder.name.rsplit("-s", 1)[0],
         "seed": int(seed),
         "steps": steps,
         "scores": scores,
@@ -78,10 +89,15 @@ def table(runs: list[dict[str, Any]]) -> list[str]:
             f"| {learner} | {method} | {','.join(str(r['seed']) for r in group)} "
             f"| {np.mean([r['final'] for r in group]):.1f} | {last3.mean():.1f} "
             f"[{low:.1f}, {high:.1f}] | {per_seed} | {np.mean([r['best3'] for r in group]):.1f} "
-            f"| {held} | {np.mean([r['length_end'] for r in group]):.0f} "
+            f"| {held} | {_length(group)} "
             f"| {int(group[0]['steps'][-1])} | {', '.join(sorted({r['data'] for r in group}))} |"
         )
     return lines
+
+
+def _length(group: list[dict[str, Any]]) -> str:
+    lengths = [r["length_end"] for r in group]
+    return "not recorded" if np.isnan(lengths).any() else f"{np.mean(lengths):.0f}"
 
 
 def curves(runs: list[dict[str, Any]], path: Path) -> None:
@@ -109,11 +125,19 @@ def curves(runs: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def report(results: Path, at: int) -> tuple[str, list[dict[str, Any]]]:
-    """learner.md's text from the runs landed under `results`, and the runs for the curves."""
-    folders = sorted(p.parent for p in results.glob("*/*/run.json"))
-    runs = [r for f in folders if (r := run_summary(f)) is not None]
-    common = [r for f in folders if (r := run_summary(f, at)) is not None]
+def report(
+    results: Path, at: int, also: tuple[str, ...] = ALSO
+) -> tuple[str, list[dict[str, Any]]]:
+    """learner.md's text from the runs landed under `results` and those `also` names
+    (LEARNER=GLOB), and the runs for the curves."""
+    folders: list[tuple[Path, str | None]] = [
+        (p.parent, None) for p in sorted(results.glob("*/*/run.json"))
+    ]
+    for item in also:
+        learner, _, pattern = item.partition("=")
+        folders += [(p, learner) for p in sorted(Path().glob(pattern))]
+    runs = [r for f, name in folders if (r := run_summary(f, None, name)) is not None]
+    common = [r for f, name in folders if (r := run_summary(f, at, name)) is not None]
     lines = [
         "# The collapse experiment: every learner on the same rows",
         "",
@@ -122,7 +146,11 @@ def report(results: Path, at: int) -> tuple[str, list[dict[str, Any]]]:
         "(Hopper: random -20.3, expert 3234.3); last 3 = mean of the last three evaluations, "
         "best 3 = the best mean of three consecutive evaluations; the "
         "interval is a 95% bootstrap over seeds; data = the first 8 hex digits of the rows' "
-        "content hash.",
+        "content hash, one per draw its seeds trained on (257348b4: seed 0's 1e6 rows of the "
+        "Hopper medium policy b2ec29bb, drawn on an AMD EPYC; the same seed's draw on an Intel "
+        "Xeon is another set of rows of the same policy). `as-before (grid)`: dynshift's IQL "
+        "before the fix (raw rewards, standardised states, log-std floor -20), the old grid's "
+        "runs on 100% of its targets (`docs/results/grid/`).",
         "",
         f"## Every run at step {at} (the evaluations up to it)",
         "",
@@ -142,8 +170,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--results", type=Path, default=Path("docs/results/learner"))
     parser.add_argument("--at", type=int, default=100_000, help="the common step of table 1")
+    parser.add_argument("--also", nargs="*", default=list(ALSO), help="LEARNER=GLOB (doc)")
     args = parser.parse_args()
-    text, runs = report(args.results, args.at)
+    text, runs = report(args.results, args.at, tuple(args.also))
     (args.results / "learner.md").write_text(text)
     curves(runs, args.results / "curves.png")
     print(text)

@@ -134,7 +134,11 @@ def test_the_learner_report_is_its_committed_runs(monkeypatch: pytest.MonkeyPatc
     assert (ROOT / results / "learner.md").read_text() == text, (
         "regenerate with `python pipelines/learner_report.py --results docs/results/learner`"
     )
-    assert {r["data"] for r in runs} == {"257348b4"}  # every learner on the same rows
+    # every learner's seed 0 on the same rows; the old grid's runs on their own three draws
+    assert {r["data"] for r in runs if r["seed"] == 0 and "(grid)" not in r["learner"]} == {
+        "257348b4"
+    }
+    assert {r["seed"] for r in runs if r["learner"] == "as-before (grid)"} == {0, 1, 2}
 
 
 def test_leaderboard_md_holds_the_scorers_judged_on_the_mass_study() -> None:
