@@ -16,6 +16,7 @@ from dynshift.core.errors import DynshiftError
 from dynshift.data.collect import CollectConfig, collect
 from dynshift.data.policy_file import RECORD_KEY, actor_arrays, read_policy, shipped_policies
 from dynshift.data.sac import SACRun
+from dynshift.envs.base import get_base_env
 from dynshift.filtering.select import select_top
 from tests.helpers import TINY_SAC
 
@@ -175,6 +176,26 @@ def test_shipped_policies_are_policy_files() -> None:
         policy = read_policy(name)
         assert policy.record["env"] == name.split("-")[0]
         assert policy.record["quality"] == name.split("-", 1)[1]
+
+
+def test_shipped_pairs_from_expert_units_meet_the_bar() -> None:
+    """An expert the expert rule chose (it records its fresh return) scores at least 70 on
+    D4RL's scale on those episodes, and its medium, of the same run, returns a quarter to a
+    half of it on the same episodes (the experts issue's bar)."""
+    checked = []
+    for name in shipped_policies():
+        expert = read_policy(name)
+        if expert.record["quality"] != "expert" or "measured" not in expert.record:
+            continue  # an early checkpoint, shipped before the expert units
+        base = get_base_env(expert.record["env"])
+        fresh = expert.record["measured"]["return"]
+        assert 100 * (fresh - base.d4rl_random) / (base.d4rl_expert - base.d4rl_random) >= 70
+        medium = read_policy(name.replace("-expert", "-medium"))
+        assert medium.record["sac_run"] == expert.record["sac_run"]
+        assert medium.record["measured"]["episodes"] == expert.record["measured"]["episodes"]
+        assert fresh / 4 <= medium.record["measured"]["return"] <= fresh / 2
+        checked.append(name)
+    assert "hopper-expert" in checked
 
 
 class NearestTargetState:
