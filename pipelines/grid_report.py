@@ -147,18 +147,21 @@ def landed_table(units: list[Path]) -> str:
 
 
 def expert_note(units: list[Path]) -> str:
-    """Why the units' tables use D4RL's references: the expert the data measured (the shipped
-    policy's last SAC evaluation) against the medium checkpoint that recorded the data."""
+    """Why the units' tables use D4RL's references: the expert the data measured (for a policy
+    of an early short run, its run's last SAC evaluation) against the medium checkpoint that
+    recorded the data."""
     policy = json.loads((units[0] / "unit.json").read_text())["parts"]["full"]["policy"]
+    d4rl = d4rl_references(json.loads((units[0] / FULL_RUN / "run.json").read_text()))
+    scale = f"D4RL's references (0 = return {d4rl[0]:.1f}, 100 = return {d4rl[1]:.1f})"
+    if "expert_checkpoint" not in policy:  # a pair of `expert-unit`: its own expert is real
+        return f"The scores here use {scale}; the report also has the data's own.\n"
     expert, medium = policy["expert_checkpoint"], policy["checkpoint"]
     verdict = "below" if expert["return"] < medium["return"] else "above"
-    d4rl = d4rl_references(json.loads((units[0] / FULL_RUN / "run.json").read_text()))
     return (
         f"The data's measured expert is the shipped policy's last SAC evaluation (step "
         f"{expert['step']}, return {expert['return']:.0f}), {verdict} the medium checkpoint "
         f"that recorded the data (step {medium['step']}, return {medium['return']:.0f}), so "
-        f"the scores here use D4RL's references (0 = return {d4rl[0]:.1f}, 100 = return "
-        f"{d4rl[1]:.1f}); the report has both.\n"
+        f"the scores here use {scale}; the report has both.\n"
     )
 
 
