@@ -166,15 +166,17 @@ def expert_note(units: list[Path]) -> str:
 
 
 def pending(results: Path) -> str:
-    """The unit folders with one part landed, which the tables leave out."""
+    """The unit folders with one part landed, which the tables leave out, and the recipe's
+    command for the rest (it passes the policy the grid is pinned to)."""
     lines = []
     for unit in partial_units(results):
         done = landed_parts(unit)
         left = [p for p in PARTS if p not in done]
+        seed, budget = unit.parent.name[1:], unit.name[1:]
         lines.append(
-            f"- seed {unit.parent.name[1:]} at {unit.name[1:]} steps: the {', '.join(done)} "
-            f"part landed, the {', '.join(left)} part not yet (`dynshift unit --seed "
-            f"{unit.parent.name[1:]} --budget {unit.name[1:]} --part {left[0]}`)"
+            f"- seed {seed} at {budget} steps: the {', '.join(done)} part landed, the "
+            f"{', '.join(left)} part not yet (`SEEDS={seed} BUDGET={budget} PART={left[0]} "
+            "bash pipelines/grid-units.sh`)"
         )
     if not lines:
         return ""
@@ -311,8 +313,8 @@ def summary(results: Path) -> str:
     landed, waiting = budgets(results), pending(results)
     if not landed:
         return (
-            "No grid unit has landed whole yet. `dynshift unit --seed 0 --commit` runs and "
-            "lands the first (pipelines/grid-units.sh runs every seed).\n"
+            "No grid unit has landed whole yet. `SEEDS=0 bash pipelines/grid-units.sh` runs "
+            "and lands the first (without SEEDS, every seed).\n"
             + ("\n" + waiting if waiting else "")
         )
     parts = [waiting] if waiting else []

@@ -126,7 +126,7 @@ def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
     assert landed_units(tmp_path / "results", 20) == [] and budgets(tmp_path / "results") == []
     summary = report.summary(tmp_path / "results")
     assert "No grid unit has landed whole yet" in summary
-    assert "seed 1 at 20 steps: the full part landed" in summary and "--part stack" in summary
+    assert "seed 1 at 20 steps: the full part landed" in summary and "PART=stack" in summary
     other = _unit(tmp_path, "--seed", "1", "--budget", "20", "--part", "stack", "--size", "700")
     assert other.exit_code == 2 and "other settings (size)" in other.output, other.output
     # the policy is the same policy by its bytes, not by its name: a pinned copy goes on
