@@ -208,40 +208,40 @@ def _fresh(unit: ExpertUnit, run: SACRun, actors: Actors, steps: list[int]) -> l
 
 
 def _expert(
-    unit: ExpertUnit, run: SACRun, actors: Actors, evals: list[dict[str, Any]]
+    unit: ExpertUnit, run: SACRun, actors: Actors, kept: list[dict[str, Any]]
 ) -> dict[str, Any]:
-    """The shipped expert's checkpoint by `unit.expert_rule`, with the return its medium's bar
-    is a third of (`expert_return`) and, for "best", every candidate's fresh evaluation."""
+    """The shipped expert's checkpoint among the `kept` evaluations by `unit.expert_rule`,
+    with the return its medium's bar is a third of (`expert_return`) and, for "best", every
+    candidate's fresh evaluation and the chosen one's (`measured`)."""
     if unit.expert_rule == "final":
-        return {**evals[-1], "rule": "final", "expert_return": evals[-1]["return"]}
-    kept = [e for e in evals if e["step"] in actors]
+        return {**kept[-1], "rule": "final", "expert_return": kept[-1]["return"]}
     candidates = sorted(kept, key=lambda e: -e["return"])[: unit.confirm_top]
     fresh = _fresh(unit, run, actors, [int(e["step"]) for e in candidates])
     best = max(fresh, key=lambda m: m["return"])
     return {
-        **next(e for e in evals if e["step"] == best["step"]),
+        **next(e for e in candidates if e["step"] == best["step"]),
         "rule": f"best of the {len(candidates)} best kept evaluations by "
         f"{unit.confirm_episodes} fresh episodes",
         "expert_return": best["return"],
+        "measured": {**best, "episodes": unit.confirm_episodes},
         "confirmed": fresh,
     }
 
 
 def _medium(
-    unit: ExpertUnit, run: SACRun, actors: Actors, evals: list[dict[str, Any]], expert: float
+    unit: ExpertUnit, run: SACRun, actors: Actors, kept: list[dict[str, Any]], expert: float
 ) -> dict[str, Any]:
     """D4RL's medium among the kept checkpoints (the first whose evaluation reaches a third of
     the expert's return), measured on the expert's fresh episodes: the first of the next few
     whose fresh return lies in `MEDIUM_BAND` of the expert's ships, else the first of them.
     None past the bar (a short run): the best kept checkpoint stands in."""
-    kept = [e for e in evals if e["step"] in actors]
     past = [e for e in kept if e["return"] >= MEDIUM_FRACTION * expert][: unit.confirm_top]
     candidates = past or [max(kept, key=lambda e: e["return"])]
     fresh = _fresh(unit, run, actors, [int(e["step"]) for e in candidates])
     low, high = (share * expert for share in MEDIUM_BAND)
     chosen = next((m for m in fresh if low <= m["return"] <= high), fresh[0])
     return {
-        **next(e for e in evals if e["step"] == chosen["step"]),
+        **next(e for e in candidates if e["step"] == chosen["step"]),
         "rule": f"the first kept evaluation >= {MEDIUM_FRACTION:.4g} x the expert's whose "
         f"{unit.confirm_episodes} fresh episodes return {MEDIUM_BAND[0]:.4g}-"
         f"{MEDIUM_BAND[1]:.4g} x the expert's",
@@ -292,18 +292,14 @@ def run_expert_unit(
     landed["resume"], landed["resume_sha256"] = RESUME, sha256_of(folder / RESUME)
     if state.steps == sac.total_steps and policies is not None:
         actors = kept_actors(run, folder)
-        expert = _expert(unit, run, actors, record["evals"])
-        medium = _medium(unit, run, actors, record["evals"], expert["expert_return"])
+        kept = [e for e in record["evals"] if e["step"] in actors]
+        expert = _expert(unit, run, actors, kept)
+        medium = _medium(unit, run, actors, kept, expert["expert_return"])
         record["expert_checkpoint"], record["medium_checkpoint"] = expert, medium
-        fresh = next((c for c in expert.get("confirmed", []) if c["step"] == expert["step"]), None)
-        if fresh is not None:
-            fresh = {**fresh, "episodes": unit.confirm_episodes}
-        for quality, step, measured in (
-            ("expert", int(expert["step"]), fresh),
-            ("medium", int(medium["step"]), medium["measured"]),
-        ):
+        for quality, chosen in (("expert", expert), ("medium", medium)):
+            step = int(chosen["step"])
             path = Path(policies) / f"{unit.env}-{quality}.safetensors"
-            _policy(actors[step](), record, quality, step, path, measured)
+            _policy(actors[step](), record, quality, step, path, chosen.get("measured"))
     atomic_write_text(
         folder / "run.json", json.dumps({**record, "landed": landed}, indent=2) + "\n"
     )
