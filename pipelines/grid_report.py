@@ -79,6 +79,7 @@ UNIT_ORDERINGS = (  # curation against its controls, and the paper's claims
 SCORES = {"final": 1, "last-3": 3}
 UNIT_REFERENCE = "d4rl"  # the units' headline: their measured expert can sit below the medium
 AXIS = {"target": "measured expert = 100", "d4rl": "D4RL's expert = 100"}
+ONE_SEED = "one seed: none"  # an interval or P(> 0) over a single seed would read as certainty
 Rows = Callable[[int, str], list[MethodScores]]  # (last, reference) -> the table's rows
 
 
@@ -192,8 +193,9 @@ def score_table(rows: list[MethodScores]) -> str:
     ]
     for r in rows:
         low, high = r.interval()
+        interval = f"[{low:.1f}, {high:.1f}]" if len(r.scores) > 1 else ONE_SEED
         lines.append(
-            f"| {r.method} | {r.mean:.1f} +- {r.std:.1f} | [{low:.1f}, {high:.1f}] "
+            f"| {r.method} | {r.mean:.1f} +- {r.std:.1f} | {interval} "
             f"| {len(r.scores)} | {100 * r.mean / full:.0f}% |"
         )
     return "\n".join(lines) + "\n"
@@ -210,7 +212,10 @@ def ordering_table(
             continue
         low, high, p = bootstrap_difference(by[better], by[worse])
         diff = by[better].mean() - by[worse].mean()
-        lines.append(f"| {better} >= {worse} | {diff:+.1f} | [{low:+.1f}, {high:+.1f}] | {p:.2f} |")
+        spread = f"[{low:+.1f}, {high:+.1f}] | {p:.2f}"
+        if min(len(by[better]), len(by[worse])) < 2:
+            spread = f"{ONE_SEED} | {ONE_SEED}"
+        lines.append(f"| {better} >= {worse} | {diff:+.1f} | {spread} |")
     return "\n".join(lines) + "\n"
 
 
@@ -292,8 +297,9 @@ def units_report(results: Path, budget: int, out: Path) -> str:
     units = landed_units(results, budget)
     if not units:
         raise SystemExit(f"no unit has landed at {budget} steps under {results}")
+    count = f"{len(units)} seed{'s' if len(units) > 1 else ''}"
     header = (
-        f"### The units this report is built from ({len(units)} seeds)\n\n"
+        f"### The units this report is built from ({count})\n\n"
         + landed_table(units)
         + "\n"
         + expert_note(units)
@@ -321,7 +327,8 @@ def summary(results: Path) -> str:
     for budget in reversed(landed):
         units = landed_units(results, budget)
         seeds = ", ".join(u.parent.name[1:] for u in units)
-        parts.append(f"#### At {budget} IQL steps (seeds {seeds})\n\n" + landed_table(units))
+        label = "seeds" if len(units) > 1 else "seed"
+        parts.append(f"#### At {budget} IQL steps ({label} {seeds})\n\n" + landed_table(units))
         parts.append(expert_note(units))
         rows = {name: unit_scores(units, last, UNIT_REFERENCE) for name, last in SCORES.items()}
         for name, table in rows.items():

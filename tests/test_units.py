@@ -90,7 +90,8 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
         assert whole.startswith((landed / name / "metrics.csv").read_text())
         assert whole == (tmp_path / "r2" / "s0" / "b40" / name / "metrics.csv").read_text()
     text = _grid_report().units_report(tmp_path / "results", 40, tmp_path / "report")
-    assert "| igdf-model-domain >= balanced |" in text and "(1 seeds)" in text
+    assert "| igdf-model-domain >= balanced |" in text and "(1 seed)" in text
+    assert "| one seed: none | one seed: none |" in text  # no interval over a single seed
     assert landed_units(tmp_path / "results", 40) == [tmp_path / "results" / "s0" / "b40"]
     page = tmp_path / "page.md"
     start, end = (m.format(tmp_path / "results") for m in _grid_report().BLOCK)
@@ -98,7 +99,7 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
     _grid_report().update_page(page, tmp_path / "results")
     text = page.read_text()
     assert "old" not in text and text.endswith(f"{end}\nafter\n")
-    assert text.index("At 40 IQL steps (seeds 0)") < text.index("At 20 IQL steps (seeds 0)")
+    assert text.index("At 40 IQL steps (seed 0)") < text.index("At 20 IQL steps (seed 0)")
     # the page's scores are D4RL's, since a unit's measured expert may sit below its medium
     d4rl = run_score(tmp_path / "results" / "s0" / "b40" / "target-only", 3, "d4rl")
     assert f"| target-only | {d4rl:.1f} +- 0.0 |" in text and "D4RL's expert = 100" in text
@@ -146,7 +147,7 @@ def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
     )
     assert landed_units(tmp_path / "results", 20) == [landed]
     summary = report.summary(tmp_path / "results")
-    assert "At 20 IQL steps (seeds 1)" in summary and "Landed in part" not in summary
+    assert "At 20 IQL steps (seed 1)" in summary and "Landed in part" not in summary
     again = _unit(tmp_path, "--seed", "1", "--budget", "20", "--part", "stack")
     assert again.exit_code == 0 and "has landed already" in again.output
 
