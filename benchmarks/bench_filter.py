@@ -26,6 +26,7 @@ import argparse
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -123,11 +124,12 @@ def busy_jiffies() -> tuple[int, int]:
     return sum(fields) - idle, sum(fields)
 
 
-def fit_times(workdir: Path, rounds: int = 2) -> list[dict]:
-    """Every scorer's fit and score seconds (median over rounds), alternating the order."""
+def fit_times(workdir: Path, rounds: int = 2, only: tuple[str, ...] = ()) -> list[dict]:
+    """Every trained scorer's (or `only` and `igdf`'s) fit and score seconds, the median over
+    rounds, alternating the order."""
     from dynshift.scoring import SCORERS
 
-    names = [n for n in SCORERS if SCORERS.get(n).trains]
+    names = [n for n in SCORERS if SCORERS.get(n).trains and (not only or n in {*only, "igdf"})]
     env = {**os.environ, "MINARI_DATASETS_PATH": str(workdir / "minari"), "OMP_NUM_THREADS": "1"}
     times: dict[str, list[dict]] = {n: [] for n in names}
     busy0, total0 = busy_jiffies()
@@ -147,19 +149,23 @@ def fit_times(workdir: Path, rounds: int = 2) -> list[dict]:
     load = (busy1 - busy0) / (total1 - total0) * cores  # cores kept busy on average
     rows = []
     for name in names:
-        fit = float(sorted(t["fit"] for t in times[name])[len(times[name]) // 2])
-        score = float(sorted(t["score"] for t in times[name])[len(times[name]) // 2])
+        fit = statistics.median(t["fit"] for t in times[name])
+        score = statistics.median(t["score"] for t in times[name])
         rows.append({"scorer": name, "fit": fit, "score": score, "cores_busy": load})
     return rows
 
 
 def render_fits(rows: list[dict], rounds: int) -> str:
+    from dynshift.core.provenance import machine
+
     igdf = next(r["fit"] for r in rows if r["scorer"] == "igdf")
     lines = [
         FITS_SECTION,
         "",
-        f"{date.today()}, {platform.machine()}, {os.cpu_count()} cores, one torch thread per "
-        "scorer. Command: `python benchmarks/bench_filter.py --fits`. The data above (1e5 "
+        f"{date.today()}, {machine()['cpu']} ({platform.machine()}), {os.cpu_count()} cores, "
+        "one torch thread per "
+        "scorer. Command: `python benchmarks/bench_filter.py --fits` (`--scorer NAME` for some "
+        "only). The data above (1e5 "
         f"target, 1e6 source rows), default settings, median of {rounds} round(s) in "
         "alternating order; "
         f"on average {rows[0]['cores_busy']:.2f} cores were busy during the measurement "
@@ -262,12 +268,20 @@ def main() -> None:
     parser.add_argument("--write", type=Path, default=None)
     parser.add_argument("--fits", action="store_true", help="Every scorer's fit time instead.")
     parser.add_argument("--rounds", type=int, default=2, help="Rounds of --fits (median).")
+    parser.add_argument(
+        "--scorer", action="append", default=[], help="With --fits: only these (and igdf)."
+    )
     args = parser.parse_args()
+    from dynshift.scoring import SCORERS
+
+    unknown = sorted(set(args.scorer) - set(SCORERS))
+    if unknown:
+        parser.error(f"unknown scorer(s) {', '.join(unknown)}; valid: {', '.join(SCORERS)}")
     start = time.perf_counter()
     prepare(args.workdir)
     print(f"data ready in {time.perf_counter() - start:.0f} s", file=sys.stderr)
     if args.fits:
-        text = render_fits(fit_times(args.workdir, args.rounds), args.rounds)
+        text = render_fits(fit_times(args.workdir, args.rounds, tuple(args.scorer)), args.rounds)
         print(text)
         if args.write:
             write_section(args.write, text)

@@ -21,8 +21,8 @@ transition scores, in the units of the ground-truth labels (`dynshift.scoring.re
   is, blind to the row's own s'.
 
 Its defaults (2.5e4 updates, the step size 3e-3 decaying to 0 on a cosine) are the most
-precise settings measured on that case; they cost about 6 times `model-delta`'s fit
-(docs/leaderboard.md).
+precise settings measured on that case; they cost about 7 times `model-delta`'s fit and 3.5
+times `igdf`'s (`benchmarks/bench_filter.py --fits`, docs/leaderboard.md).
 
 A kept row's Q-loss weight is alpha * exp(score), as for the other residual scorers.
 """
