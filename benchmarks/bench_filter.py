@@ -163,13 +163,11 @@ def render_fits(rows: list[dict], rounds: int) -> str:
         FITS_SECTION,
         "",
         f"{date.today()}, {machine()['cpu']} ({platform.machine()}), {os.cpu_count()} cores, "
-        "one torch thread per "
-        "scorer. Command: `python benchmarks/bench_filter.py --fits` (`--scorer NAME` for some "
-        "only). The data above (1e5 "
-        f"target, 1e6 source rows), default settings, median of {rounds} round(s) in "
-        "alternating order; "
-        f"on average {rows[0]['cores_busy']:.2f} cores were busy during the measurement "
-        "(this benchmark itself keeps one busy).",
+        "one torch thread per scorer. Command: `python benchmarks/bench_filter.py --fits` "
+        "(`--scorer NAME` for some only). The data above (1e5 target, 1e6 source rows), "
+        f"default settings, median of {rounds} round(s) in alternating order; on average "
+        f"{rows[0]['cores_busy']:.2f} cores were busy during the measurement (this benchmark "
+        "itself keeps one busy).",
         "",
         "| scorer | fit (s) | fit / igdf's | scoring 1e6 rows (s) | goal |",
         "|---|---|---|---|---|",

@@ -292,14 +292,17 @@ def report(runs: list[Path], full: list[Path], out: Path) -> str:
     return write_report(lambda last, ref: scores(runs, full, last, ref), ORDERINGS, out)
 
 
+def _seed_word(units: list[Path]) -> str:
+    return "seeds" if len(units) > 1 else "seed"
+
+
 def units_report(results: Path, budget: int, out: Path) -> str:
     """The report of every unit landed under `results` at `budget` (saying which)."""
     units = landed_units(results, budget)
     if not units:
         raise SystemExit(f"no unit has landed at {budget} steps under {results}")
-    count = f"{len(units)} seed{'s' if len(units) > 1 else ''}"
     header = (
-        f"### The units this report is built from ({count})\n\n"
+        f"### The units this report is built from ({len(units)} {_seed_word(units)})\n\n"
         + landed_table(units)
         + "\n"
         + expert_note(units)
@@ -327,8 +330,9 @@ def summary(results: Path) -> str:
     for budget in reversed(landed):
         units = landed_units(results, budget)
         seeds = ", ".join(u.parent.name[1:] for u in units)
-        label = "seeds" if len(units) > 1 else "seed"
-        parts.append(f"#### At {budget} IQL steps ({label} {seeds})\n\n" + landed_table(units))
+        parts.append(
+            f"#### At {budget} IQL steps ({_seed_word(units)} {seeds})\n\n" + landed_table(units)
+        )
         parts.append(expert_note(units))
         rows = {name: unit_scores(units, last, UNIT_REFERENCE) for name, last in SCORES.items()}
         for name, table in rows.items():
