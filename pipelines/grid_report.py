@@ -23,9 +23,11 @@ import argparse
 import json
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from dynshift.filtering.select import spearman
 from dynshift.offline.compare import (
     REFERENCES,
     MethodScores,
@@ -233,6 +235,59 @@ def share_table(rows: list[MethodScores]) -> tuple[str, dict[str, list[dict[str,
     return "\n".join(lines) + "\n", measured
 
 
+LABELS = "labels.json"  # written into a unit folder by grid_labels.py
+HALF_SOURCE = ("balanced", "igdf", DEFAULT_IGDF, "oracle")  # B/2 source rows a batch each
+
+
+def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
+    """What the source rows each method drew hold of the true gap (`grid_labels.py`), beside
+    its score, and whether precision predicts the score: Spearman over the runs, for every
+    method that draws from the source and for those that draw half their rows from it (which
+    differ in which rows, not how many). Empty while some unit has no labels.json."""
+    measured: dict[str, list[dict[str, float]]] = {}
+    points: dict[str, list[tuple[float, float]]] = {"all": [], "half": []}
+    for r in rows:
+        labels = [f.parent / LABELS for f in r.folders]
+        if not all(p.exists() for p in labels):
+            return "", {}
+        runs = [
+            json.loads(p.read_text())["runs"].get(f.name)
+            for p, f in zip(labels, r.folders, strict=True)
+        ]
+        if None in runs:  # a method that draws no source rows
+            continue
+        measured[r.method] = runs
+        for run, score in zip(runs, r.scores, strict=True):
+            points["all"].append((run["precision"], score))
+            if r.method in HALF_SOURCE:
+                points["half"].append((run["precision"], score))
+    if not measured:
+        return "", {}
+    lines = [
+        "| method | precision (random) | drawn / source mean gap (Q-weighted) "
+        "| drawn / source mean reward | terminal share (source's) | last-3 score |",
+        "|---|---|---|---|---|---|",
+    ]
+    by = {r.method: r for r in rows}
+    for method, runs in measured.items():
+        mean = {k: np.mean([run[k] for run in runs]) for k in runs[0] if k != "scorer_from"}
+        lines.append(
+            f"| {method} | {mean['precision']:.3f} ({mean['random_precision']:.2f}) "
+            f"| {mean['gap_ratio']:.2f} ({mean['weighted_gap_ratio']:.2f}) "
+            f"| {mean['reward_ratio']:.2f} "
+            f"| {mean['terminal_share']:.4f} ({mean['source_terminal_share']:.4f}) "
+            f"| {by[method].mean:.1f} |"
+        )
+    rho = {k: spearman(*np.array(v).T) if v else float("nan") for k, v in points.items()}
+    lines.append(
+        f"\nSpearman(precision, last-3 score) over the {len(points['all'])} runs that draw "
+        f"from the source: {rho['all']:+.2f}; over the {len(points['half'])} that draw half "
+        f"their rows from it ({', '.join(m for m in HALF_SOURCE if m in measured)}): "
+        f"{rho['half']:+.2f}."
+    )
+    return "\n".join(lines) + "\n", {"runs": measured, "spearman": rho}
+
+
 def curves(rows: list[MethodScores], reference: str) -> dict[str, dict[str, list[float]]]:
     """Per column: evaluation steps and the mean and std over seeds of the normalised score."""
     out = {}
@@ -379,6 +434,10 @@ def write_report(
     parts.append("### What each method trains on (mean over seeds)\n")
     table, record["source_shares"] = share_table(rows)
     parts.append(table)
+    table, record["labels"] = label_table(rows)
+    if table:
+        parts.append("### What the drawn source rows hold of the true gap (mean over seeds)\n")
+        parts.append(table)
     curve = record["curves"] = curves(rows, reference)
     parts.append(f"### Mean learning curves ({AXIS[reference]}; mean over seeds per evaluation)\n")
     parts.append(curve_table(curve))

@@ -449,6 +449,30 @@ def test_source_shares_measure_how_much_each_method_trains_on_the_source() -> No
     torch.testing.assert_close(measured.sample(), fresh.sample())
 
 
+def test_drawn_source_is_judged_against_the_labels() -> None:
+    target, source = arrays(hopper_data(300)), arrays(hopper_data(1000, "hopper-morph", 1))
+    gaps = np.random.default_rng(0).permutation(np.arange(1000.0))  # row i's rank: gaps[i]
+
+    def gaps_of(method: str, scores: np.ndarray | None) -> dict[str, float]:
+        sampler = Sampler(method, target, source, 256, seed=2, scores=scores)
+        return sampler.drawn_source(gaps, draws=300)
+
+    uniform = gaps_of("balanced", None)
+    assert uniform["random_precision"] == 0.25  # the 250 smallest of 1000 distinct gaps
+    assert uniform["precision"] == pytest.approx(0.25, abs=0.02)
+    assert uniform["gap_ratio"] == pytest.approx(1.0, abs=0.02)
+    assert uniform["reward_ratio"] == pytest.approx(1.0, abs=0.05)
+    assert uniform["terminal_share"] == pytest.approx(uniform["source_terminal_share"], abs=0.02)
+    # ranking by the labels themselves keeps each batch's best quarter: well above
+    # random, though not all 1 (a batch's top quarter of 512 draws reaches past the global one)
+    ranked = gaps_of("igdf", 1 - gaps / 1000)  # h in (0, 1], the best rows highest
+    assert ranked["precision"] > 0.85 and ranked["gap_ratio"] < 0.3
+    # the paper's weights alpha * h favour the smaller gaps further
+    assert ranked["weighted_gap_ratio"] < ranked["gap_ratio"]
+    with pytest.raises(DynshiftError, match="draws no source rows"):
+        Sampler("target-only", target, source, 256, seed=2).drawn_source(gaps)
+
+
 def test_balanced_draws_half_target_half_uniform_source() -> None:
     target, source = arrays(hopper_data(300)), arrays(hopper_data(900, "hopper-morph", 1))
     sampler = Sampler("balanced", target, source, batch=256, seed=0)

@@ -22,7 +22,7 @@ on the fly. Adding a method is one `METHODS.add` here (plus its test); `dynshift
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -168,9 +168,19 @@ class Sampler:
         ``source_index`` (absent for a batch of target rows only)."""
         return self.method.draw(self)
 
+    def batches(self, draws: int) -> Iterator[Batch]:
+        """`draws` batches, with the generator set back after the last, so that measuring what
+        a method draws does not change the run's own batches."""
+        state = self.gen.get_state()
+        try:
+            for _ in range(draws):
+                yield self.sample()
+        finally:
+            self.gen.set_state(state)
+
     def source_shares(self, draws: int = 1000) -> dict[str, float]:
         """How much of what IQL learns from comes from the source, averaged over `draws`
-        batches (the generator is left as it was, so the run's own batches do not change).
+        batches.
 
         ``rows``: the source's share of the rows, which V's expectile loss and the policy's
         AWR loss see unweighted; ``q_weight``: its share of the Q loss's weight. They tell
@@ -178,16 +188,47 @@ class Sampler:
         paper's h near e^-1, igdf's kept half of the rows carries about a quarter of the Q
         loss.
         """
-        state = self.gen.get_state()
         rows = weight = 0.0
-        for _ in range(draws):
-            batch = self.sample()
+        for batch in self.batches(draws):
             n = len(batch.get("source_index", ()))
             rows += n / len(batch["weight"])
             source_weight = float(batch["weight"][len(batch["weight"]) - n :].sum())
             weight += source_weight / float(batch["weight"].sum())
-        self.gen.set_state(state)
         return {"rows": rows / draws, "q_weight": weight / draws}
+
+    def drawn_source(self, gaps: np.ndarray, draws: int = 1000) -> dict[str, float]:
+        """What the source rows a method draws hold, over `draws` batches, judged by the true
+        dynamics gap (one label per source row, `dynshift.data.labels`): the filter's precision
+        as IQL sees it, per-batch selection and weights included, and what the choice does to
+        the rewards and terminals IQL learns from.
+
+        ``precision``: the share of drawn rows among the source's best xi by gap (the rule of
+        `label_agreement`; ``random_precision`` is what a uniform draw scores); ``gap_ratio``:
+        their mean gap over the source's, ``weighted_gap_ratio`` the same weighted by each
+        row's Q-loss weight; ``reward_ratio``: their mean reward (as trained on: scaled, and
+        relabelled for dara) over the source's; ``terminal_share`` and
+        ``source_terminal_share``: how often a drawn row and a source row end an episode.
+        """
+        if not self.method.needs_source:
+            raise DynshiftError(f"method {self.method.name} draws no source rows")
+        source, gaps = _source(self), np.asarray(gaps, dtype=np.float64)
+        k = max(1, int(self.xi * len(gaps)))
+        best = gaps <= np.partition(gaps, k - 1)[k - 1]
+        drawn, weights = [], []
+        for batch in self.batches(draws):
+            drawn.append(batch["source_index"].numpy())
+            weights.append(batch["weight"][len(batch["weight"]) - len(drawn[-1]) :].numpy())
+        index, weight = np.concatenate(drawn), np.concatenate(weights)
+        rewards, done = source.r.numpy().astype(np.float64), source.done.numpy()
+        return {
+            "precision": float(best[index].mean()),
+            "random_precision": float(best.mean()),
+            "gap_ratio": float(gaps[index].mean() / gaps.mean()),
+            "weighted_gap_ratio": float(np.average(gaps[index], weights=weight) / gaps.mean()),
+            "reward_ratio": float(rewards[index].mean() / rewards.mean()),
+            "terminal_share": float(done[index].mean()),
+            "source_terminal_share": float(done.mean()),
+        }
 
 
 def _source(sampler: Sampler) -> Arrays:

@@ -283,6 +283,17 @@ def config_of(record: Mapping[str, Any]) -> TrainConfig:
     return TrainConfig(**fields)
 
 
+def prepared_again(record: Mapping[str, Any], saved: Path | None, data: RunData) -> Sampler:
+    """A finished run's sampler, prepared again on `data`: with the scorer saved in `saved`
+    (so the run's own scores), or, for a method whose scorer learns, one refitted with the
+    run's seed in a scratch folder when none is given."""
+    config = config_of(record["config"])
+    if saved is not None and not (saved / "scorer").exists():
+        raise DynshiftError(f"{saved} has no saved scorer to prepare the run with")
+    with tempfile.TemporaryDirectory() as scratch:  # a scorer fitted here is not kept
+        return prepare(config, data, saved or Path(scratch)).sampler
+
+
 def run_source_shares(folder: Path, draws: int = 1000) -> dict[str, float]:
     """A finished run's source shares (`Sampler.source_shares`): as its run.json records them,
     or, for a run recorded before they were, measured on its method prepared again (its own
@@ -291,12 +302,12 @@ def run_source_shares(folder: Path, draws: int = 1000) -> dict[str, float]:
     record = json.loads((folder / "run.json").read_text())
     if "source_shares" in record:
         return record["source_shares"]
-    config, saved = config_of(record["config"]), folder / "scorer"
-    if trained_scorer(config.method, config.scorer, config.scorer_model) and not saved.exists():
+    config = config_of(record["config"])
+    trains = trained_scorer(config.method, config.scorer, config.scorer_model)
+    if trains and not (folder / "scorer").exists():
         raise DynshiftError(f"{folder} has no saved scorer to measure its source shares with")
-    with tempfile.TemporaryDirectory() as scratch:  # a scorer that learns nothing saves there
-        where = folder if saved.exists() else Path(scratch)
-        return prepare(config, read_data(config), where).sampler.source_shares(draws)
+    saved = folder if (folder / "scorer").exists() else None
+    return prepared_again(record, saved, read_data(config)).source_shares(draws)
 
 
 def write_metrics(path: Path, rows: list[dict[str, float]]) -> None:

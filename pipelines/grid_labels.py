@@ -1,0 +1,114 @@
+"""What each grid run drew from the source, against the true dynamics gap.
+
+The grid's source is labelled (every row carries its gap to the target's dynamics), so the
+rows each method trained on can be judged as the leaderboard judges a filter, but as IQL saw
+them: igdf's per-batch top xi and its TD weights included (`Sampler.drawn_source`). This asks
+the grid's closing question: does a scorer's precision against the labels predict its IQL
+score?
+
+For every unit whose stack part has landed at `--budget`, each run that trains on the source
+is prepared again on the unit's data, with the scorer it trained (saved in the unit's work
+folder) or, where that folder is gone, one refitted with the run's seed (recorded as such: a
+refit on another machine may rank a little differently). The result lands as labels.json in
+the unit folder; `grid_report.py` tables it beside the scores.
+
+    MINARI_DATASETS_PATH=/work/grid-minari python pipelines/grid_labels.py \
+        --units docs/results/grid-v2 --budget 150000 --work workdir/grid
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from dynshift.core.provenance import machine
+from dynshift.offline.methods import METHODS
+from dynshift.offline.runner import partial_folder
+from dynshift.offline.train import (
+    TrainConfig,
+    config_of,
+    content_hashes,
+    prepared_again,
+    read_data,
+    trained_scorer,
+)
+from dynshift.offline.units import RUN_NAMES, landed_parts
+
+LABELS = "labels.json"
+
+
+def stack_units(results: Path, budget: int) -> list[Path]:
+    """Unit folders at `budget` whose stack part has landed, by seed."""
+    found = [p.parent for p in Path(results).glob(f"s*/b{budget}/unit.json")]
+    return sorted(
+        (f for f in found if "stack" in landed_parts(f)), key=lambda p: int(p.parent.name[1:])
+    )
+
+
+def saved_scorer(work: Path, unit: Path, name: str) -> Path | None:
+    """The work folder holding the scorer `name`'s run trained, if it is still there."""
+    run = work / "runs" / unit.parent.name / name
+    for folder in (run, partial_folder(run)):
+        if (folder / "scorer").exists():
+            return folder
+    return None
+
+
+def scorer_from(config: TrainConfig, saved: Path | None) -> str:
+    """Whose scores the run was prepared with: "saved" (the run's own), "refit" (the run's
+    seed, fitted again here) or "" (the method's scores are fixed, or it has none)."""
+    if trained_scorer(config.method, config.scorer, config.scorer_model) is None:
+        return ""
+    return "saved" if saved is not None else "refit"
+
+
+def unit_labels(unit: Path, work: Path, draws: int) -> dict[str, Any]:
+    """Every source-drawing run of one unit: `drawn_source` and where its scorer came from."""
+    runs: dict[str, Any] = {}
+    data = None
+    for name in RUN_NAMES:
+        record = json.loads((unit / name / "run.json").read_text())
+        config = config_of(record["config"])
+        if not METHODS.get(config.method).needs_source:
+            continue
+        if data is None:  # every run of the stack reads the same two datasets
+            data = read_data(config)
+            hashes = content_hashes(data)
+            if hashes["source"] != record["source"]["content_sha256"]:
+                raise SystemExit(f"{unit}: the source under {config.source} is not the unit's")
+        assert data.source is not None and data.source.gaps is not None, "unlabelled source"
+        saved = saved_scorer(work, unit, name)
+        sampler = prepared_again(record, saved, data)
+        runs[name] = {
+            **sampler.drawn_source(data.source.gaps, draws),
+            "scorer_from": scorer_from(config, saved),
+        }
+    return {"draws": draws, "machine": machine(), "runs": runs}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--units", type=Path, required=True, help="a results folder of units")
+    parser.add_argument("--budget", type=int, required=True)
+    parser.add_argument("--work", type=Path, required=True, help="the units' work folder")
+    parser.add_argument("--draws", type=int, default=1000, help="batches drawn per run")
+    parser.add_argument("--force", action="store_true", help="measure units measured before")
+    args = parser.parse_args()
+    for unit in stack_units(args.units, args.budget):
+        out = unit / LABELS
+        if out.exists() and not args.force:
+            print(f"{out}: measured before")
+            continue
+        labels = unit_labels(unit, args.work, args.draws)
+        temp = out.with_name(f".{LABELS}.tmp")
+        temp.write_text(json.dumps(labels, indent=1) + "\n")
+        temp.replace(out)
+        print(
+            f"{out}: " + ", ".join(f"{k} {v['precision']:.3f}" for k, v in labels["runs"].items())
+        )
+
+
+if __name__ == "__main__":
+    main()
