@@ -395,6 +395,9 @@ def summary(results: Path) -> str:
             parts.append(score_table(table))
         parts.append("Orderings (last-3 score), bootstrap over seeds:\n\n")
         parts.append(ordering_table(rows["last-3"], UNIT_ORDERINGS))
+        if labels := label_table(rows["last-3"])[0]:
+            parts.append("What the drawn source rows hold of the true gap (`grid_labels.py`):\n\n")
+            parts.append(labels)
     return "\n".join(parts)
 
 
