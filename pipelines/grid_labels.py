@@ -2,9 +2,10 @@
 
 The grid's source is labelled (every row carries its gap to the target's dynamics), so the
 rows each method trained on can be judged as the leaderboard judges a filter, but as IQL saw
-them: igdf's per-batch top xi and its TD weights included (`Sampler.drawn_source`). This asks
-the grid's closing question: does a scorer's precision against the labels predict its IQL
-score?
+them: igdf's per-batch top xi and its TD weights included (`Sampler.drawn_source`), and where
+each run's scores rank the source's falls (its terminal rows and the steps leading to them)
+against where the labels rank them. This asks the grid's closing question: does a scorer's
+precision against the labels predict its IQL score, and if not, what else its choice changes?
 
 For every unit whose stack part has landed at `--budget`, each run that trains on the source
 is prepared again on the unit's data, with the scorer it trained (saved in the unit's work
@@ -23,7 +24,10 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from dynshift.core.provenance import machine
+from dynshift.core.transitions import Transitions
 from dynshift.offline.methods import METHODS
 from dynshift.offline.runner import partial_folder
 from dynshift.offline.train import (
@@ -64,8 +68,23 @@ def scorer_from(config: TrainConfig, saved: Path | None) -> str:
     return "saved" if saved is not None else "refit"
 
 
+def fall_ranks(scores: np.ndarray, data: Transitions, before: int = 5) -> dict[str, float]:
+    """Where the falls sit in a ranking: the mean percentile (1 = the best-scored row, 0.5 a
+    uniform draw) of the terminal rows, and of the `before` rows leading to one in the same
+    episode. A residual model errs most where the body falls, so it can rank a source's falls
+    last whatever their true gap."""
+    rank = scores.argsort(kind="stable").argsort() / max(1, len(scores) - 1)
+    ends = {end - 1: start for start, end in data.episode_bounds() if data.terminals[end - 1]}
+    leading = [i for end, start in ends.items() for i in range(max(start, end - before), end)]
+    return {
+        "terminal_rank": float(rank[list(ends)].mean()) if ends else float("nan"),
+        "pre_terminal_rank": float(rank[leading].mean()) if leading else float("nan"),
+    }
+
+
 def unit_labels(unit: Path, work: Path, draws: int) -> dict[str, Any]:
-    """Every source-drawing run of one unit: `drawn_source` and where its scorer came from."""
+    """Every source-drawing run of one unit: `drawn_source`, where its scores rank the falls
+    and where its scorer came from; and where the labels rank the falls."""
     runs: dict[str, Any] = {}
     data = None
     for name in RUN_NAMES:
@@ -81,11 +100,15 @@ def unit_labels(unit: Path, work: Path, draws: int) -> dict[str, Any]:
         assert data.source is not None and data.source.gaps is not None, "unlabelled source"
         saved = saved_scorer(work, unit, name)
         sampler = prepared_again(record, saved, data)
+        scores = sampler.scores.numpy() if sampler.scores is not None else None
         runs[name] = {
             **sampler.drawn_source(data.source.gaps, draws),
+            **(fall_ranks(scores, data.source) if scores is not None else {}),
             "scorer_from": scorer_from(config, saved),
         }
-    return {"draws": draws, "machine": machine(), "runs": runs}
+    assert data is not None
+    falls = fall_ranks(-data.source.gaps, data.source)  # where the labels rank the falls
+    return {"draws": draws, "machine": machine(), "labels": falls, "runs": runs}
 
 
 def main() -> None:

@@ -239,6 +239,13 @@ LABELS = "labels.json"  # written into a unit folder by grid_labels.py
 HALF_SOURCE = ("balanced", "igdf", DEFAULT_IGDF, "oracle")  # B/2 source rows a batch each
 
 
+def _falls(mean: dict[str, float]) -> str:
+    """A run's falls' ranks (grid_labels.fall_ranks), or a dash for one drawn uniformly."""
+    if "terminal_rank" not in mean:
+        return "-"
+    return f"{mean['terminal_rank']:.2f}, {mean['pre_terminal_rank']:.2f}"
+
+
 def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
     """What the source rows each method drew hold of the true gap (`grid_labels.py`), beside
     its score, and whether precision predicts the score: Spearman over the runs, for every
@@ -265,18 +272,19 @@ def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
         return "", {}
     lines = [
         "| method | precision (random) | drawn / source mean gap (Q-weighted) "
-        "| drawn / source mean reward | terminal share (source's) | last-3 score |",
-        "|---|---|---|---|---|---|",
+        "| drawn / source mean reward | terminal share (source's) "
+        "| falls' rank: terminal, 5 before | last-3 score |",
+        "|---|---|---|---|---|---|---|",
     ]
     by = {r.method: r for r in rows}
     for method, runs in measured.items():
-        mean = {k: np.mean([run[k] for run in runs]) for k in runs[0] if k != "scorer_from"}
+        mean = _mean(runs)
         lines.append(
             f"| {method} | {mean['precision']:.3f} ({mean['random_precision']:.2f}) "
             f"| {mean['gap_ratio']:.2f} ({mean['weighted_gap_ratio']:.2f}) "
             f"| {mean['reward_ratio']:.2f} "
             f"| {mean['terminal_share']:.4f} ({mean['source_terminal_share']:.4f}) "
-            f"| {by[method].mean:.1f} |"
+            f"| {_falls(mean)} | {by[method].mean:.1f} |"
         )
     rho = {k: spearman(*np.array(v).T) if v else float("nan") for k, v in points.items()}
     lines.append(
@@ -285,7 +293,19 @@ def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
         f"their rows from it ({', '.join(m for m in HALF_SOURCE if m in measured)}): "
         f"{rho['half']:+.2f}."
     )
+    units = sorted({f.parent for r in rows for f in r.folders})
+    truth = [json.loads((u / LABELS).read_text()).get("labels") for u in units]
+    if all(truth):  # labels.json from before the falls were measured has none
+        lines.append(
+            f"\nThe labels themselves rank the falls at {_falls(_mean(truth))} (a uniform "
+            "draw: 0.50): a scorer far below that discards the source's falls beyond their gap."
+        )
     return "\n".join(lines) + "\n", {"runs": measured, "spearman": rho}
+
+
+def _mean(runs: list[dict[str, Any]]) -> dict[str, float]:
+    """The mean over seeds of each measure the runs share (their numbers only)."""
+    return {k: float(np.mean([r[k] for r in runs])) for k in runs[0] if k != "scorer_from"}
 
 
 def curves(rows: list[MethodScores], reference: str) -> dict[str, dict[str, list[float]]]:
