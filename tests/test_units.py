@@ -46,14 +46,16 @@ def _unit(tmp_path: Path, *args: str, work: str = "work", results: str = "result
     return CliRunner().invoke(main, ["unit", *TINY, *where, *args])
 
 
-def _grid_report():
-    spec = importlib.util.spec_from_file_location(
-        "grid_report", ROOT / "pipelines" / "grid_report.py"
-    )
+def _pipeline(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "pipelines" / f"{name}.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _grid_report():
+    return _pipeline("grid_report")
 
 
 def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_path: Path) -> None:
@@ -89,16 +91,26 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
         whole = (tmp_path / "results" / "s0" / "b40" / name / "metrics.csv").read_text()
         assert whole.startswith((landed / name / "metrics.csv").read_text())
         assert whole == (tmp_path / "r2" / "s0" / "b40" / name / "metrics.csv").read_text()
+    # what each run drew from the labelled source, with the scorers the runs trained
+    unit = tmp_path / "results" / "s0" / "b40"
+    labels = _pipeline("grid_labels").unit_labels(unit, tmp_path / "work", draws=100)
+    drawn = labels["runs"]
+    assert sorted(drawn) == sorted(n for n in RUN_NAMES if n not in ("target-only", "bc"))
+    assert drawn["igdf"]["scorer_from"] == "saved" and drawn["balanced"]["scorer_from"] == ""
+    assert drawn["oracle"]["precision"] > 0.8 > 0.4 > drawn["balanced"]["precision"]
+    assert 0 <= labels["labels"]["terminal_rank"] <= 1 and "terminal_rank" not in drawn["mix"]
+    (unit / "labels.json").write_text(json.dumps(labels))
     text = _grid_report().units_report(tmp_path / "results", 40, tmp_path / "report")
     assert "| igdf-model-domain >= balanced |" in text and "(1 seed)" in text
+    assert "Spearman(precision, last-3 score) over the 6 runs" in text
     assert "| one seed: none | one seed: none |" in text  # no interval over a single seed
     assert landed_units(tmp_path / "results", 40) == [tmp_path / "results" / "s0" / "b40"]
     page = tmp_path / "page.md"
     start, end = (m.format(tmp_path / "results") for m in _grid_report().BLOCK)
-    page.write_text(f"# Results\n{start}\nold\n{end}\nafter\n")
+    page.write_text(f"# Results\n{start}\nthe stale block\n{end}\nafter\n")
     _grid_report().update_page(page, tmp_path / "results")
     text = page.read_text()
-    assert "old" not in text and text.endswith(f"{end}\nafter\n")
+    assert "the stale block" not in text and text.endswith(f"{end}\nafter\n")
     assert text.index("At 40 IQL steps (seed 0)") < text.index("At 20 IQL steps (seed 0)")
     # the page's scores are D4RL's, since a unit's measured expert may sit below its medium
     d4rl = run_score(tmp_path / "results" / "s0" / "b40" / "target-only", 3, "d4rl")
