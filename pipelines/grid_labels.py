@@ -10,17 +10,21 @@ precision against the labels predict its IQL score, and if not, what else its ch
 For every unit whose stack part has landed at `--budget`, each run that trains on the source
 is prepared again on the unit's data, with the scorer it trained (saved in the unit's work
 folder) or, where that folder is gone, one refitted with the run's seed (recorded as such: a
-refit on another machine may rank a little differently). The result lands as labels.json in
-the unit folder; `grid_report.py` tables it beside the scores.
+refit on another machine may rank a little differently). `--scorer NAME` also judges a
+scorer no run trained, fitted with the unit's seed on its data, by what `dynshift filter` would
+keep with it: the candidates for `train --method igdf`'s default, on the grid's own data. The
+result lands as labels.json in the unit folder; `grid_report.py` tables it beside the scores.
 
     MINARI_DATASETS_PATH=/work/grid-minari python pipelines/grid_labels.py \
-        --units docs/results/grid-v2 --budget 150000 --work workdir/grid
+        --units docs/results/grid-v2 --budget 150000 --work workdir/grid \
+        --scorer model-shared-gap --scorer model-domain-gap
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -28,9 +32,11 @@ import numpy as np
 
 from dynshift.core.provenance import machine
 from dynshift.core.transitions import Transitions
+from dynshift.filtering.select import label_agreement, select_top
 from dynshift.offline.methods import METHODS
 from dynshift.offline.runner import partial_folder
 from dynshift.offline.train import (
+    RunData,
     TrainConfig,
     config_of,
     content_hashes,
@@ -39,6 +45,7 @@ from dynshift.offline.train import (
     trained_scorer,
 )
 from dynshift.offline.units import RUN_NAMES, landed_parts
+from dynshift.scoring import SCORERS, make_scorer
 
 LABELS = "labels.json"
 
@@ -82,33 +89,84 @@ def fall_ranks(scores: np.ndarray, data: Transitions, before: int = 5) -> dict[s
     }
 
 
-def unit_labels(unit: Path, work: Path, draws: int) -> dict[str, Any]:
-    """Every source-drawing run of one unit: `drawn_source`, where its scores rank the falls
-    and where its scorer came from; and where the labels rank the falls."""
+def unit_data(unit: Path) -> RunData:
+    """The unit's stack data (every run of the stack reads the same two), checked by hash."""
+    record = json.loads((unit / "igdf" / "run.json").read_text())
+    data = read_data(config_of(record["config"]))
+    if content_hashes(data)["source"] != record["source"]["content_sha256"]:
+        raise SystemExit(f"{unit}: the source under {record['config']['source']} is not the unit's")
+    if data.source is None or data.source.gaps is None:
+        raise SystemExit(f"{unit}: the unit's source carries no labels")
+    return data
+
+
+def filter_view(scores: np.ndarray, source: Transitions, xi: float) -> dict[str, float]:
+    """What `dynshift filter` would keep by `scores` (the top xi of the whole source): its
+    precision against the labels, its terminal share and where it ranks the falls."""
+    assert source.gaps is not None
+    keep = select_top(scores, xi)[0]
+    agreement = label_agreement(scores, source.gaps, keep)
+    return {
+        "filter_precision": agreement["precision"],
+        "filter_terminal_share": float(source.terminals[keep].mean()),
+        **fall_ranks(scores, source),
+    }
+
+
+def run_labels(unit: Path, work: Path, data: RunData, draws: int) -> dict[str, Any]:
+    """Every source-drawing run of one unit: `drawn_source`, the filter's view of its scores
+    and where its scorer came from."""
+    assert data.source is not None and data.source.gaps is not None
     runs: dict[str, Any] = {}
-    data = None
     for name in RUN_NAMES:
         record = json.loads((unit / name / "run.json").read_text())
         config = config_of(record["config"])
         if not METHODS.get(config.method).needs_source:
             continue
-        if data is None:  # every run of the stack reads the same two datasets
-            data = read_data(config)
-            hashes = content_hashes(data)
-            if hashes["source"] != record["source"]["content_sha256"]:
-                raise SystemExit(f"{unit}: the source under {config.source} is not the unit's")
-        assert data.source is not None and data.source.gaps is not None, "unlabelled source"
         saved = saved_scorer(work, unit, name)
         sampler = prepared_again(record, saved, data)
         scores = sampler.scores.numpy() if sampler.scores is not None else None
         runs[name] = {
             **sampler.drawn_source(data.source.gaps, draws),
-            **(fall_ranks(scores, data.source) if scores is not None else {}),
+            **(filter_view(scores, data.source, config.xi) if scores is not None else {}),
             "scorer_from": scorer_from(config, saved),
         }
-    assert data is not None
-    falls = fall_ranks(-data.source.gaps, data.source)  # where the labels rank the falls
-    return {"draws": draws, "machine": machine(), "labels": falls, "runs": runs}
+    return runs
+
+
+def scorer_labels(name: str, data: RunData, seed: int, xi: float) -> dict[str, Any]:
+    """A scorer none of the runs trained, fitted with the unit's seed on its data: what it
+    would have kept, and its fit-and-score time."""
+    assert data.source is not None
+    began = time.perf_counter()
+    scorer = make_scorer(name, seed=seed)
+    scorer.fit(data.target, data.source)
+    scores = scorer.score(data.source)
+    return {**filter_view(scores, data.source, xi), "seconds": time.perf_counter() - began}
+
+
+def measure(unit: Path, args: argparse.Namespace) -> dict[str, Any] | None:
+    """The unit's labels.json, measured where missing (or everything, with --force); None
+    when there is nothing new to write."""
+    out = unit / LABELS
+    old = json.loads(out.read_text()) if out.exists() and not args.force else None
+    wanted = [s for s in args.scorer if old is None or s not in old.get("scorers", {})]
+    if old is not None and not wanted:
+        return None
+    data = unit_data(unit)
+    assert data.source is not None and data.source.gaps is not None
+    seed = int(unit.parent.name[1:])
+    labels = old or {
+        "draws": args.draws,
+        "machine": machine(),
+        "labels": fall_ranks(-data.source.gaps, data.source),  # the labels' own ranking
+        "runs": run_labels(unit, args.work, data, args.draws),
+    }
+    xi = config_of(json.loads((unit / "igdf" / "run.json").read_text())["config"]).xi
+    scorers = labels.setdefault("scorers", {})
+    for name in wanted:
+        scorers[name] = scorer_labels(name, data, seed, xi)
+    return labels
 
 
 def main() -> None:
@@ -117,20 +175,24 @@ def main() -> None:
     parser.add_argument("--budget", type=int, required=True)
     parser.add_argument("--work", type=Path, required=True, help="the units' work folder")
     parser.add_argument("--draws", type=int, default=1000, help="batches drawn per run")
+    parser.add_argument(
+        "--scorer", action="append", default=[], choices=SCORERS.names(),
+        help="also judge this scorer on each unit's data, fitted with the unit's seed",
+    )  # fmt: skip
     parser.add_argument("--force", action="store_true", help="measure units measured before")
     args = parser.parse_args()
     for unit in stack_units(args.units, args.budget):
+        labels = measure(unit, args)
         out = unit / LABELS
-        if out.exists() and not args.force:
+        if labels is None:
             print(f"{out}: measured before")
             continue
-        labels = unit_labels(unit, args.work, args.draws)
         temp = out.with_name(f".{LABELS}.tmp")
         temp.write_text(json.dumps(labels, indent=1) + "\n")
         temp.replace(out)
-        print(
-            f"{out}: " + ", ".join(f"{k} {v['precision']:.3f}" for k, v in labels["runs"].items())
-        )
+        runs = labels["runs"] | labels["scorers"]
+        precision = {k: v.get("precision", v.get("filter_precision")) for k, v in runs.items()}
+        print(f"{out}: " + ", ".join(f"{k} {v:.3f}" for k, v in precision.items()))
 
 
 if __name__ == "__main__":

@@ -293,14 +293,44 @@ def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
         f"their rows from it ({', '.join(m for m in HALF_SOURCE if m in measured)}): "
         f"{rho['half']:+.2f}."
     )
-    units = sorted({f.parent for r in rows for f in r.folders})
-    truth = [json.loads((u / LABELS).read_text()).get("labels") for u in units]
-    if all(truth):  # labels.json from before the falls were measured has none
+    units = [
+        json.loads(u.read_text()) for u in sorted({f.parent / LABELS for f in rows[0].folders})
+    ]
+    if all("labels" in u for u in units):  # labels.json from before the falls were measured
+        truth = _falls(_mean([u["labels"] for u in units]))
         lines.append(
-            f"\nThe labels themselves rank the falls at {_falls(_mean(truth))} (a uniform "
-            "draw: 0.50): a scorer far below that discards the source's falls beyond their gap."
+            f"\nThe labels themselves rank the falls at {truth} "
+            "(a uniform draw: 0.50): a scorer far below that discards the source's falls beyond "
+            "their gap."
         )
+    lines.append(filter_table(measured, units))
     return "\n".join(lines) + "\n", {"runs": measured, "spearman": rho}
+
+
+def filter_table(measured: dict[str, list[dict[str, float]]], units: list[dict[str, Any]]) -> str:
+    """What `dynshift filter` would keep by each scorer (the top xi of the whole source): the
+    runs' own and the scorers `grid_labels.py --scorer` fitted with each unit's seed (those
+    judged on every unit)."""
+    found = {m: runs for m, runs in measured.items() if "filter_precision" in runs[0]}
+    shared = set.intersection(*(set(u.get("scorers", {})) for u in units))
+    found |= {
+        f"{name} (not trained)": [u["scorers"][name] for u in units] for name in sorted(shared)
+    }
+    if not found:
+        return ""
+    lines = [
+        "\nWhat `dynshift filter` would keep by each scorer's scores (the top xi of the whole "
+        "source), on the same data:\n",
+        "| scores of | precision | kept terminal share | falls' rank: terminal, 5 before |",
+        "|---|---|---|---|",
+    ]
+    for name, runs in found.items():
+        mean = _mean(runs)
+        lines.append(
+            f"| {name} | {mean['filter_precision']:.3f} | {mean['filter_terminal_share']:.4f} "
+            f"| {_falls(mean)} |"
+        )
+    return "\n".join(lines)
 
 
 def _mean(runs: list[dict[str, Any]]) -> dict[str, float]:

@@ -5,6 +5,7 @@ Real data from the shipped Hopper policy, real scorers and stacked IQL, at a tin
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import json
 import shutil
@@ -93,13 +94,16 @@ def test_a_unit_lands_and_the_next_budget_continues_it(minari_root: Path, tmp_pa
         assert whole == (tmp_path / "r2" / "s0" / "b40" / name / "metrics.csv").read_text()
     # what each run drew from the labelled source, with the scorers the runs trained
     unit = tmp_path / "results" / "s0" / "b40"
-    labels = _pipeline("grid_labels").unit_labels(unit, tmp_path / "work", draws=100)
+    judge = argparse.Namespace(work=tmp_path / "work", draws=100, scorer=["random"], force=False)
+    labels = _pipeline("grid_labels").measure(unit, judge)
     drawn = labels["runs"]
     assert sorted(drawn) == sorted(n for n in RUN_NAMES if n not in ("target-only", "bc"))
     assert drawn["igdf"]["scorer_from"] == "saved" and drawn["balanced"]["scorer_from"] == ""
     assert drawn["oracle"]["precision"] > 0.8 > 0.4 > drawn["balanced"]["precision"]
     assert 0 <= labels["labels"]["terminal_rank"] <= 1 and "terminal_rank" not in drawn["mix"]
+    assert drawn["igdf"]["filter_precision"] > 0 and labels["scorers"]["random"]["seconds"] >= 0
     (unit / "labels.json").write_text(json.dumps(labels))
+    assert _pipeline("grid_labels").measure(unit, judge) is None  # nothing new to measure
     text = _grid_report().units_report(tmp_path / "results", 40, tmp_path / "report")
     assert "| igdf-model-domain >= balanced |" in text and "(1 seed)" in text
     assert "Spearman(precision, last-3 score) over the 6 runs" in text
