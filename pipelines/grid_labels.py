@@ -44,7 +44,7 @@ from dynshift.offline.train import (
     read_data,
     trained_scorer,
 )
-from dynshift.offline.units import RUN_NAMES, landed_parts
+from dynshift.offline.units import RUN_NAMES, candidate_runs, landed_parts
 from dynshift.scoring import SCORERS, make_scorer
 
 LABELS = "labels.json"
@@ -89,9 +89,13 @@ def fall_ranks(scores: np.ndarray, data: Transitions, before: int = 5) -> dict[s
     }
 
 
+def _record(unit: Path, name: str) -> dict[str, Any]:
+    return json.loads((unit / name / "run.json").read_text())
+
+
 def unit_data(unit: Path) -> RunData:
     """The unit's stack data (every run of the stack reads the same two), checked by hash."""
-    record = json.loads((unit / "igdf" / "run.json").read_text())
+    record = _record(unit, "igdf")
     data = read_data(config_of(record["config"]))
     if content_hashes(data)["source"] != record["source"]["content_sha256"]:
         raise SystemExit(f"{unit}: the source under {record['config']['source']} is not the unit's")
@@ -113,16 +117,22 @@ def filter_view(scores: np.ndarray, source: Transitions, xi: float) -> dict[str,
     }
 
 
-def run_labels(unit: Path, work: Path, data: RunData, draws: int) -> dict[str, Any]:
-    """Every source-drawing run of one unit: `drawn_source`, the filter's view of its scores
+def unit_runs(unit: Path) -> list[str]:
+    """Every run the unit has landed that draws from the source."""
+    names = (*RUN_NAMES, *candidate_runs(unit))
+    return [n for n in names if METHODS.get(_record(unit, n)["config"]["method"]).needs_source]
+
+
+def run_labels(
+    unit: Path, names: list[str], work: Path, data: RunData, draws: int
+) -> dict[str, Any]:
+    """Each source-drawing run of `names`: `drawn_source`, the filter's view of its scores
     and where its scorer came from."""
     assert data.source is not None and data.source.gaps is not None
     runs: dict[str, Any] = {}
-    for name in RUN_NAMES:
-        record = json.loads((unit / name / "run.json").read_text())
+    for name in names:
+        record = _record(unit, name)
         config = config_of(record["config"])
-        if not METHODS.get(config.method).needs_source:
-            continue
         saved = saved_scorer(work, unit, name)
         sampler = prepared_again(record, saved, data)
         scores = sampler.scores.numpy() if sampler.scores is not None else None
@@ -151,7 +161,8 @@ def measure(unit: Path, args: argparse.Namespace) -> dict[str, Any] | None:
     out = unit / LABELS
     old = json.loads(out.read_text()) if out.exists() and not args.force else None
     wanted = [s for s in args.scorer if old is None or s not in old.get("scorers", {})]
-    if old is not None and not wanted:
+    runs = [n for n in unit_runs(unit) if old is None or n not in old["runs"]]
+    if old is not None and not wanted and not runs:
         return None
     data = unit_data(unit)
     assert data.source is not None and data.source.gaps is not None
@@ -160,9 +171,10 @@ def measure(unit: Path, args: argparse.Namespace) -> dict[str, Any] | None:
         "draws": args.draws,
         "machine": machine(),
         "labels": fall_ranks(-data.source.gaps, data.source),  # the labels' own ranking
-        "runs": run_labels(unit, args.work, data, args.draws),
+        "runs": {},
     }
-    xi = config_of(json.loads((unit / "igdf" / "run.json").read_text())["config"]).xi
+    labels["runs"] |= run_labels(unit, runs, args.work, data, args.draws)
+    xi = config_of(_record(unit, "igdf")["config"]).xi
     scorers = labels.setdefault("scorers", {})
     for name in wanted:
         scorers[name] = scorer_labels(name, data, seed, xi)

@@ -44,6 +44,7 @@ from dynshift.offline.units import (
     PARTS,
     RUN_NAMES,
     budgets,
+    candidate_runs,
     landed_parts,
     landed_units,
     partial_units,
@@ -98,12 +99,31 @@ def scores(runs: list[Path], full: list[Path], last: int, reference: str) -> lis
     return [*grid, MethodScores(whole.task, FULL, whole.seeds, whole.scores, whole.folders)]
 
 
+def shared_candidates(units: list[Path]) -> list[str]:
+    """The runs of the scorers part (`dynshift unit --part scorers`) every unit has landed."""
+    if not units:
+        return []
+    found = [set(candidate_runs(unit)) for unit in units]
+    return sorted(set.intersection(*found))
+
+
+def unit_orderings(units: list[Path]) -> tuple[tuple[str, str], ...]:
+    """`UNIT_ORDERINGS`, and each candidate scorer's igdf run against the controls and the
+    two scorers it might replace."""
+    extra = [
+        (run, other)
+        for run in shared_candidates(units)
+        for other in ("balanced", "target-only", "igdf", DEFAULT_IGDF)
+    ]
+    return (*UNIT_ORDERINGS, *extra)
+
+
 def unit_scores(units: list[Path], last: int, reference: str) -> list[MethodScores]:
     """Every run of the landed units by its run name (each seed drew its own data, so the
     runs of one method share no dataset id), the runs on 100% of the target last; a run that
     some unit lacks (units landed before bc joined the grid) is left out."""
     rows = []
-    names = (*RUN_NAMES, *FULL_NAMES)
+    names = (*RUN_NAMES, *shared_candidates(units), *FULL_NAMES)
     for name in [n for n in names if all((unit / n / "run.json").exists() for unit in units)]:
         folders = tuple(unit / name for unit in units)
         records = [json.loads((f / "run.json").read_text()) for f in folders]
@@ -236,7 +256,12 @@ def share_table(rows: list[MethodScores]) -> tuple[str, dict[str, list[dict[str,
 
 
 LABELS = "labels.json"  # written into a unit folder by grid_labels.py
-HALF_SOURCE = ("balanced", "igdf", DEFAULT_IGDF, "oracle")  # B/2 source rows a batch each
+
+
+def half_source(method: str) -> bool:
+    """Whether a grid run draws B/2 of its batch from the source (balanced, every igdf run and
+    oracle), so that runs of it differ in which source rows they draw, not how many."""
+    return method in ("balanced", "oracle", "igdf") or method.startswith("igdf-")
 
 
 def _falls(mean: dict[str, float]) -> str:
@@ -266,7 +291,7 @@ def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
         measured[r.method] = runs
         for run, score in zip(runs, r.scores, strict=True):
             points["all"].append((run["precision"], score))
-            if r.method in HALF_SOURCE:
+            if half_source(r.method):
                 points["half"].append((run["precision"], score))
     if not measured:
         return "", {}
@@ -290,7 +315,7 @@ def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
     lines.append(
         f"\nSpearman(precision, last-3 score) over the {len(points['all'])} runs that draw "
         f"from the source: {rho['all']:+.2f}; over the {len(points['half'])} that draw half "
-        f"their rows from it ({', '.join(m for m in HALF_SOURCE if m in measured)}): "
+        f"their rows from it ({', '.join(m for m in measured if half_source(m))}): "
         f"{rho['half']:+.2f}."
     )
     units = [
@@ -415,7 +440,7 @@ def units_report(results: Path, budget: int, out: Path) -> str:
     if waiting := pending(results):
         header += "\n" + waiting
     rows: Rows = lambda last, ref: unit_scores(units, last, ref)  # noqa: E731
-    return write_report(rows, UNIT_ORDERINGS, out, header, UNIT_REFERENCE)
+    return write_report(rows, unit_orderings(units), out, header, UNIT_REFERENCE)
 
 
 BLOCK = ("<!-- grid units: {} -->", "<!-- end grid units -->")
@@ -444,7 +469,7 @@ def summary(results: Path) -> str:
             parts.append(f"{name} score, {AXIS[UNIT_REFERENCE]}:\n\n")
             parts.append(score_table(table))
         parts.append("Orderings (last-3 score), bootstrap over seeds:\n\n")
-        parts.append(ordering_table(rows["last-3"], UNIT_ORDERINGS))
+        parts.append(ordering_table(rows["last-3"], unit_orderings(units)))
         if labels := label_table(rows["last-3"])[0]:
             parts.append("What the drawn source rows hold of the true gap (`grid_labels.py`):\n\n")
             parts.append(labels)

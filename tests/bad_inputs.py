@@ -249,6 +249,11 @@ CASES: tuple[Case, ...] = (
     ),
     _c("a grid unit of an unknown policy", f"{UNIT} --policy-file nope", "nope"),
     _c(
+        "a grid unit's candidate scorer of another kind than igdf's",
+        f"{UNIT} --part scorers --candidate dara",
+        "igdf needs a similarity one",
+    ),
+    _c(
         "a grid unit under an unwritable results folder",
         f"{UNIT} --results /proc/dynshift-grid",
         "/proc/dynshift-grid",

@@ -167,6 +167,22 @@ def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
     again = _unit(tmp_path, "--seed", "1", "--budget", "20", "--part", "stack")
     assert again.exit_code == 0 and "has landed already" in again.output
 
+    # a candidate scorer on the stack's data, by the same IQL: beside the unit, not in it
+    scorers = ["--part", "scorers", "--candidate", "model-domain-gap"]
+    candidate = _unit(tmp_path, "--seed", "1", "--budget", "20", *scorers)
+    assert candidate.exit_code == 0, candidate.output
+    record = json.loads((landed / "unit.json").read_text())
+    assert record["parts"]["scorers"]["candidates"] == ["model-domain-gap"]
+    assert (
+        record["parts"]["scorers"]["data"]["source"] == record["parts"]["stack"]["data"]["source"]
+    )
+    run = json.loads((landed / "igdf-model-domain-gap" / "run.json").read_text())
+    assert run["scorer"] == "model-domain-gap" and run["stopped_at"] == 20
+    assert landed_units(tmp_path / "results", 20) == [landed]
+    text = report.units_report(tmp_path / "results", 20, tmp_path / "report")
+    assert "| igdf-model-domain-gap |" in text
+    assert "| igdf-model-domain-gap >= balanced |" in text
+
 
 @pytest.mark.parametrize(
     ("args", "message"),
@@ -178,6 +194,8 @@ def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
         (["--policy-file", "nosuchpolicy"], "nosuchpolicy"),
         (["--scorer-set", "nosuchsetting=1"], "nosuchsetting"),
         (["--part", "half"], "half"),
+        (["--candidate", "dara"], "igdf needs a similarity one"),
+        (["--candidate", "nosuchscorer"], "nosuchscorer"),
     ],
 )
 def test_a_bad_unit_is_one_line_and_writes_nothing(

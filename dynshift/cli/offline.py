@@ -25,7 +25,8 @@ from dynshift.offline.compare import REFERENCES
 from dynshift.offline.iql import IQLConfig
 from dynshift.offline.methods import METHODS
 from dynshift.offline.train import TrainConfig, trained_scorer
-from dynshift.offline.units import UnitConfig
+from dynshift.offline.units import CANDIDATES, UnitConfig
+from dynshift.scoring.registry import SCORERS
 
 
 @click.command()
@@ -76,7 +77,6 @@ def train(
     evaluation when the same command is given again.
     """
     from dynshift.offline.runner import train_runs
-    from dynshift.scoring import SCORERS
 
     seed_list = _seeds(seeds, seed)
     scorer, scorer_model = params.pop("scorer"), params.pop("scorer_model")
@@ -194,7 +194,16 @@ def compare(run_dirs: tuple[Path, ...], baseline: str | None, last: int, referen
 
 
 @click.command()
-@config_options(UnitConfig, exclude=("iql_settings", "scorer_settings"))
+@config_options(UnitConfig, exclude=("iql_settings", "scorer_settings", "candidates"))
+@click.option(
+    "--candidate",
+    "candidates",
+    multiple=True,
+    type=NamesChoice(SCORERS),
+    help="A scorer the scorers part trains igdf with (repeatable; default: "
+    + ", ".join(CANDIDATES)
+    + ").",
+)
 @click.option(
     "--iql-set",
     "iql_items",
@@ -223,6 +232,7 @@ def compare(run_dirs: tuple[Path, ...], baseline: str | None, last: int, referen
 )
 @click.option("--commit", is_flag=True, help="git-commit the landed unit's folder when it lands.")
 def unit(
+    candidates: tuple[str, ...],
     iql_items: tuple[str, ...],
     scorer_items: tuple[str, ...],
     work: Path,
@@ -235,7 +245,8 @@ def unit(
     The data is recorded from the shipped medium policy (the target at 100% and its first
     10%, a labelled behaviour-matched source); every method of the grid trains as one stack
     on the small target and the source (the stack part), then target-only on 100% (the full
-    part; --part runs one). Each finished part lands its run records, metrics and curves in
+    part; --part runs one; --part scorers trains igdf with each --candidate scorer on the
+    stack's data). Each finished part lands its run records, metrics and curves in
     RESULTS/s<seed>/b<budget>/; a killed one lands nothing and the same command resumes it.
     With the work folder kept, the next --budget continues the same runs from their
     checkpoints.
@@ -247,6 +258,7 @@ def unit(
         params,
         iql_settings=read_settings(iql_items, "--iql-set"),
         scorer_settings=read_settings(scorer_items, "--scorer-set"),
+        candidates=candidates or CANDIDATES,
     )
     folder = run_unit(cfg, work, results, log=lambda line: click.echo(line, err=True))
     if commit:

@@ -48,9 +48,10 @@ from dynshift.envs.build import make_env
 from dynshift.envs.spec import ShiftSpec
 from dynshift.offline.compare import evaluations
 from dynshift.offline.iql import IQLConfig
+from dynshift.offline.methods import METHODS
 from dynshift.offline.runner import partial_folder, train_runs
 from dynshift.offline.train import TrainConfig, trained_scorer, write_curve
-from dynshift.scoring.registry import DEFAULT_SCORER
+from dynshift.scoring.registry import DEFAULT_SCORER, SCORERS
 
 NAMESPACE = "dynshift-grid"
 FULL_RUN = "target-only-100pct"
@@ -60,6 +61,11 @@ PARTS: dict[str, tuple[bool, tuple[str, ...]]] = {
     "stack": (False, ("target_full", "target", "source")),
     "full": (True, ("target_full",)),
 }
+# Parts a unit is complete without: ``scorers`` trains igdf with `UnitConfig.candidates` on the
+# stack's data, the scorers that might replace the default, judged by the same IQL.
+EXTRA_PARTS: dict[str, tuple[bool, tuple[str, ...]]] = {"scorers": (False, ("target", "source"))}
+ALL_PARTS = {**PARTS, **EXTRA_PARTS}
+CANDIDATES = ("model-shared-gap", "model-domain-gap")  # predicted gaps: they keep the falls
 # (method, scorer) of every run on the 10% target and the source; None: the method's own.
 RUNS: tuple[tuple[str, str | None], ...] = (
     ("target-only", None),
@@ -103,7 +109,10 @@ class UnitConfig:
         scorer_settings: Settings of every scorer a run trains (e.g. updates), as text.
         log_every: Seconds between the progress lines a unit prints while it trains.
         part: Which part to run and land: ``stack`` (every method on the 10% target and the
-            source), ``full`` (target-only on 100% of the target) or ``all`` (both in turn).
+            source), ``full`` (target-only on 100% of the target), ``all`` (both in turn) or
+            ``scorers`` (igdf with each of `candidates` on the stack's data; not in ``all``).
+        candidates: The scorers the ``scorers`` part trains igdf with (registered scorers of
+            igdf's kind).
     """
 
     seed: int = field(metadata={"range": SEED})
@@ -119,10 +128,18 @@ class UnitConfig:
     iql_settings: Mapping[str, str] = field(default_factory=dict)
     scorer_settings: Mapping[str, str] = field(default_factory=dict)
     log_every: float = 600.0
-    part: str = field(default="all", metadata={"choices": ("all", *PARTS)})
+    part: str = field(default="all", metadata={"choices": ("all", *ALL_PARTS)})
+    candidates: tuple[str, ...] = CANDIDATES
 
     def __post_init__(self) -> None:
         check_seed(self.seed)
+        object.__setattr__(self, "candidates", tuple(self.candidates))
+        for name in self.candidates:
+            if SCORERS.get(name).estimates != METHODS.get("igdf").scores:
+                raise DynshiftError(
+                    f"--candidate {name} is a {SCORERS.get(name).estimates} scorer; igdf needs "
+                    f"a {METHODS.get('igdf').scores} one"
+                )
         if not ShiftSpec.parse(self.shift).ops:
             raise DynshiftError(
                 f"--shift {self.shift!r} changes nothing; the source needs a shift, e.g. "
@@ -178,13 +195,20 @@ def _by_seed(folders: list[Path]) -> list[Path]:
 def landed_units(results: Path, budget: int) -> list[Path]:
     """The complete units (both parts landed) under `results` at `budget`, by seed."""
     found = [p.parent for p in Path(results).glob(f"s*/b{budget}/unit.json")]
-    return _by_seed([f for f in found if set(landed_parts(f)) == set(PARTS)])
+    return _by_seed([f for f in found if set(PARTS) <= set(landed_parts(f))])
 
 
 def partial_units(results: Path) -> list[Path]:
     """Unit folders under `results` with one part landed: not reported until the other is."""
     found = [p.parent for p in Path(results).glob("s*/b*/unit.json")]
-    return _by_seed([f for f in found if set(landed_parts(f)) != set(PARTS)])
+    return _by_seed([f for f in found if not set(PARTS) <= set(landed_parts(f))])
+
+
+def candidate_runs(folder: Path) -> list[str]:
+    """The run names of a unit folder's landed ``scorers`` part (none where it has not)."""
+    record = Path(folder) / "unit.json"
+    parts = json.loads(record.read_text())["parts"] if record.exists() else {}
+    return [run_name("igdf", s) for s in parts.get("scorers", {}).get("candidates", [])]
 
 
 def budgets(results: Path) -> list[int]:
@@ -226,8 +250,8 @@ def draw_data(cfg: UnitConfig, keys: tuple[str, ...], log: Log) -> dict[str, dic
     }
 
 
-def configs(cfg: UnitConfig, full: bool) -> tuple[list[TrainConfig], list[str]]:
-    """The runs on the small target and source (`full`: target-only on 100%), with names."""
+def configs(cfg: UnitConfig, part: str) -> tuple[list[TrainConfig], list[str]]:
+    """The part's runs (`ALL_PARTS`), with their names."""
     ids = cfg.ids()
     iql = with_settings(
         IQLConfig(steps=cfg.horizon, seed=cfg.seed),
@@ -240,14 +264,15 @@ def configs(cfg: UnitConfig, full: bool) -> tuple[list[TrainConfig], list[str]]:
         "eval_episodes": cfg.eval_episodes,
         "iql": iql,
     }
-    if full:
+    if ALL_PARTS[part][0]:
         whole = [
             TrainConfig(target=ids["target_full"], method=method, **common)
             for method in ("target-only", "bc")
         ]
         return whole, [FULL_RUN, FULL_BC]
+    runs = RUNS if part == "stack" else tuple(("igdf", s) for s in cfg.candidates)
     out = []
-    for method, scorer in RUNS:
+    for method, scorer in runs:
         learns = trained_scorer(method, scorer, None) is not None
         out.append(
             TrainConfig(
@@ -255,7 +280,7 @@ def configs(cfg: UnitConfig, full: bool) -> tuple[list[TrainConfig], list[str]]:
                 scorer_settings=dict(cfg.scorer_settings) if learns else {}, **common,
             )
         )  # fmt: skip
-    return out, list(RUN_NAMES)
+    return out, [run_name(m, s) for m, s in runs]
 
 
 class Clock:
@@ -280,10 +305,10 @@ class Clock:
 
 
 def train_stage(
-    cfg: UnitConfig, work: Path, full: bool, log: Log
+    cfg: UnitConfig, work: Path, part: str, log: Log
 ) -> dict[str, tuple[dict[str, Any], Path]]:
-    """Trains one stack to the budget; each run's record and the folder holding its files."""
-    stack, names = configs(cfg, full)
+    """Trains one part's stack to the budget; each run's record and the folder of its files."""
+    stack, names = configs(cfg, part)
     outs = [work / "runs" / f"s{cfg.seed}" / name for name in names]
     label = f"seed {cfg.seed}, {len(stack)} run{'s' * (len(stack) > 1)}"
     until = cfg.budget if cfg.budget < cfg.horizon else None
@@ -331,12 +356,12 @@ def land(
 
 def run_part(cfg: UnitConfig, part: str, work: Path, results: Path, log: Log) -> None:
     """Draws the part's data, trains its stack to the budget and lands it."""
-    full, keys = PARTS[part]
+    keys = ALL_PARTS[part][1]
     began, start = datetime.now(timezone.utc), time.perf_counter()
     data = draw_data(cfg, keys, log)
     seconds = {"data": time.perf_counter() - start}
     log(f"training the {part} part of seed {cfg.seed} to step {cfg.budget}")
-    runs = train_stage(cfg, Path(work), full, log)
+    runs = train_stage(cfg, Path(work), part, log)
     seconds["train"] = time.perf_counter() - start - seconds["data"]
     record = {
         "data": data,
@@ -348,15 +373,18 @@ def run_part(cfg: UnitConfig, part: str, work: Path, results: Path, log: Log) ->
         "versions": versions(),
         "machine": machine(),
     }
+    if part == "scorers":
+        record["candidates"] = list(cfg.candidates)
     folder = land(results, cfg, part, runs, record)
     log(f"landed the {part} part of seed {cfg.seed} at {cfg.budget} steps: {folder}")
 
 
 def _config(cfg: UnitConfig) -> dict[str, Any]:
-    """What a unit folder's parts must share: every setting but the part, and the learner's
-    resolved settings (so units of another IQL default never share a folder)."""
-    learner = asdict(configs(cfg, full=True)[0][0].iql)
-    record = {k: v for k, v in asdict(cfg).items() if k != "part"}
+    """What a unit folder's parts must share: every setting but the part and the candidates
+    (the scorers part records its own), and the learner's resolved settings (so units of
+    another IQL default never share a folder)."""
+    learner = asdict(configs(cfg, "full")[0][0].iql)
+    record = {k: v for k, v in asdict(cfg).items() if k not in ("part", "candidates")}
     record["iql"] = {k: v for k, v in learner.items() if k not in ("steps", "seed")}
     return json.loads(json.dumps(record))
 
@@ -396,7 +424,7 @@ def run_unit(cfg: UnitConfig, work: Path, results: Path, log: Log = print) -> Pa
     check_writable_dir(Path(results))
     make_env(cfg.env, shift=cfg.shift).close()  # a bad shift, policy or setting: now
     read_policy(cfg.policy_file)
-    configs(cfg, full=False)
+    configs(cfg, "stack")
     for part in todo:
         run_part(cfg, part, Path(work), Path(results), log)
     return final
