@@ -193,6 +193,8 @@ def main() -> None:
     )  # fmt: skip
     parser.add_argument("--force", action="store_true", help="measure units measured before")
     args = parser.parse_args()
+    if args.draws < 1:
+        parser.error(f"--draws must be at least 1, got {args.draws}")
     for unit in stack_units(args.units, args.budget):
         labels = measure(unit, args)
         out = unit / LABELS
