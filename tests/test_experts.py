@@ -79,6 +79,11 @@ def test_the_final_rule_ships_the_last_checkpoint(tmp_path: Path) -> None:
     assert record["expert_checkpoint"]["rule"] == "final"
     expert = read_policy(str(tmp_path / "policies" / "hopper-expert.safetensors"))
     assert expert.record["checkpoint"]["step"] == 600
+    # the run's end: the pair ships, so no checkpoint to resume from and no more candidates
+    folder = tmp_path / "results" / "hopper"
+    landed = json.loads((folder / "run.json").read_text())["landed"]
+    assert landed["resume"] is None and landed["kept"] == []
+    assert not (folder / "resume.zip").exists()
 
 
 def test_a_lost_work_folder_warm_restarts_from_the_landed_checkpoint(tmp_path: Path) -> None:

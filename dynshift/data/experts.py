@@ -22,14 +22,18 @@ and their optimisers, 3 MB, without the 200 MB replay buffer), replaced by the n
 unit whose work folder is gone (another machine) warm-restarts the run from it
 (`SACRun.warm_start`): the buffer refills with random actions for `learning_starts` steps,
 then training goes on from the landed weights. What that costs in return is measured in
-docs/benchmarks.md (`bench_warm_restart.py`); the run records the step it restarted at.
+docs/benchmarks.md (`bench_warm_restart.py`); the run records the step it restarted at. Every
+landed `resume.zip` stays in git's history (3 MB a unit), so a run takes few, long units, and
+the last one (the run's end, writing the shipped pair) lands none and removes the one before:
+nothing is left to resume.
 
 A lost work folder also loses the checkpoints the last unit chooses the pair from, so every
 unit lands, beside its milestone's, the actors (0.3 MB each) of the checkpoints that may be
 chosen: the run's `confirm_top` best evaluations so far (the expert's candidates) and the
 first evaluation to reach each of `MEDIUM_LEVELS` on D4RL's scale (the medium's, whatever the
 expert's return turns out to be). The last unit chooses among the checkpoints still kept (the
-work folder's and the landed ones), and says so. The medium is then measured on the same fresh
+work folder's and the landed ones), and says so; it lands no more candidates, since the two it
+chooses ship as the pair. The medium is then measured on the same fresh
 episodes as the expert: the first kept checkpoint past the bar whose fresh return lies in a
 quarter to a half of the expert's ships (SAC's 10-episode evaluations swing by half on Hopper).
 """
@@ -287,10 +291,15 @@ def run_expert_unit(
     landed: dict[str, Any] = {"step": state.steps, "policy": policy.name}
     landed["sha256"] = _policy(run.load_policy(state.steps), record, "checkpoint", state.steps,
                                policy)  # fmt: skip
-    landed["kept"] = _land_kept(run, record, folder, unit.confirm_top)
-    atomic_copy(run.checkpoint(state.steps), folder / RESUME)
-    landed["resume"], landed["resume_sha256"] = RESUME, sha256_of(folder / RESUME)
-    if state.steps == sac.total_steps and policies is not None:
+    last = state.steps == sac.total_steps and policies is not None
+    if last:  # the pair ships from the work folder's candidates: nothing left to resume
+        landed["kept"], landed["resume"] = [], None
+        (folder / RESUME).unlink(missing_ok=True)
+    else:
+        landed["kept"] = _land_kept(run, record, folder, unit.confirm_top)
+        atomic_copy(run.checkpoint(state.steps), folder / RESUME)
+        landed["resume"], landed["resume_sha256"] = RESUME, sha256_of(folder / RESUME)
+    if last:
         actors = kept_actors(run, folder)
         kept = [e for e in record["evals"] if e["step"] in actors]
         expert = _expert(unit, run, actors, kept)
