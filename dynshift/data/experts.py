@@ -299,7 +299,7 @@ def run_expert_unit(
         landed["kept"] = _land_kept(run, record, folder, unit.confirm_top)
         atomic_copy(run.checkpoint(state.steps), folder / RESUME)
         landed["resume"], landed["resume_sha256"] = RESUME, sha256_of(folder / RESUME)
-    if last:
+    if last and policies is not None:
         actors = kept_actors(run, folder)
         kept = [e for e in record["evals"] if e["step"] in actors]
         expert = _expert(unit, run, actors, kept)
