@@ -3,8 +3,9 @@
 # Hopper medium policy (POLICY, pinned below), every method of the grid as one stack on 10% of
 # the target and the behaviour-matched source, then target-only on 100%, all to BUDGET IQL
 # steps of a HORIZON-step schedule. Each finished unit lands its small outputs in docs/results/grid-v2/ and is
-# committed (COMMIT=1), then the report and docs/results.md's table are rebuilt from whatever
-# has landed. A unit killed midway lands nothing; the same command resumes it, and with the
+# committed (COMMIT=1), then what each landed stack drew from the labelled source is measured
+# (grid_labels.py) and the report and docs/results.md's table are rebuilt from whatever has
+# landed. A unit killed midway lands nothing; the same command resumes it, and with the
 # work folder kept, BUDGET=300000 continues every seed from its 150000-step checkpoints.
 #
 # A unit has two parts that land on their own (PART=stack: every method on the 10% target and
@@ -34,6 +35,8 @@ for seed in $SEEDS; do
   $D unit --seed "$seed" --budget "$BUDGET" --part "$PART" --work "$WORK" --results "$RESULTS" \
       --policy-file "$POLICY" $UNIT_ARGS "${commit[@]}"
 done
+# what each landed stack drew from the labelled source, with the scorers its runs trained
+$PY "$here/grid_labels.py" --units "$RESULTS" --budget "$BUDGET" --work "$WORK"
 $PY "$here/grid_report.py" --units "$RESULTS" --budget "$BUDGET" --out "$RESULTS/report-b$BUDGET" \
   || echo "no unit has landed whole at $BUDGET steps: no report yet"
 if [ "$RESULTS" = docs/results/grid-v2 ]; then
@@ -41,8 +44,10 @@ if [ "$RESULTS" = docs/results/grid-v2 ]; then
   if [ "$COMMIT" = 1 ]; then
     report=()
     [ -d "$RESULTS/report-b$BUDGET" ] && report=("$RESULTS/report-b$BUDGET")
-    git add "${report[@]}" docs/results.md
+    shopt -s nullglob
+    labels=("$RESULTS"/s*/"b$BUDGET"/labels.json)
+    git add "${report[@]}" "${labels[@]}" docs/results.md
     git commit -m "Grid report at $BUDGET steps from the units landed" -- \
-        "${report[@]}" docs/results.md || true  # nothing new: nothing to commit
+        "${report[@]}" "${labels[@]}" docs/results.md || true  # nothing new: nothing to commit
   fi
 fi
