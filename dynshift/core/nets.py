@@ -61,35 +61,20 @@ class Normaliser:
 
 
 @contextlib.contextmanager
-def denormals_flushed() -> Iterator[None]:
-    """Runs a training block with denormal floats flushed to zero.
+def torch_threads(n: int) -> Iterator[None]:
+    """Runs a training block with `n` torch threads and denormal floats flushed to zero.
 
-    Tiny gradients late in training produce denormals that make CPU float math several times
-    slower (measured: 6.6 against 2.6 ms per IGDF update on Hopper data). Adam's moments of a
-    unit that stopped learning decay into them: after 1e5 IQL steps about a tenth of them are
-    denormal, and a stack's steps went from about 1400 a minute to 800. Flushed, they are 0,
-    which changes an update by less than Adam's epsilon.
+    Small-batch updates are fastest on one thread (hand-offs cost more than a 128-row matmul
+    saves), and tiny gradients late in training produce denormals that make CPU float math
+    several times slower (measured: 6.6 against 2.6 ms per IGDF update on Hopper data).
     """
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
     torch.set_flush_denormal(True)
     try:
         yield
     finally:
         torch.set_flush_denormal(False)
-
-
-@contextlib.contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """Runs a training block with `n` torch threads and denormal floats flushed to zero.
-
-    Small-batch updates are fastest on one thread (hand-offs cost more than a 128-row matmul
-    saves); denormals as in `denormals_flushed`.
-    """
-    old = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        with denormals_flushed():
-            yield
-    finally:
         # the count the thread governor chose, if it started meanwhile (its first choice
         # can fall inside the block), else the one before
         torch.set_num_threads(GOVERNOR.current or old)

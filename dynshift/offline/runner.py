@@ -31,7 +31,6 @@ from dynshift.core.files import (
     swap_dir,
     write_marker,
 )
-from dynshift.core.nets import denormals_flushed
 from dynshift.core.threads import GOVERNOR
 from dynshift.data.minari_io import normalised_score
 from dynshift.offline.methods import METHODS
@@ -220,7 +219,6 @@ def evaluate_stack(
     return returns, lengths
 
 
-@denormals_flushed()  # late in training they made every update several times slower
 def _train_stack(
     members: list[Member],
     data: RunData,
