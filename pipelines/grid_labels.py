@@ -32,7 +32,7 @@ import numpy as np
 
 from dynshift.core.provenance import machine
 from dynshift.core.transitions import Transitions
-from dynshift.filtering.select import label_agreement, select_top
+from dynshift.filtering.select import average_ranks, label_agreement, select_top
 from dynshift.offline.methods import METHODS
 from dynshift.offline.runner import partial_folder
 from dynshift.offline.train import (
@@ -80,7 +80,7 @@ def fall_ranks(scores: np.ndarray, data: Transitions, before: int = 5) -> dict[s
     uniform draw) of the terminal rows, and of the `before` rows leading to one in the same
     episode. A residual model errs most where the body falls, so it can rank a source's falls
     last whatever their true gap."""
-    rank = scores.argsort(kind="stable").argsort() / max(1, len(scores) - 1)
+    rank = (average_ranks(scores) - 1) / max(1, len(scores) - 1)
     ends = {end - 1: start for start, end in data.episode_bounds() if data.terminals[end - 1]}
     leading = [i for end, start in ends.items() for i in range(max(start, end - before), end)]
     return {
@@ -93,9 +93,9 @@ def _record(unit: Path, name: str) -> dict[str, Any]:
     return json.loads((unit / name / "run.json").read_text())
 
 
-def unit_data(unit: Path) -> RunData:
-    """The unit's stack data (every run of the stack reads the same two), checked by hash."""
-    record = _record(unit, "igdf")
+def unit_data(unit: Path, record: dict[str, Any]) -> RunData:
+    """The unit's stack data (every run of the stack reads the same two) as its run `record`
+    names it, checked by hash."""
     data = read_data(config_of(record["config"]))
     if content_hashes(data)["source"] != record["source"]["content_sha256"]:
         raise SystemExit(f"{unit}: the source under {record['config']['source']} is not the unit's")
@@ -164,7 +164,8 @@ def measure(unit: Path, args: argparse.Namespace) -> dict[str, Any] | None:
     runs = [n for n in unit_runs(unit) if old is None or n not in old["runs"]]
     if old is not None and not wanted and not runs:
         return None
-    data = unit_data(unit)
+    igdf = _record(unit, "igdf")
+    data = unit_data(unit, igdf)
     assert data.source is not None and data.source.gaps is not None
     seed = int(unit.parent.name[1:])
     labels = old or {
@@ -174,7 +175,7 @@ def measure(unit: Path, args: argparse.Namespace) -> dict[str, Any] | None:
         "runs": {},
     }
     labels["runs"] |= run_labels(unit, runs, args.work, data, args.draws)
-    xi = config_of(_record(unit, "igdf")["config"]).xi
+    xi = config_of(igdf["config"]).xi
     scorers = labels.setdefault("scorers", {})
     for name in wanted:
         scorers[name] = scorer_labels(name, data, seed, xi)

@@ -276,16 +276,14 @@ def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
     its score, and whether precision predicts the score: Spearman over the runs, for every
     method that draws from the source and for those that draw half their rows from it (which
     differ in which rows, not how many). Empty while some unit has no labels.json."""
+    folders = {f.parent for r in rows for f in r.folders}
+    if not all((u / LABELS).exists() for u in folders):
+        return "", {}
+    labels = {u: json.loads((u / LABELS).read_text()) for u in folders}
     measured: dict[str, list[dict[str, float]]] = {}
     points: dict[str, list[tuple[float, float]]] = {"all": [], "half": []}
     for r in rows:
-        labels = [f.parent / LABELS for f in r.folders]
-        if not all(p.exists() for p in labels):
-            return "", {}
-        runs = [
-            json.loads(p.read_text())["runs"].get(f.name)
-            for p, f in zip(labels, r.folders, strict=True)
-        ]
+        runs = [labels[f.parent]["runs"].get(f.name) for f in r.folders]
         if None in runs:  # a method that draws no source rows
             continue
         measured[r.method] = runs
@@ -318,9 +316,7 @@ def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
         f"their rows from it ({', '.join(m for m in measured if half_source(m))}): "
         f"{rho['half']:+.2f}."
     )
-    units = [
-        json.loads(u.read_text()) for u in sorted({f.parent / LABELS for f in rows[0].folders})
-    ]
+    units = [labels[f.parent] for f in rows[0].folders]
     if all("labels" in u for u in units):  # labels.json from before the falls were measured
         truth = _falls(_mean([u["labels"] for u in units]))
         lines.append(

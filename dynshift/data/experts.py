@@ -291,15 +291,15 @@ def run_expert_unit(
     landed: dict[str, Any] = {"step": state.steps, "policy": policy.name}
     landed["sha256"] = _policy(run.load_policy(state.steps), record, "checkpoint", state.steps,
                                policy)  # fmt: skip
-    last = state.steps == sac.total_steps and policies is not None
-    if last:  # the pair ships from the work folder's candidates: nothing left to resume
+    pair = Path(policies) if state.steps == sac.total_steps and policies is not None else None
+    if pair is not None:  # the pair ships from the work folder's candidates: nothing to resume
         landed["kept"], landed["resume"] = [], None
         (folder / RESUME).unlink(missing_ok=True)
     else:
         landed["kept"] = _land_kept(run, record, folder, unit.confirm_top)
         atomic_copy(run.checkpoint(state.steps), folder / RESUME)
         landed["resume"], landed["resume_sha256"] = RESUME, sha256_of(folder / RESUME)
-    if last and policies is not None:
+    if pair is not None:
         actors = kept_actors(run, folder)
         kept = [e for e in record["evals"] if e["step"] in actors]
         expert = _expert(unit, run, actors, kept)
@@ -307,7 +307,7 @@ def run_expert_unit(
         record["expert_checkpoint"], record["medium_checkpoint"] = expert, medium
         for quality, chosen in (("expert", expert), ("medium", medium)):
             step = int(chosen["step"])
-            path = Path(policies) / f"{unit.env}-{quality}.safetensors"
+            path = pair / f"{unit.env}-{quality}.safetensors"
             _policy(actors[step](), record, quality, step, path, chosen.get("measured"))
     atomic_write_text(
         folder / "run.json", json.dumps({**record, "landed": landed}, indent=2) + "\n"

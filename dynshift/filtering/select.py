@@ -90,6 +90,12 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(ra, rb)[0, 1])
 
 
+def best_rows(gaps: np.ndarray, k: int) -> np.ndarray:
+    """The best possible selection of `k` rows by the labels: every row whose gap is at most
+    the k-th smallest (ties there all count)."""
+    return gaps <= np.partition(gaps, k - 1)[k - 1]
+
+
 def label_agreement(scores: np.ndarray, gaps: np.ndarray, keep: np.ndarray) -> dict[str, float]:
     """How well a selection follows the ground-truth dynamics gap (`dynshift.data.labels`).
 
@@ -98,9 +104,7 @@ def label_agreement(scores: np.ndarray, gaps: np.ndarray, keep: np.ndarray) -> d
     half of which has gap 0 is judged against that half). A uniform random selection scores
     about k/n on it, the `oracle` scorer 1.
     """
-    k = int(keep.sum())
-    kth = np.partition(gaps, k - 1)[k - 1]
-    best = gaps <= kth
+    best = best_rows(gaps, int(keep.sum()))
     return {
         "spearman_score_vs_negative_gap": spearman(scores, -gaps),
         "precision": float(np.mean(best[keep])),

@@ -31,6 +31,7 @@ import torch
 from dynshift.core.errors import DynshiftError
 from dynshift.core.registry import Registry
 from dynshift.core.transitions import Transitions
+from dynshift.filtering.select import best_rows
 from dynshift.scoring.registry import DEFAULT_SCORER
 
 Batch = dict[str, torch.Tensor]
@@ -212,8 +213,7 @@ class Sampler:
         if not self.method.needs_source:
             raise DynshiftError(f"method {self.method.name} draws no source rows")
         source, gaps = _source(self), np.asarray(gaps, dtype=np.float64)
-        k = max(1, int(self.xi * len(gaps)))
-        best = gaps <= np.partition(gaps, k - 1)[k - 1]
+        best = best_rows(gaps, max(1, round(self.xi * len(gaps))))  # select_top's count
         drawn, weights = [], []
         for batch in self.batches(draws):
             drawn.append(batch["source_index"].numpy())
