@@ -3,12 +3,12 @@
 Reads finished run folders (`train`'s run.json and metrics.csv): the methods trained on the
 small target (+ source) and target-only trained on 100% of the target data, either as folders
 (``--runs``/``--full``) or as the units `dynshift unit` landed at one budget (``--units``).
-Writes, for the final evaluation and the mean of the last three, against the measured expert
-and against D4RL's references: mean +- std, a 95% percentile-bootstrap interval over seeds and
-the share of the 100%-target score; the orderings the paper claims as bootstrap intervals of
-the differences with P(difference > 0); how much each method trains on the source (rows,
-Q-loss weight); and the mean learning curve of every method, with a table of where it starts,
-peaks and ends.
+Writes, for the final evaluation, the mean of the last three and the mean of the second half's
+(`SCORES`), against the measured expert and against D4RL's references: mean +- std, a 95%
+percentile-bootstrap interval over seeds and the share of the 100%-target score; the orderings
+the paper claims as bootstrap intervals of the differences with P(difference > 0); how much
+each method trains on the source (rows, Q-loss weight); and the mean learning curve of every
+method, with a table of where it starts, peaks and ends.
 
     python pipelines/grid_report.py --runs workdir/behaviour/runs/*/ \
         --full workdir/behaviour/runs-full/*/ --out docs/results/matched/grid
@@ -30,6 +30,7 @@ import numpy as np
 from dynshift.filtering.select import spearman
 from dynshift.offline.compare import (
     REFERENCES,
+    SECOND_HALF,
     MethodScores,
     bootstrap_difference,
     d4rl_references,
@@ -79,14 +80,19 @@ UNIT_ORDERINGS = (  # curation against its controls, and the paper's claims
     ("target-only", "bc"),  # IQL above its floor, on the 10% and on 100% of the target
     (FULL, FULL_NAMES[FULL_BC]),
 )
-SCORES = {"final": 1, "last-3": 3}
+# the windows a run's score averages (`run_score`): its final evaluation, its last three, and
+# every evaluation of its second half; the orderings and the labels' Spearman use the last two
+SCORES = {"final": 1, "last-3": 3, "second-half": SECOND_HALF}
+ORDERED_BY = ("last-3", "second-half")
 UNIT_REFERENCE = "d4rl"  # the units' headline: their measured expert can sit below the medium
 AXIS = {"target": "measured expert = 100", "d4rl": "D4RL's expert = 100"}
 ONE_SEED = "one seed: none"  # an interval or P(> 0) over a single seed would read as certainty
-Rows = Callable[[int, str], list[MethodScores]]  # (last, reference) -> the table's rows
+Rows = Callable[[int | None, str], list[MethodScores]]  # (last, reference) -> the table's rows
 
 
-def scores(runs: list[Path], full: list[Path], last: int, reference: str) -> list[MethodScores]:
+def scores(
+    runs: list[Path], full: list[Path], last: int | None, reference: str
+) -> list[MethodScores]:
     """The grid's methods, then target-only on 100% of the target under its own name."""
     grid = method_scores(runs, last, reference)
     tasks = {m.task for m in grid}
@@ -118,7 +124,7 @@ def unit_orderings(units: list[Path]) -> tuple[tuple[str, str], ...]:
     return (*UNIT_ORDERINGS, *extra)
 
 
-def unit_scores(units: list[Path], last: int, reference: str) -> list[MethodScores]:
+def unit_scores(units: list[Path], last: int | None, reference: str) -> list[MethodScores]:
     """Every run of the landed units by its run name (each seed drew its own data, so the
     runs of one method share no dataset id), the runs on 100% of the target last; a run that
     some unit lacks (units landed before bc joined the grid) is left out."""
@@ -144,7 +150,7 @@ def landed_table(units: list[Path]) -> str:
         "| source (sha256) | 100% target (sha256) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    policies = {}
+    policies: dict[str, Path] = {}
     for unit in units:
         u = json.loads((unit / "unit.json").read_text())
         stack, full = u["parts"]["stack"], u["parts"]["full"]
@@ -271,35 +277,31 @@ def _falls(mean: dict[str, float]) -> str:
     return f"{mean['terminal_rank']:.2f}, {mean['pre_terminal_rank']:.2f}"
 
 
-def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
+def label_table(windows: dict[str, list[MethodScores]]) -> tuple[str, dict[str, Any]]:
     """What the source rows each method drew hold of the true gap (`grid_labels.py`), beside
-    its score, and whether precision predicts the score: Spearman over the runs, for every
-    method that draws from the source and for those that draw half their rows from it (which
-    differ in which rows, not how many). Empty while some unit has no labels.json."""
+    its scores (`ORDERED_BY`'s windows), and whether precision predicts a score: Spearman over
+    the runs, for every method that draws from the source and for those that draw half their
+    rows from it (which differ in which rows, not how many). Empty while some unit has no
+    labels.json."""
+    rows = windows[ORDERED_BY[0]]
     folders = {f.parent for r in rows for f in r.folders}
     if not all((u / LABELS).exists() for u in folders):
         return "", {}
     labels = {u: json.loads((u / LABELS).read_text()) for u in folders}
-    measured: dict[str, list[dict[str, float]]] = {}
-    points: dict[str, list[tuple[float, float]]] = {"all": [], "half": []}
-    for r in rows:
-        runs = [labels[f.parent]["runs"].get(f.name) for f in r.folders]
-        if None in runs:  # a method that draws no source rows
-            continue
-        measured[r.method] = runs
-        for run, score in zip(runs, r.scores, strict=True):
-            points["all"].append((run["precision"], score))
-            if half_source(r.method):
-                points["half"].append((run["precision"], score))
+    measured = {
+        r.method: runs
+        for r in rows
+        if None not in (runs := [labels[f.parent]["runs"].get(f.name) for f in r.folders])
+    }  # a method that draws no source rows has none
     if not measured:
         return "", {}
     lines = [
         "| method | precision (random) | drawn / source mean gap (Q-weighted) "
         "| drawn / source mean reward | terminal share (source's) "
-        "| falls' rank: terminal, 5 before | last-3 score |",
-        "|---|---|---|---|---|---|---|",
+        f"| falls' rank: terminal, 5 before | {' | '.join(f'{n} score' for n in ORDERED_BY)} |",
+        "|---|---|---|---|---|---|" + "---|" * len(ORDERED_BY),
     ]
-    by = {r.method: r for r in rows}
+    by = {name: {r.method: r for r in windows[name]} for name in ORDERED_BY}
     for method, runs in measured.items():
         mean = _mean(runs)
         lines.append(
@@ -307,15 +309,23 @@ def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
             f"| {mean['gap_ratio']:.2f} ({mean['weighted_gap_ratio']:.2f}) "
             f"| {mean['reward_ratio']:.2f} "
             f"| {mean['terminal_share']:.4f} ({mean['source_terminal_share']:.4f}) "
-            f"| {_falls(mean)} | {by[method].mean:.1f} |"
+            f"| {_falls(mean)} | "
+            + " | ".join(f"{by[name][method].mean:.1f}" for name in ORDERED_BY)
+            + " |"
         )
-    rho = {k: spearman(*np.array(v).T) if v else float("nan") for k, v in points.items()}
-    lines.append(
-        f"\nSpearman(precision, last-3 score) over the {len(points['all'])} runs that draw "
-        f"from the source: {rho['all']:+.2f}; over the {len(points['half'])} that draw half "
-        f"their rows from it ({', '.join(m for m in measured if half_source(m))}): "
-        f"{rho['half']:+.2f}."
-    )
+    half = [m for m in measured if half_source(m)]
+    rho: dict[str, dict[str, float]] = {}
+    for name in ORDERED_BY:
+        rho[name] = {
+            group: _rank_agreement(measured, by[name], methods)
+            for group, methods in (("all", list(measured)), ("half", half))
+        }
+        lines.append(
+            f"\nSpearman(precision, {name} score) over the {len(measured) * len(rows[0].folders)}"
+            f" runs that draw from the source: {rho[name]['all']:+.2f}; over the "
+            f"{len(half) * len(rows[0].folders)} that draw half their rows from it "
+            f"({', '.join(half)}): {rho[name]['half']:+.2f}."
+        )
     units = [labels[f.parent] for f in rows[0].folders]
     if all("labels" in u for u in units):  # labels.json from before the falls were measured
         truth = _falls(_mean([u["labels"] for u in units]))
@@ -326,6 +336,18 @@ def label_table(rows: list[MethodScores]) -> tuple[str, dict[str, Any]]:
         )
     lines.append(filter_table(measured, units))
     return "\n".join(lines) + "\n", {"runs": measured, "spearman": rho}
+
+
+def _rank_agreement(
+    measured: dict[str, list[dict[str, float]]], rows: dict[str, MethodScores], methods: list[str]
+) -> float:
+    """Spearman(precision, score) over every run (seed) of `methods`."""
+    points = [
+        (run["precision"], score)
+        for m in methods
+        for run, score in zip(measured[m], rows[m].scores, strict=True)
+    ]
+    return spearman(*np.array(points).T) if points else float("nan")
 
 
 def filter_table(measured: dict[str, list[dict[str, float]]], units: list[dict[str, Any]]) -> str:
@@ -444,7 +466,7 @@ BLOCK = ("<!-- grid units: {} -->", "<!-- end grid units -->")
 
 def summary(results: Path) -> str:
     """What docs/results.md quotes of the landed units: at each budget (largest first), the
-    units, the last-3 and final scores against D4RL's references, and the orderings."""
+    units, their scores (`SCORES`) against D4RL's references, and the orderings."""
     landed, waiting = budgets(results), pending(results)
     if not landed:
         return (
@@ -464,9 +486,10 @@ def summary(results: Path) -> str:
         for name, table in rows.items():
             parts.append(f"{name} score, {AXIS[UNIT_REFERENCE]}:\n\n")
             parts.append(score_table(table))
-        parts.append("Orderings (last-3 score), bootstrap over seeds:\n\n")
-        parts.append(ordering_table(rows["last-3"], unit_orderings(units)))
-        if labels := label_table(rows["last-3"])[0]:
+        for name in ORDERED_BY:
+            parts.append(f"Orderings ({name} score), bootstrap over seeds:\n\n")
+            parts.append(ordering_table(rows[name], unit_orderings(units)))
+        if labels := label_table(rows)[0]:
             parts.append("What the drawn source rows hold of the true gap (`grid_labels.py`):\n\n")
             parts.append(labels)
     return "\n".join(parts)
@@ -493,7 +516,8 @@ def write_report(
     """grid.md, grid.json and curves.png under `out` from the rows `rows_of` gives; the
     orderings and curves normalise under `reference` (the tables under both)."""
     out.mkdir(parents=True, exist_ok=True)
-    parts, record, tables = [header] if header else [], {}, {}
+    parts, tables = [header] if header else [], {}
+    record: dict[str, Any] = {}
     for ref in REFERENCES:
         for name, last in SCORES.items():
             rows = tables[(name, ref)] = rows_of(last, ref)
@@ -502,13 +526,15 @@ def write_report(
             record[f"{name}/{ref}"] = {
                 r.method: {"seeds": list(r.seeds), "scores": r.scores.tolist()} for r in rows
             }
-    rows = tables[("last-3", reference)]
-    parts.append(f"### Orderings (last-3 score, {AXIS[reference]}), bootstrap over seeds\n")
-    parts.append(ordering_table(rows, orderings))
+    windows = {name: tables[(name, reference)] for name in ORDERED_BY}
+    for name, rows in windows.items():
+        parts.append(f"### Orderings ({name} score, {AXIS[reference]}), bootstrap over seeds\n")
+        parts.append(ordering_table(rows, orderings))
+    rows = windows[ORDERED_BY[0]]  # every window holds the same runs: their shares and curves
     parts.append("### What each method trains on (mean over seeds)\n")
     table, record["source_shares"] = share_table(rows)
     parts.append(table)
-    table, record["labels"] = label_table(rows)
+    table, record["labels"] = label_table(windows)
     if table:
         parts.append("### What the drawn source rows hold of the true gap (mean over seeds)\n")
         parts.append(table)

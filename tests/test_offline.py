@@ -494,7 +494,7 @@ def test_balanced_draws_half_target_half_uniform_source() -> None:
 def test_grid_report_reads_the_runs_it_is_given(data_root: Path) -> None:
     import importlib.util
 
-    from dynshift.offline.compare import run_score
+    from dynshift.offline.compare import evaluation_scores, run_score
 
     spec = importlib.util.spec_from_file_location(
         "grid_report", Path(__file__).parents[1] / "pipelines" / "grid_report.py"
@@ -523,6 +523,12 @@ def test_grid_report_reads_the_runs_it_is_given(data_root: Path) -> None:
     assert mix["scores"] == [run_score(data_root / "grid" / f"mix-s{s}", 3) for s in (0, 1)]
     assert "| target-only (100% target) |" in text and "| mix >= target-only |" in text
     assert "### Orderings (last-3 score, measured expert = 100)" in text  # the default reference
+    # the second half's window: the evaluations past step 30 of 60
+    steps, values = evaluation_scores(data_root / "grid" / "mix-s0")
+    assert steps.tolist() == [20, 40, 60]
+    late = record["second-half/target"]["mix"]["scores"][0]
+    assert late == pytest.approx(values[1:].mean()) and late != pytest.approx(values.mean())
+    assert "### Orderings (second-half score, measured expert = 100)" in text
     curve = record["curves"]["mix"]["mean"]
     assert curve[-1] == pytest.approx(np.mean(record["final/target"]["mix"]["scores"]))
     assert len(record["curves"]["mix"]["step"]) == 3

@@ -127,11 +127,25 @@ def evaluation_scores(
     return steps, normalised_score(np.array([r["return"] for r in rows]), low, high)
 
 
+SECOND_HALF = None  # `run_score`'s window: every evaluation past half the run's last step
+
+
 def run_score(
-    folder: Path, last: int = 1, reference: str = "target", run: dict[str, Any] | None = None
+    folder: Path,
+    last: int | None = 1,
+    reference: str = "target",
+    run: dict[str, Any] | None = None,
 ) -> float:
-    """The mean normalised score of a run's last `last` evaluations (1: the final one)."""
-    scores = evaluation_scores(folder, reference, run)[1]
+    """The mean normalised score of a run's last `last` evaluations (1: the final one).
+
+    ``last=SECOND_HALF`` averages every evaluation past half the run's last step: a policy
+    that swings between two gaits from one checkpoint to the next (IQL on Hopper's medium
+    data: 35 or 87 on D4RL's scale, every episode of an evaluation alike) makes the last few a
+    draw of those swings, and the second half's mean measures how often it hops.
+    """
+    steps, scores = evaluation_scores(folder, reference, run)
+    if last is SECOND_HALF:
+        return float(np.mean(scores[steps > steps[-1] / 2]))
     if last < 1 or len(scores) < last:
         raise DynshiftError(
             f"{folder} has {len(scores)} evaluation(s); --last must be 1..{len(scores)}, got {last}"
@@ -192,7 +206,7 @@ def labels(runs: list[dict[str, Any]]) -> list[str]:
 
 
 def method_scores(
-    run_dirs: list[Path], last: int = 1, reference: str = "target"
+    run_dirs: list[Path], last: int | None = 1, reference: str = "target"
 ) -> list[MethodScores]:
     """Every task x method of the runs, methods in registry order (unregistered ones last).
 
