@@ -3,8 +3,8 @@
 Reads finished run folders (`train`'s run.json and metrics.csv): the methods trained on the
 small target (+ source) and target-only trained on 100% of the target data, either as folders
 (``--runs``/``--full``) or as the units `dynshift unit` landed at one budget (``--units``).
-Writes, for the final evaluation, the mean of the last three and the mean of the second half's
-(`SCORES`), against the measured expert and against D4RL's references: mean +- std, a 95%
+Writes, for the final evaluation, the mean of the last three and the mean over the run's second
+half (`SCORES`), against the measured expert and against D4RL's references: mean +- std, a 95%
 percentile-bootstrap interval over seeds and the share of the 100%-target score; the orderings
 the paper claims as bootstrap intervals of the differences with P(difference > 0); how much
 each method trains on the source (rows, Q-loss weight); and the mean learning curve of every
