@@ -30,7 +30,14 @@ from dynshift.leaderboard.judge import (
     skill,
     standings,
 )
-from dynshift.leaderboard.suite import SUITES, Case, SuiteConfig, read_case, record_case
+from dynshift.leaderboard.suite import (
+    SUITES,
+    Case,
+    SuiteConfig,
+    case_ids,
+    read_case,
+    record_case,
+)
 
 
 @dataclass(frozen=True)
@@ -126,14 +133,15 @@ def run_board(config: BoardConfig, say: Callable[[str], None] = print) -> list[d
     tasks: list[Task] = []
     for case in config.suite_cases():
         for seed in range(settings.seeds):
+            ids = case_ids(case, settings, seed)
             todo = [
                 s
                 for s in config.scorers
-                if (seed == 0 or seeded(s)) and not results.has(case.name, s, seed)
+                if (seed == 0 or seeded(s)) and not results.has(case.name, s, seed, ids)
             ]
             if todo:
                 say(f"data: {case.name} seed {seed}")
-                ids = record_case(case, settings, seed)
+                record_case(case, settings, seed)
                 tasks += [(case, s, seed, ids) for s in todo]
     say(f"{len(tasks)} rows to measure, {config.jobs} at a time")
     for row in _measure_all(tasks, settings, config.jobs):
@@ -172,7 +180,8 @@ def _row(task: Task, settings: SuiteConfig) -> dict[str, Any]:
     row |= {"xi": settings.xi, "n_target": len(target), "n_source": len(source)}
     row |= {"mean_gap": float(source.gaps.mean())}
     row |= measure(name, target, source, settings.xi, seed)
-    return row | {"made_with": made_with(target, source, ids)}
+    policies = {q: settings.policy_sha256(case.env, q) for q in ("medium", case.behaviour)}
+    return row | {"made_with": made_with(target, source, ids) | {"policy_sha256": policies}}
 
 
 # --- the report ---------------------------------------------------------------------------

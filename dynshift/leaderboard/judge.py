@@ -168,11 +168,20 @@ class Results:
             json.loads(self.path.read_text()) if self.path.exists() and not fresh else []
         )
 
-    def has(self, case: str, scorer: str, seed: int) -> bool:
-        return any(_key(r) == (case, scorer, seed) for r in self.rows)
+    def has(self, case: str, scorer: str, seed: int, datasets: list[str]) -> bool:
+        """Whether a row measured `scorer` on these datasets (ids that name their policies:
+        a row of data recorded with other policy files is no longer this case's)."""
+        return any(
+            _key(r) == (case, scorer, seed) and r["made_with"]["datasets"] == datasets
+            for r in self.rows
+        )
 
     def add(self, row: dict[str, Any]) -> None:
-        self.take_in([row])
+        """Adds a new measurement; it replaces a row of the same (case, scorer, seed), which
+        can only be one on data that other policy files recorded (`has`)."""
+        self.rows = [r for r in self.rows if _key(r) != _key(row)]
+        self.rows.append(row)
+        self._write()
 
     def take_in(self, rows: Iterable[dict[str, Any]]) -> None:
         """Adds the rows whose (case, scorer, seed) it lacks, in order, and writes the file once
@@ -182,8 +191,10 @@ class Results:
             if _key(row) not in keys:
                 keys.add(_key(row))
                 self.rows.append(row)
-        if len(self.rows) == before:
-            return
+        if len(self.rows) != before:
+            self._write()
+
+    def _write(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.path, json.dumps(self.rows, indent=1) + "\n")
 

@@ -12,18 +12,21 @@ and a labelled source (`dynshift.data.labels`: each step's true gap to the stock
 
 The target holds `target_fraction` of the source's size. Each seed draws its own data (the
 rollouts' seed) and trains its scorers with that seed. Every dataset is an ordinary dynshift
-collect output in Minari under ``dynshift-board/``, made once and reused (its provenance
-names the policy file and its hash).
+collect output in Minari under ``dynshift-board/``, made once and reused. Its id carries the
+first hex digits of the recording policy file's sha256 (and its provenance the whole), so data
+recorded with other policies is never taken for this one's.
 """
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
 from dynshift.core.transitions import Transitions, concatenate
 from dynshift.data.collect import CollectConfig, collect
 from dynshift.data.minari_io import dataset_exists, load, read_transitions
+from dynshift.data.policy_file import resolve_policy
 
 NAMESPACE = "dynshift-board"
 
@@ -83,6 +86,10 @@ class SuiteConfig:
         """The policy file (or shipped name) that records `env` at `quality`."""
         name = f"{env}-{quality}"
         return name if self.policies is None else str(self.policies / f"{name}.safetensors")
+
+    def policy_sha256(self, env: str, quality: str) -> str:
+        """The content hash of the file that records `env` at `quality`."""
+        return hashlib.sha256(resolve_policy(self.policy(env, quality)).read_bytes()).hexdigest()
 
     @property
     def target_size(self) -> int:
@@ -181,34 +188,48 @@ def _collect(
     collect(config, dataset_id, Path("workdir"))  # a policy file needs no SAC run
 
 
+POLICY_DIGITS = 8  # of the policy file's sha256 in a dataset id
+
+
 def target_id(env: str, cfg: SuiteConfig, seed: int) -> str:
-    return f"{NAMESPACE}/{env}-target/n{cfg.target_size}-s{seed}-v0"
+    policy = cfg.policy_sha256(env, "medium")[:POLICY_DIGITS]
+    return f"{NAMESPACE}/{env}-target/n{cfg.target_size}-s{seed}-p{policy}-v0"
 
 
 def part_id(case: Case, part: str, cfg: SuiteConfig, seed: int, size: int) -> str:
-    policy = f"{case.behaviour}-" if case.behaviour != "medium" else ""
-    return f"{NAMESPACE}/{case.env}-{part}/{policy}n{size}-s{seed}-v0"
+    quality = f"{case.behaviour}-" if case.behaviour != "medium" else ""
+    policy = cfg.policy_sha256(case.env, case.behaviour)[:POLICY_DIGITS]
+    return f"{NAMESPACE}/{case.env}-{part}/{quality}n{size}-s{seed}-p{policy}-v0"
+
+
+def _parts(case: Case) -> list[tuple[str, str]]:
+    """(name, shift) of the source's parts: the stock half first for a mixture."""
+    parts = [("shifted-" + case.slug, case.shift)]
+    return [("stock", ""), *parts] if case.mixed else parts
+
+
+def case_ids(case: Case, cfg: SuiteConfig, seed: int) -> list[str]:
+    """The target's id, then the source parts', for one seed (recorded or not)."""
+    parts = _parts(case)
+    size = cfg.size // len(parts)
+    return [target_id(case.env, cfg, seed)] + [
+        part_id(case, part, cfg, seed, size) for part, _ in parts
+    ]
 
 
 def record_case(case: Case, cfg: SuiteConfig, seed: int) -> list[str]:
-    """Records what is missing of a case's data for one seed; returns the target's id, then
-    the source parts' (`read_case` reads them).
+    """Records what is missing of a case's data for one seed; returns `case_ids` (`read_case`
+    reads them).
 
     Rollout seeds: the target uses `seed`, the source's parts seed + 100 and seed + 200, so
     no part repeats another's episodes.
     """
-    tid = target_id(case.env, cfg, seed)
-    _collect(cfg, case.env, "", "medium", cfg.target_size, seed, tid)
-    parts = [("shifted-" + case.slug, case.shift)]
-    if case.mixed:
-        parts.insert(0, ("stock", ""))
-    size = cfg.size // len(parts)
-    ids = []
-    for k, (part, shift) in enumerate(parts, start=1):
-        pid = part_id(case, part, cfg, seed, size)
-        _collect(cfg, case.env, shift, case.behaviour, size, seed + 100 * k, pid)
-        ids.append(pid)
-    return [tid, *ids]
+    ids = case_ids(case, cfg, seed)
+    _collect(cfg, case.env, "", "medium", cfg.target_size, seed, ids[0])
+    parts = _parts(case)
+    for k, ((_, shift), pid) in enumerate(zip(parts, ids[1:], strict=True), start=1):
+        _collect(cfg, case.env, shift, case.behaviour, cfg.size // len(parts), seed + 100 * k, pid)
+    return ids
 
 
 def read_case(ids: list[str]) -> tuple[Transitions, Transitions]:

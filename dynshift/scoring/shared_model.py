@@ -20,9 +20,10 @@ transition scores, in the units of the ground-truth labels (`dynshift.scoring.re
 * ``"predicted-gap"``: minus the RMS of h(s, a), the difference the model believes there
   is, blind to the row's own s'.
 
-Its defaults (2.5e4 updates, the step size 3e-3 decaying to 0 on a cosine) are the most
-precise settings measured on that case; they cost about 7 times `model-delta`'s fit and 3.5
-times `igdf`'s (`benchmarks/bench_filter.py --fits`, docs/leaderboard.md).
+Its defaults (1.5e4 updates, the step size 3e-3 decaying to 0 on a cosine, Adam's fused
+step) are what fits within twice `igdf`'s time (`benchmarks/bench_filter.py --fits`): each
+update passes two batches through the 2 x 256 network, and 2.5e4 updates, the most precise
+setting measured (docs/leaderboard.md), cost 3.6 times `igdf`'s fit.
 
 A kept row's Q-loss weight is alpha * exp(score), as for the other residual scorers.
 """
@@ -68,7 +69,7 @@ class SharedModelConfig:
     score_by: str = "residual"
     hidden: tuple[int, ...] = (256, 256)
     head: tuple[int, ...] = (64, 64)
-    updates: int = 25_000
+    updates: int = 15_000
     lr: float = 3e-3
     lr_schedule: str = field(default="cosine", metadata={"choices": LR_SCHEDULES})
     batch: int = 256
@@ -112,6 +113,11 @@ class SharedModelScorer(LabelUnitScorer):
             "shared": mlp(obs_dim + act_dim, cfg.hidden, obs_dim),
             "head": mlp(obs_dim + act_dim, cfg.head, obs_dim),
         }
+
+    def optimiser(self, params: list[torch.nn.Parameter]) -> torch.optim.Optimizer:
+        # the fused step takes about half the per-tensor one's time: a tenth off each update
+        # (1 thread, 2 x 256, measured on an idle core)
+        return torch.optim.Adam(params, lr=self.config.lr, fused=True)
 
     def _inputs(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return torch.cat([self.normalise(s), a], dim=1)
