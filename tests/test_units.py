@@ -17,7 +17,15 @@ from click.testing import CliRunner, Result
 from dynshift.cli import main
 from dynshift.data.policy_file import resolve_policy
 from dynshift.offline.compare import run_score
-from dynshift.offline.units import FULL_BC, FULL_RUN, RUN_NAMES, budgets, landed_units
+from dynshift.offline.units import (
+    FULL_BC,
+    FULL_RUN,
+    RUN_NAMES,
+    UnitConfig,
+    budgets,
+    configs,
+    landed_units,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
@@ -207,3 +215,15 @@ def test_a_bad_unit_is_one_line_and_writes_nothing(
     assert len(result.output.strip().splitlines()) == 1
     assert not (tmp_path / "results").exists() or not any((tmp_path / "results").iterdir())
     assert not minari_root.exists() or not any(minari_root.rglob("*.hdf5"))
+
+
+def test_a_candidate_trains_with_its_pinned_settings_on_every_seed() -> None:
+    """The scorers part's model-shared-gap keeps the 2.5e4 updates seed 0 was fitted with
+    (its default changed after), unless the unit's own scorer settings say otherwise."""
+    for seed in (0, 2):
+        runs = dict(zip(*reversed(configs(UnitConfig(seed=seed), "scorers")), strict=True))
+        assert runs["igdf-model-shared-gap"].scorer_settings == {"updates": "25000"}
+        assert runs["igdf-model-domain-gap"].scorer_settings == {}
+    smoke = UnitConfig(seed=0, scorer_settings={"updates": "10"})
+    assert all(r.scorer_settings == {"updates": "10"} for r in configs(smoke, "scorers")[0])
+    assert all("updates" not in r.scorer_settings for r in configs(UnitConfig(seed=0), "stack")[0])

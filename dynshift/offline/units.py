@@ -66,6 +66,9 @@ PARTS: dict[str, tuple[bool, tuple[str, ...]]] = {
 EXTRA_PARTS: dict[str, tuple[bool, tuple[str, ...]]] = {"scorers": (False, ("target", "source"))}
 ALL_PARTS = {**PARTS, **EXTRA_PARTS}
 CANDIDATES = ("model-shared-gap", "model-domain-gap")  # predicted gaps: they keep the falls
+# A candidate's settings, pinned so every seed's run trains the same scorer: seed 0's fitted
+# model-shared-gap with 2.5e4 updates, its default then (1.5e4 since: within 2x igdf's fit).
+CANDIDATE_SETTINGS: dict[str, dict[str, str]] = {"model-shared-gap": {"updates": "25000"}}
 # (method, scorer) of every run on the 10% target and the source; None: the method's own.
 RUNS: tuple[tuple[str, str | None], ...] = (
     ("target-only", None),
@@ -274,10 +277,11 @@ def configs(cfg: UnitConfig, part: str) -> tuple[list[TrainConfig], list[str]]:
     out = []
     for method, scorer in runs:
         learns = trained_scorer(method, scorer, None) is not None
+        pinned = CANDIDATE_SETTINGS.get(scorer or "", {}) if part == "scorers" else {}
         out.append(
             TrainConfig(
                 target=ids["target"], method=method, scorer=scorer, source=ids["source"],
-                scorer_settings=dict(cfg.scorer_settings) if learns else {}, **common,
+                scorer_settings={**pinned, **cfg.scorer_settings} if learns else {}, **common,
             )
         )  # fmt: skip
     return out, [run_name(m, s) for m, s in runs]
