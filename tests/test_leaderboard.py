@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import shutil
 from pathlib import Path
 
 import pytest
 
+from dynshift.core.files import sha256_of
 from dynshift.data.policy_file import read_policy, shipped_policies, write_policy
 from dynshift.leaderboard.board import BoardConfig, run_board
 
@@ -21,10 +21,6 @@ def _board(out: Path, policies: Path) -> tuple[list[dict], list[str]]:
         "quick", ("random",), out, size=200, seeds=1, cases=(CASE,), policies=policies
     )
     return run_board(config, said.append), said
-
-
-def _sha(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def test_a_board_resumes_its_rows_but_measures_afresh_on_other_policies(
@@ -42,8 +38,8 @@ def test_a_board_resumes_its_rows_but_measures_afresh_on_other_policies(
 
     rows, _ = _board(out, policies)
     (row,) = rows
-    assert row["made_with"]["policy_sha256"] == {"medium": _sha(medium)}
-    assert all(f"-p{_sha(medium)[:8]}-v0" in i for i in row["made_with"]["datasets"])
+    assert row["made_with"]["policy_sha256"] == {"medium": sha256_of(medium)}
+    assert all(f"-p{sha256_of(medium)[:8]}-v0" in i for i in row["made_with"]["datasets"])
 
     again, said = _board(out, policies)
     assert again == rows and "0 rows to measure, 1 at a time" in said
@@ -53,6 +49,6 @@ def test_a_board_resumes_its_rows_but_measures_afresh_on_other_policies(
     write_policy(medium, dataclasses.replace(old.actor, mu=mu), old.record)
     (new,), said = _board(out, policies)
     assert "1 rows to measure, 1 at a time" in said
-    assert new["made_with"]["policy_sha256"] == {"medium": _sha(medium)}
+    assert new["made_with"]["policy_sha256"] == {"medium": sha256_of(medium)}
     assert set(new["made_with"]["datasets"]).isdisjoint(row["made_with"]["datasets"])
     assert new["made_with"]["target_sha256"] != row["made_with"]["target_sha256"]

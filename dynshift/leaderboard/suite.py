@@ -19,10 +19,10 @@ recorded with other policies is never taken for this one's.
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
+from dynshift.core.files import sha256_of
 from dynshift.core.transitions import Transitions, concatenate
 from dynshift.data.collect import CollectConfig, collect
 from dynshift.data.minari_io import dataset_exists, load, read_transitions
@@ -89,7 +89,7 @@ class SuiteConfig:
 
     def policy_sha256(self, env: str, quality: str) -> str:
         """The content hash of the file that records `env` at `quality`."""
-        return hashlib.sha256(resolve_policy(self.policy(env, quality)).read_bytes()).hexdigest()
+        return sha256_of(resolve_policy(self.policy(env, quality)))
 
     @property
     def target_size(self) -> int:
