@@ -243,17 +243,20 @@ def report(folder: Path) -> str:
         f"Study: {meta['env']}, source `{meta['shift']}`, precision at xi = {meta['xi']}; "
         "errors and gaps are RMS over dimensions in the label's units, averaged over rows. "
         + "; ".join(
-            f"{k}: `{v['id']}` ({v['content_sha256'][:8]})" for k, v in meta["data"].items()
+            f"seed {seed}'s {k}: `{v['id']}` ({v['content_sha256'][:8]})"
+            for seed, data in meta.get("data_by_seed", {"0": meta["data"]}).items()
+            for k, v in data.items()
         )
-        + ".\n",
-        "| model | target rows | updates | held-out error | error on source rows | mean gap "
-        "| precision: residual | whitened | predicted gap | contrast | seconds |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        + ". A row's seed drew its data and seeded its fit.\n",
+        "| model | target rows | updates | seed | held-out error | error on source rows "
+        "| mean gap | precision: residual | whitened | predicted gap | contrast | seconds |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in sorted(rows, key=lambda r: (setting_name(r), r["size"], r["updates"])):
+    for r in sorted(rows, key=lambda r: (setting_name(r), r["size"], r["updates"], r["seed"])):
         cells = [f"{r[f'{s}_precision']:.3f}" if f"{s}_precision" in r else "" for s in scores]
         lines.append(
-            f"| {setting_name(r)} | {r['size']} | {r['updates']} | {r['held_out_error']:.4f} "
+            f"| {setting_name(r)} | {r['size']} | {r['updates']} | {r['seed']} "
+            f"| {r['held_out_error']:.4f} "
             f"| {r['source_error']:.4f} | {r['source_gap']:.4f} | {' | '.join(cells)} "
             f"| {r['seconds']:.0f} |"
         )
@@ -341,13 +344,17 @@ def main() -> None:
     done = set()
     if rows_path.exists():
         done = {key(r) for r in map(json.loads, rows_path.read_text().splitlines())}
+    data = {k: {"id": i, "content_sha256": provenance(load(i))["content_sha256"]}
+            for k, i in ids.items()}  # fmt: skip
+    study = args.out / "study.json"
+    before = json.loads(study.read_text()) if study.exists() else {}
     meta = {
         "env": args.env, "shift": args.shift, "xi": args.xi,
-        "data": {k: {"id": i, "content_sha256": provenance(load(i))["content_sha256"]}
-                 for k, i in ids.items()},
+        "data": before.get("data", data),  # the first seed's: what mass_judge.py judges on
+        "data_by_seed": {**before.get("data_by_seed", {}), str(args.seed): data},
         "versions": versions(), "machine": machine(),
     }  # fmt: skip
-    (args.out / "study.json").write_text(json.dumps(meta, indent=2) + "\n")
+    study.write_text(json.dumps(meta, indent=2) + "\n")
     cosine = args.schedule == "cosine"
     for members in [int(m) for m in args.members.split(",")]:
         for hidden in hiddens:
