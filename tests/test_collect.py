@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -109,6 +110,33 @@ def test_same_seed_same_data_and_a_killed_run_resumes_identically(tmp_path: Path
     other = SACRun(tmp_path / "c", "hopper", "", 2, TINY_SAC)
     other.train()
     assert other.replay(400).content_hash() != uninterrupted.replay(400).content_hash()
+
+
+def test_a_longer_budget_goes_on_from_the_finished_shorter_run_exactly(tmp_path: Path) -> None:
+    """A 600-step run begins at the end of the finished 400-step run of the same settings and
+    ends as a 600-step run from the start does; another seed or setting is not continued."""
+    from dataclasses import replace
+
+    longer = replace(TINY_SAC, total_steps=600)
+    shorter = SACRun(tmp_path / "a", "hopper", "", 1, TINY_SAC)
+    shorter.train()
+    continued = SACRun(tmp_path / "a", "hopper", "", 1, longer)
+    found = continued.shorter_run()
+    assert found is not None and found.folder == shorter.folder
+    assert SACRun(tmp_path / "a", "hopper", "", 2, longer).shorter_run() is None
+    assert SACRun(tmp_path / "a", "hopper", "", 1, replace(longer, tau=0.01)).shorter_run() is None
+    continued.train()
+    assert "resuming from step 400" in (continued.folder / "log.txt").read_text()
+    assert json.loads((continued.folder / "run.json").read_text())["extended_from"] == (
+        shorter.folder.name
+    )
+    straight = SACRun(tmp_path / "b", "hopper", "", 1, longer)
+    straight.train()
+    assert continued.load_state().evals == straight.load_state().evals
+    assert continued.replay(600).content_hash() == straight.replay(600).content_hash()
+    np.testing.assert_array_equal(
+        np.load(continued.states_file(600)), np.load(straight.states_file(600))
+    )
 
 
 def test_a_second_process_on_the_same_run_waits_then_finds_it_done(tmp_path: Path) -> None:

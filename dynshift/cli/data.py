@@ -266,9 +266,10 @@ def expert_unit(
 
     The run (RL Zoo's settings, 1e6 steps, 10-episode evaluations) resumes from the work
     folder; every evaluation so far and the policy at the milestone land in RESULTS/ENV/. The
-    unit that reaches 1e6 also writes the expert (--expert-rule: the best of the best few
-    checkpoints by fresh episodes, or the final one) and its D4RL medium (the first checkpoint
-    at a third of the expert's return) to --policies.
+    unit that reaches the run's end also writes the expert (--expert-rule: the best of the best
+    few checkpoints by fresh episodes, or the final one) and its D4RL medium (the first
+    checkpoint at a third of the expert's return) to --policies. A longer run
+    (--sac total_steps=N) goes on from the end of the finished shorter one in the work folder.
     """
     from dynshift.data.experts import run_expert_unit
 

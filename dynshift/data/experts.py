@@ -182,8 +182,8 @@ def _warm_restart(run: SACRun, folder: Path) -> int | None:
     """Warm-restarts `run` from what landed in `folder` when its work folder is gone and a
     unit landed before; returns the step, or None (a resume, or a fresh run)."""
     landed = folder / "run.json"
-    if run.load_state().steps or not landed.exists():
-        return None
+    if run.load_state().steps or not landed.exists() or run.shorter_run() is not None:
+        return None  # a resume, a fresh run, or one that goes on from a shorter run's end
     record = json.loads(landed.read_text())
     if record.get("sac_run") != run.folder.name:
         raise DynshiftError(

@@ -17,7 +17,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -126,6 +126,7 @@ class RunState:
     steps: int = 0
     evals: list[dict[str, float]] = field(default_factory=list)
     warm_from: int | None = None  # the step of a warm restart (`SACRun.warm_start`), if any
+    extended_from: str | None = None  # the shorter finished run this one continues, if any
 
 
 class SACRun:
@@ -176,7 +177,9 @@ class SACRun:
                 "or use another --workdir"
             )
         data = json.loads(path.read_text())
-        state = RunState(data["steps"], data["evals"], data.get("warm_from"))
+        state = RunState(
+            data["steps"], data["evals"], data.get("warm_from"), data.get("extended_from")
+        )
         if state.steps and not self.buffer(state.steps).exists():
             raise DynshiftError(
                 f"{self.folder}: no replay buffer {self.buffer(state.steps).name} (a run an "
@@ -188,7 +191,58 @@ class SACRun:
         record = {**self.identity, "steps": state.steps, "evals": state.evals}
         if state.warm_from is not None:
             record["warm_from"] = state.warm_from
+        if state.extended_from is not None:
+            record["extended_from"] = state.extended_from
         atomic_write_text(self.folder / "run.json", json.dumps(record, indent=2) + "\n")
+
+    def shorter_run(self) -> SACRun | None:
+        """The longest finished run in the workdir that differs from this one only by a
+        smaller `total_steps` (a multiple of `eval_every`), or None.
+
+        The step size is constant and the buffer never wraps, so the budget changes nothing
+        before its end: such a run's steps are this run's first ones, chunk for chunk.
+        """
+        best: SACRun | None = None
+        prefix = self.folder.name.rsplit("-", 1)[0]
+        for path in self.folder.parent.glob(f"{prefix}-*/run.json"):
+            total = json.loads(path.read_text()).get("sac", {}).get("total_steps")
+            if not isinstance(total, int) or not 0 < total < self.sac.total_steps:
+                continue
+            if total % self.sac.eval_every:
+                continue  # its last chunk was short: this run's chunks would differ there
+            sac = replace(self.sac, total_steps=total)
+            other = SACRun(self.folder.parent, self.env_name, self.shift, self.seed, sac)
+            if other.folder != path.parent or other.load_state().steps != total:
+                continue  # other settings, or not finished
+            if best is None or total > best.sac.total_steps:
+                best = other
+        return best
+
+    def _continue_shorter(self) -> RunState | None:
+        """Begins this run from the end of `shorter_run()`, if there is one: its checkpoints,
+        its buffer (in this run's larger one) and its states, so the run goes on exactly as a
+        run of this budget from the start would."""
+        shorter = self.shorter_run()
+        if shorter is None:
+            return None
+        before = shorter.load_state()
+        write_marker(self.folder, RUN_KIND, manifest=False)
+        for path in (shorter.folder / "checkpoints").glob("step_*.zip"):
+            atomic_copy(path, self.folder / "checkpoints" / path.name)
+        arrays = _read_buffer(shorter.buffer(before.steps))
+        rows = len(arrays["observations"]) if arrays["full"] else int(arrays["pos"])
+        for name in BUFFER_ARRAYS:
+            grown = np.zeros((self.sac.total_steps, *arrays[name].shape[1:]), arrays[name].dtype)
+            grown[:rows] = arrays[name][:rows]
+            arrays[name] = grown
+        arrays["pos"], arrays["full"] = np.asarray(rows, np.int64), np.asarray(False)
+        atomic_file(self.buffer(before.steps), lambda tmp: _write_arrays(tmp, arrays))
+        if shorter.states_file(before.steps).exists():
+            atomic_copy(shorter.states_file(before.steps), self.states_file(before.steps))
+        evals = [dict(e) for e in before.evals]
+        state = RunState(before.steps, evals, before.warm_from, shorter.folder.name)
+        self._commit(state)
+        return state
 
     def warm_start(self, checkpoint: Path, evals: list[dict[str, float]]) -> RunState:
         """Begins this run again from a landed actor-critic checkpoint (an SB3 checkpoint
@@ -244,6 +298,8 @@ class SACRun:
         from stable_baselines3.common.logger import Logger
 
         state = self.load_state()
+        if not state.steps:
+            state = self._continue_shorter() or state
         log = _logger(self.folder)
         if not state.steps:
             write_marker(self.folder, RUN_KIND, manifest=False)  # it fills chunk by chunk
@@ -288,7 +344,7 @@ class SACRun:
             self._save_states(env.states(), state.steps, step)
             previous = state.steps
             evals = [*state.evals, {"step": step, "return": mean, "std": std}]
-            state = RunState(step, evals, state.warm_from)
+            state = RunState(step, evals, state.warm_from, state.extended_from)
             self._commit(state)
             if previous:
                 self.buffer(previous).unlink(missing_ok=True)
@@ -446,6 +502,7 @@ def _checkpoint_objects(sac: SACConfig, observation_space: Any, action_space: An
         "replay_buffer_class": ReplayBuffer,
         "train_freq": TrainFreq(sac.train_freq, TrainFrequencyUnit.STEP),
         "lr_schedule": FloatSchedule(sac.learning_rate),
+        "buffer_size": sac.total_steps,  # a continued shorter run's checkpoint holds its own
         "_last_obs": None,
         "_last_original_obs": None,
         "_last_episode_starts": None,
@@ -469,12 +526,14 @@ def _pickled_keys(checkpoint: Path) -> set[str]:
 def _save_buffer(buffer: ReplayBuffer, path: Path) -> None:
     """The buffer's arrays and position as an `.npz` (no pickle), atomically."""
 
-    def write(tmp: Path) -> None:
-        arrays = {name: getattr(buffer, name) for name in BUFFER_ARRAYS}
-        with tmp.open("wb") as f:  # a file object: np.savez would append ".npz" to a name
-            np.savez(f, pos=np.int64(buffer.pos), full=np.bool_(buffer.full), **arrays)
+    arrays = {name: getattr(buffer, name) for name in BUFFER_ARRAYS}
+    arrays |= {"pos": np.int64(buffer.pos), "full": np.bool_(buffer.full)}
+    atomic_file(path, lambda tmp: _write_arrays(tmp, arrays))
 
-    atomic_file(path, write)
+
+def _write_arrays(tmp: Path, arrays: dict[str, Any]) -> None:
+    with tmp.open("wb") as f:  # a file object: np.savez would append ".npz" to a name
+        np.savez(f, **arrays)
 
 
 def _read_buffer(path: Path) -> dict[str, np.ndarray]:
