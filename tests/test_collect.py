@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import minari
@@ -115,8 +116,6 @@ def test_same_seed_same_data_and_a_killed_run_resumes_identically(tmp_path: Path
 def test_a_longer_budget_goes_on_from_the_finished_shorter_run_exactly(tmp_path: Path) -> None:
     """A 600-step run begins at the end of the finished 400-step run of the same settings and
     ends as a 600-step run from the start does; another seed or setting is not continued."""
-    from dataclasses import replace
-
     longer = replace(TINY_SAC, total_steps=600)
     shorter = SACRun(tmp_path / "a", "hopper", "", 1, TINY_SAC)
     shorter.train()
