@@ -42,6 +42,7 @@ from dynshift.offline.train import run_source_shares
 from dynshift.offline.units import (
     FULL_BC,
     FULL_RUN,
+    GRID_SCORER,
     PARTS,
     RUN_NAMES,
     budgets,
@@ -50,7 +51,6 @@ from dynshift.offline.units import (
     landed_units,
     partial_units,
 )
-from dynshift.scoring.registry import DEFAULT_SCORER
 
 ORDERINGS = (  # (better, worse): what the paper's tables claim
     ("igdf", "dara"),
@@ -63,7 +63,7 @@ ORDERINGS = (  # (better, worse): what the paper's tables claim
     ("igdf", "igdf-shuffled"),  # the filter's choice of rows, at igdf's weights
     ("igdf-shuffled", "balanced"),  # igdf's down-weighting of the source, without its filter
 )
-DEFAULT_IGDF = f"igdf-{DEFAULT_SCORER}"  # the units' igdf run with the leaderboard's scorer
+DEFAULT_IGDF = f"igdf-{GRID_SCORER}"  # the units' igdf run with the leaderboard's scorer then
 FULL = "target-only (100% target)"
 FULL_NAMES = {FULL_RUN: FULL, FULL_BC: "bc (100% target)"}
 UNIT_ORDERINGS = (  # curation against its controls, and the paper's claims

@@ -71,8 +71,9 @@ def test_constraints_pin_the_versions_the_published_runs_recorded() -> None:
 
 def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() -> None:
     """docs/leaderboard.md holds each committed board's table as `dynshift leaderboard` writes
-    it from results.json; the combined board is exactly the union of the others' rows, and the
-    default scorer is its first by the rule (worst case over every committed case)."""
+    it from results.json; the old pairs' combined board is exactly the union of their boards'
+    rows, and the default scorer is the first by the rule (worst case over every case) of the
+    full boards recorded with the shipped policies."""
     import re
 
     from dynshift.leaderboard.board import table
@@ -87,18 +88,19 @@ def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() 
         assert quoted.strip() == table(rows).strip(), f"regenerate the {folder} table"
         assert (ROOT / folder / "leaderboard.md").read_text() == table(rows)
     boards = ROOT / "docs" / "results" / "leaderboard"
-    union = [
-        row
-        for part in COMBINED_BOARDS
-        for row in json.loads((boards / part / "results.json").read_text())
-    ]
-    combined = json.loads((boards / "all" / "results.json").read_text())
-    assert sorted(map(json.dumps, combined)) == sorted(map(json.dumps, union))
-    assert best_filter(combined).scorer == DEFAULT_SCORER
+
+    def rows(parts: tuple[str, ...]) -> list[dict[str, object]]:
+        return [r for p in parts for r in json.loads((boards / p / "results.json").read_text())]
+
+    combined = rows(("all",))
+    assert sorted(map(json.dumps, combined)) == sorted(map(json.dumps, rows(OLD_COMBINED)))
+    assert best_filter(rows(DEFAULT_BOARDS)).scorer == DEFAULT_SCORER
 
 
-# the boards `dynshift leaderboard --table-only --merge ...` combines into docs/.../all
-COMBINED_BOARDS = ("full-hopper", "walker2d", "halfcheetah")
+# the old pairs' full boards, which `dynshift leaderboard --table-only --merge ...` combined in all/
+OLD_COMBINED = ("full-hopper", "walker2d", "halfcheetah")
+# the full boards recorded with the shipped policies, complete: the default's rule runs over them
+DEFAULT_BOARDS = ("v2/hopper",)
 
 
 def _pipeline(name: str) -> ModuleType:

@@ -52,3 +52,36 @@ def test_a_board_resumes_its_rows_but_measures_afresh_on_other_policies(
     assert new["made_with"]["policy_sha256"] == {"medium": sha256_of(medium)}
     assert set(new["made_with"]["datasets"]).isdisjoint(row["made_with"]["datasets"])
     assert new["made_with"]["target_sha256"] != row["made_with"]["target_sha256"]
+
+
+def _row(scorer: str, case: str, family: str, precision: float) -> dict[str, object]:
+    return {
+        "case": case,
+        "family": family,
+        "scorer": scorer,
+        "seed": 0,
+        "precision": precision,
+        "random_precision": 0.5 if family == "mixture" else 0.25,
+        "seconds": 1.0,
+    }
+
+
+def test_the_default_is_the_best_worst_case_that_keeps_the_mixtures_and_beats_random() -> None:
+    """By worst skill `a` is first, but it keeps 0.90 of the mixture; `b` is below random on
+    the mass case; `c` is the default. Where no scorer qualifies, the ranking's first is."""
+    from dynshift.leaderboard.judge import best_filter, standings
+
+    rows = [
+        _row("a", "hopper/mass-paper", "mass", 0.60),
+        _row("a", "hopper/mixture-morph", "mixture", 0.90),
+        _row("b", "hopper/mass-paper", "mass", 0.24),
+        _row("b", "hopper/mixture-morph", "mixture", 1.00),
+        _row("c", "hopper/mass-paper", "mass", 0.40),
+        _row("c", "hopper/mixture-morph", "mixture", 0.96),
+        _row("oracle", "hopper/mass-paper", "mass", 1.00),
+        _row("oracle", "hopper/mixture-morph", "mixture", 1.00),
+    ]
+    assert [s.scorer for s in standings(rows)] == ["oracle", "a", "c", "b"]
+    assert best_filter(rows).scorer == "c" and best_filter(rows).mixtures == 0.96
+    unqualified = [r for r in rows if r["scorer"] != "c"]
+    assert best_filter(unqualified).scorer == "a"

@@ -191,13 +191,15 @@ def table(rows: list[dict[str, Any]]) -> str:
     """Markdown: the standings, then precision per case and scorer (mean over seeds)."""
     ranked = standings(rows)
     lines = [
-        "| rank | scorer | worst skill | worst case | mean skill | cases | seconds |",
-        "|---|---|---|---|---|---|---|",
+        "| rank | scorer | worst skill | worst case | mean skill | lowest mixture | cases | "
+        "seconds |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for i, s in enumerate(ranked, start=1):
+        mixtures = "" if s.mixtures is None else f"{s.mixtures:.3f}"
         lines.append(
             f"| {i} | `{s.scorer}` | {s.worst:+.3f} | {s.worst_case} | {s.mean:+.3f} | "
-            f"{s.cases} | {s.seconds:.0f} |"
+            f"{mixtures} | {s.cases} | {s.seconds:.0f} |"
         )
     names = [s.scorer for s in ranked]
     groups = by_case(rows)

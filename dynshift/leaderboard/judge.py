@@ -214,6 +214,8 @@ class Standing:
         mean: Its mean skill over the cases.
         cases: How many cases it has rows for.
         seconds: Its mean fit-and-score time.
+        mixtures: Its lowest precision (mean over seeds) on a same-behaviour mixture case;
+            None where it has none.
     """
 
     scorer: str
@@ -222,15 +224,31 @@ class Standing:
     mean: float
     cases: int
     seconds: float
+    mixtures: float | None = None
 
 
 # On the board to bound it, never a choice for data without labels.
 CONTROLS = ("oracle", "random")
+# A same-behaviour mixture (half of the source in the target's own dynamics) is where the
+# paper's scorer keeps nearly all the target-like rows; the default must keep this share of
+# them on every one (a user whose source is partly target-like never gets worse curation from
+# the default than from the paper), and be above random on every case.
+MIXTURE_FAMILY = "mixture"
+MIXTURE_FLOOR = 0.95
+
+
+def eligible(standing: Standing) -> bool:
+    """Whether it may be the default: above random on every case it was judged on and keeping
+    at least MIXTURE_FLOOR of every mixture's target-like rows."""
+    keeps = standing.mixtures is None or standing.mixtures >= MIXTURE_FLOOR
+    return standing.worst > 0 and keeps
 
 
 def best_filter(rows: list[dict[str, Any]]) -> Standing:
-    """The first scorer by the ranking that is not a control: the default's rule."""
-    return next(s for s in standings(rows) if s.scorer not in CONTROLS)
+    """The default's rule: the first scorer by the ranking that is not a control and is
+    `eligible`; where none is, the first that is not a control."""
+    candidates = [s for s in standings(rows) if s.scorer not in CONTROLS]
+    return next((s for s in candidates if eligible(s)), candidates[0])
 
 
 def skill(row: dict[str, Any]) -> float:
@@ -261,6 +279,11 @@ def standings(rows: list[dict[str, Any]]) -> list[Standing]:
         }
         worst_case = min(per_case, key=lambda c: per_case[c])
         seconds = [r["seconds"] for (_, s), g in groups.items() if s == name for r in g]
+        mixtures = [
+            float(np.mean([r["precision"] for r in g]))
+            for (_, s), g in groups.items()
+            if s == name and g[0]["family"] == MIXTURE_FAMILY
+        ]
         out.append(
             Standing(
                 name,
@@ -269,6 +292,7 @@ def standings(rows: list[dict[str, Any]]) -> list[Standing]:
                 float(np.mean(list(per_case.values()))),
                 len(per_case),
                 float(np.mean(seconds)),
+                min(mixtures) if mixtures else None,
             )
         )
     return sorted(out, key=lambda s: (-s.cases, -s.worst, -s.mean))

@@ -51,7 +51,7 @@ from dynshift.offline.iql import IQLConfig
 from dynshift.offline.methods import METHODS
 from dynshift.offline.runner import partial_folder, train_runs
 from dynshift.offline.train import TrainConfig, trained_scorer, write_curve
-from dynshift.scoring.registry import DEFAULT_SCORER, SCORERS
+from dynshift.scoring.registry import SCORERS
 
 NAMESPACE = "dynshift-grid"
 FULL_RUN = "target-only-100pct"
@@ -69,6 +69,9 @@ CANDIDATES = ("model-shared-gap", "model-domain-gap")  # predicted gaps: they ke
 # A candidate's settings, pinned so every seed's run trains the same scorer: seed 0's fitted
 # model-shared-gap with 2.5e4 updates, its default then (1.5e4 since: within 2x igdf's fit).
 CANDIDATE_SETTINGS: dict[str, dict[str, str]] = {"model-shared-gap": {"updates": "25000"}}
+# The leaderboard's default when the grid began, pinned so every seed trains the same runs (the
+# default has moved on since: docs/leaderboard.md).
+GRID_SCORER = "model-domain"
 # (method, scorer) of every run on the 10% target and the source; None: the method's own.
 RUNS: tuple[tuple[str, str | None], ...] = (
     ("target-only", None),
@@ -77,7 +80,7 @@ RUNS: tuple[tuple[str, str | None], ...] = (
     ("balanced", None),
     ("dara", None),
     ("igdf", "igdf"),  # the paper's scorer
-    ("igdf", DEFAULT_SCORER),  # the scorer the leaderboard chose
+    ("igdf", GRID_SCORER),  # the scorer the leaderboard chose then
     ("oracle", None),
 )
 Log = Callable[[str], None]

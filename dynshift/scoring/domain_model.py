@@ -15,8 +15,8 @@ transition scores, in the units of the ground-truth labels (`dynshift.scoring.re
 
 A kept row's Q-loss weight is alpha * exp(score), as for the other residual scorers.
 
-`model-domain` (the residual) is the default scorer: it has the best worst case over the
-three-env leaderboard (docs/leaderboard.md), level with `model-delta` within the seeds' spread.
+`model-domain` (the residual) was the default scorer on the old pairs' three-env boards; on the
+shipped Hopper pair it falls below random on the broken joint's 0.2x range (docs/leaderboard.md).
 """
 
 from __future__ import annotations

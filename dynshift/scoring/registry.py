@@ -19,12 +19,14 @@ from dynshift.core.registry import Registry
 from dynshift.scoring.base import Scorer, read_config
 
 C = TypeVar("C")
-# Chosen by the ground-truth leaderboard (docs/leaderboard.md): the first scorer that needs no
-# labels by its worst case over every committed board (three envs, 25 cases), then its mean; a
-# test holds the two together. The contrastive scorers rank by where a transition is under a
-# behaviour-matched state shift; a dynamics model's residual in the label's units reads how it
-# moves, and the domain-conditioned one has the best worst case (Walker2d's mass shift).
-DEFAULT_SCORER = "model-domain"
+# Chosen by the ground-truth leaderboard (docs/leaderboard.md): over the full boards recorded
+# with the shipped policies, the first scorer that needs no labels by its worst case, then its
+# mean, among those above random on every case that keep 0.95 of every same-behaviour mixture;
+# a test holds the two together. The shared model learns what both dynamics share from the many
+# source rows and the target's difference in a small head; scoring a row by that head's
+# predicted gap, blind to the row's own s', keeps the mixtures (0.998-1.000) where scoring by
+# the residual does not (0.87-0.92 on Hopper's morphology mixture).
+DEFAULT_SCORER = "model-shared-gap"
 
 
 @dataclass(frozen=True)

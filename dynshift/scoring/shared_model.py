@@ -25,6 +25,11 @@ step) are what fits within twice `igdf`'s time (`benchmarks/bench_filter.py --fi
 update passes two batches through the 2 x 256 network, and 2.5e4 updates, the most precise
 setting measured (docs/leaderboard.md), cost 3.6 times `igdf`'s fit.
 
+`model-shared-gap` is the default scorer (docs/leaderboard.md, "The default's rule"): the
+residual scores (`model-shared`, `model-shared-white`) read a row's own s' and keep fewer of a
+same-behaviour mixture's target-like rows (0.87-0.92 on Hopper's big-head mixture, 0.998 for
+the predicted gap).
+
 A kept row's Q-loss weight is alpha * exp(score), as for the other residual scorers.
 """
 
