@@ -89,12 +89,12 @@ def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() 
         assert (ROOT / folder / "leaderboard.md").read_text() == table(rows)
     boards = ROOT / "docs" / "results" / "leaderboard"
 
-    def rows(parts: tuple[str, ...]) -> list[dict[str, object]]:
+    def union(parts: tuple[str, ...]) -> list[dict[str, object]]:
         return [r for p in parts for r in json.loads((boards / p / "results.json").read_text())]
 
-    combined = rows(("all",))
-    assert sorted(map(json.dumps, combined)) == sorted(map(json.dumps, rows(OLD_COMBINED)))
-    assert best_filter(rows(DEFAULT_BOARDS)).scorer == DEFAULT_SCORER
+    combined = union(("all",))
+    assert sorted(map(json.dumps, combined)) == sorted(map(json.dumps, union(OLD_COMBINED)))
+    assert best_filter(union(DEFAULT_BOARDS)).scorer == DEFAULT_SCORER
 
 
 # the old pairs' full boards, which `dynshift leaderboard --table-only --merge ...` combined in all/

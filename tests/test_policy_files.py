@@ -230,6 +230,7 @@ def test_the_leaderboard_judges_every_kind_of_scorer_and_resumes(made: Path) -> 
     assert all(len(r["made_with"]["source_sha256"]) == 64 for r in rows)
     table = (out / "leaderboard.md").read_text()
     assert table.splitlines()[2].startswith("| 1 | `oracle` |")
+    assert "the default's rule picks" in result.output  # the one scorer that needs no labels
     assert (out / "leaderboard.png").stat().st_size > 0
     again = CliRunner().invoke(main, args)
     assert "0 rows to measure" in again.output
