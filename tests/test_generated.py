@@ -94,7 +94,8 @@ def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() 
 
     combined = union(("all",))
     assert sorted(map(json.dumps, combined)) == sorted(map(json.dumps, union(OLD_COMBINED)))
-    assert best_filter(union(DEFAULT_BOARDS)).scorer == DEFAULT_SCORER
+    first = best_filter(union(DEFAULT_BOARDS))
+    assert first is not None and first.scorer == DEFAULT_SCORER
 
 
 # the old pairs' full boards, which `dynshift leaderboard --table-only --merge ...` combined in all/

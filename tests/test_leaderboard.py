@@ -82,6 +82,8 @@ def test_the_default_is_the_best_worst_case_that_keeps_the_mixtures_and_beats_ra
         _row("oracle", "hopper/mixture-morph", "mixture", 1.00),
     ]
     assert [s.scorer for s in standings(rows)] == ["oracle", "a", "c", "b"]
-    assert best_filter(rows).scorer == "c" and best_filter(rows).mixtures == 0.96
-    unqualified = [r for r in rows if r["scorer"] != "c"]
-    assert best_filter(unqualified).scorer == "a"
+    first = best_filter(rows)
+    assert first is not None and first.scorer == "c" and first.mixtures == 0.96
+    unqualified = best_filter([r for r in rows if r["scorer"] != "c"])
+    assert unqualified is not None and unqualified.scorer == "a"
+    assert best_filter([r for r in rows if r["scorer"] == "oracle"]) is None

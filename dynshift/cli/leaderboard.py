@@ -79,7 +79,7 @@ def leaderboard(
     MINARI_DATASETS_PATH and reused; rows resume where a killed run stopped.
     """
     from dynshift.leaderboard.board import BoardConfig, run_board
-    from dynshift.leaderboard.judge import CONTROLS, best_filter, eligible, every_scorer
+    from dynshift.leaderboard.judge import best_filter, eligible, every_scorer
 
     chosen = scorers or tuple(every_scorer())
     config = BoardConfig(
@@ -87,7 +87,7 @@ def leaderboard(
     )
     rows = run_board(config, say=click.echo)
     click.echo(f"wrote {out / 'leaderboard.md'} and {out / 'leaderboard.png'}")
-    if any(r["scorer"] not in CONTROLS for r in rows):
-        first = best_filter(rows)
+    first = best_filter(rows)
+    if first is not None:
         why = "" if eligible(first) else ": none is above random everywhere and keeps the mixtures"
         click.echo(f"the default's rule picks {first.scorer} on this board{why}")

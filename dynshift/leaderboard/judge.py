@@ -244,11 +244,11 @@ def eligible(standing: Standing) -> bool:
     return standing.worst > 0 and keeps
 
 
-def best_filter(rows: list[dict[str, Any]]) -> Standing:
+def best_filter(rows: list[dict[str, Any]]) -> Standing | None:
     """The default's rule: the first scorer by the ranking that is not a control and is
-    `eligible`; where none is, the first that is not a control."""
+    `eligible`; where none is, the first that is not a control (None: only controls ran)."""
     candidates = [s for s in standings(rows) if s.scorer not in CONTROLS]
-    return next((s for s in candidates if eligible(s)), candidates[0])
+    return next((s for s in candidates if eligible(s)), candidates[0] if candidates else None)
 
 
 def skill(row: dict[str, Any]) -> float:
@@ -274,15 +274,14 @@ def standings(rows: list[dict[str, Any]]) -> list[Standing]:
     groups = by_case(rows)
     out = []
     for name in sorted({s for _, s in groups}):
-        per_case = {
-            c: float(np.mean([skill(r) for r in g])) for (c, s), g in groups.items() if s == name
-        }
+        mine = {c: g for (c, s), g in groups.items() if s == name}
+        per_case = {c: float(np.mean([skill(r) for r in g])) for c, g in mine.items()}
         worst_case = min(per_case, key=lambda c: per_case[c])
-        seconds = [r["seconds"] for (_, s), g in groups.items() if s == name for r in g]
+        seconds = [r["seconds"] for g in mine.values() for r in g]
         mixtures = [
             float(np.mean([r["precision"] for r in g]))
-            for (_, s), g in groups.items()
-            if s == name and g[0]["family"] == MIXTURE_FAMILY
+            for g in mine.values()
+            if g[0]["family"] == MIXTURE_FAMILY
         ]
         out.append(
             Standing(
