@@ -9,6 +9,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner, Result
@@ -16,8 +17,10 @@ from stable_baselines3 import SAC
 
 from dynshift.cli import main
 from dynshift.core.errors import DynshiftError
+from dynshift.data.experts import CONFIRM_SEED
 from dynshift.data.policy_file import read_policy
-from dynshift.data.sac import _check_finite
+from dynshift.data.rollouts import episode_returns
+from dynshift.data.sac import _check_finite, sampling
 from dynshift.envs.base import get_base_env
 from dynshift.envs.build import make_env
 
@@ -57,7 +60,15 @@ def test_units_continue_one_run_and_the_last_writes_the_expert_and_its_medium(
     assert [c["step"] for c in confirmed] == [e["step"] for e in best_two]
     best = max(confirmed, key=lambda c: c["return"])
     assert chosen["step"] == best["step"] and chosen["expert_return"] == best["return"]
-    assert all(len(c) == 4 and "d4rl_score" in c for c in confirmed)
+    assert all(len(c) == 5 and "d4rl_score" in c for c in confirmed)
+    # measured as `collect` records: sampled actions, the deterministic return beside
+    env = make_env("hopper")
+    seed = CONFIRM_SEED  # seed 0's fresh episodes
+    sampled = episode_returns(env, sampling(expert.actor, seed), 2, seed)
+    assert best["return"] == pytest.approx(np.mean(sampled))
+    assert best["deterministic_return"] == pytest.approx(
+        np.mean(episode_returns(env, expert.actor, 2, seed))
+    )
     assert expert.record["checkpoint"]["step"] == best["step"]
     assert expert.record["quality"] == "expert"
     # the medium: of the first kept checkpoints past a third of the expert's fresh return,

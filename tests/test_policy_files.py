@@ -198,6 +198,31 @@ def test_shipped_pairs_from_expert_units_meet_the_bar() -> None:
     assert "hopper-expert" in checked
 
 
+# measured by pipelines/pair_returns.py; rerun it whenever a shipped policy changes
+PAIR_RETURNS = Path(__file__).parents[1] / "docs/results/experts/collect-returns.json"
+# envs whose shipped expert is below the experts issue's bar of 70 on `collect` rollouts:
+# HalfCheetah's samples to 65.8 (its deterministic fresh return is 70.5)
+BELOW_BAR = {"halfcheetah"}
+
+
+def test_shipped_pairs_meet_the_bar_on_collect_rollouts() -> None:
+    """The experts issue's bar on its own measure: `collect --policy-file` (sampled actions)
+    scores every shipped expert at 70 or more on D4RL's scale but those of BELOW_BAR (listed,
+    and held below, so a stronger expert shows up here), and its medium returns a quarter to
+    a half of it. The record must be of the very files shipped."""
+    record = json.loads(PAIR_RETURNS.read_text())
+    rows = {row["policy"]: row for row in record["policies"]}
+    assert set(rows) == set(shipped_policies())
+    for name in shipped_policies():
+        assert rows[name]["sha256"] == read_policy(name).sha256, f"{name}: rerun pair_returns.py"
+    envs = {row["env"] for row in rows.values()}
+    for env in envs:
+        expert, medium = rows[f"{env}-expert"], rows[f"{env}-medium"]
+        assert (expert["d4rl_score"]["mean"] >= 70) == (env not in BELOW_BAR), env
+        assert 1 / 4 <= medium["return"]["mean"] / expert["return"]["mean"] <= 1 / 2, env
+    assert envs >= BELOW_BAR  # every listed env is measured
+
+
 class NearestTargetState:
     """An outside scorer (module:attr): minus the distance of s to the target's mean state."""
 

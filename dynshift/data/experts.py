@@ -13,9 +13,9 @@ return). The expert is, by default (``expert_rule = "best"``), the best checkpoi
 evaluation of the run's best few by their own: SAC on Hopper swings between 30 and 100 on
 D4RL's scale from one checkpoint to the next (docs/results/experts), so the final checkpoint
 is a draw, and picking the single best 10-episode evaluation picks its luck as well; the fresh
-episodes (`confirm_episodes`, seeds no evaluation used) measure the candidates without that
-bias, and the medium's bar is a third of that fresh return. ``"final"`` takes the last
-checkpoint, as D4RL did.
+episodes (`confirm_episodes`, seeds no evaluation used, actions sampled as `collect` records
+them) measure the candidates without that bias, and the medium's bar is a third of that fresh
+return. ``"final"`` takes the last checkpoint, as D4RL did.
 
 Each unit also lands the SB3 checkpoint at its milestone (`resume.zip`: the actor, the critics
 and their optimisers, 3 MB, without the 200 MB replay buffer), replaced by the next unit's. A
@@ -56,7 +56,7 @@ from dynshift.core.ranges import COUNT, SEED, check_ranges, check_seed
 from dynshift.data.minari_io import normalised_score, versions
 from dynshift.data.policy_file import read_policy, write_policy
 from dynshift.data.rollouts import episode_returns
-from dynshift.data.sac import NumpyActor, ProgressHook, RunState, SACConfig, SACRun
+from dynshift.data.sac import NumpyActor, ProgressHook, RunState, SACConfig, SACRun, sampling
 from dynshift.envs.base import BASE_ENVS, get_base_env
 
 MEDIUM_FRACTION = 1 / 3  # D4RL's medium: a third of the expert's return
@@ -80,7 +80,8 @@ class ExpertUnit:
             best of the `confirm_top` best evaluations by `confirm_episodes` fresh episodes)
             or "final" (the last checkpoint).
         confirm_top: Checkpoints, the best by the run's own evaluations, measured afresh.
-        confirm_episodes: Fresh deterministic episodes per candidate checkpoint.
+        confirm_episodes: Fresh episodes per candidate checkpoint, its actions sampled as
+            `collect` records them (the deterministic return is recorded beside).
     """
 
     env: str = field(metadata={"choices": tuple(BASE_ENVS)})
@@ -197,15 +198,21 @@ def _warm_restart(run: SACRun, folder: Path) -> int | None:
 
 
 def _fresh(unit: ExpertUnit, run: SACRun, actors: Actors, steps: list[int]) -> list[dict[str, Any]]:
-    """Each checkpoint's return on the same fresh episodes (seeds no evaluation used)."""
+    """Each checkpoint's return on the same fresh episodes (seeds no evaluation used), its
+    actions sampled as `collect` records them (the data a user records, and the experts
+    issue's bar), with the deterministic return beside it (what SAC's evaluations measure;
+    on HalfCheetah sampling costs the expert about 7%, docs/collect.md)."""
     env = run.make_env()
     seed = CONFIRM_SEED + unit.seed * 1000
     try:
         measured = []
         for step in steps:
-            returns = episode_returns(env, actors[step](), unit.confirm_episodes, seed)
-            measured.append({"step": step, "return": float(np.mean(returns)),
-                             "std": float(np.std(returns))})  # fmt: skip
+            actor = actors[step]()
+            sampled = episode_returns(env, sampling(actor, seed), unit.confirm_episodes, seed)
+            deterministic = episode_returns(env, actor, unit.confirm_episodes, seed)
+            measured.append({"step": step, "return": float(np.mean(sampled)),
+                             "std": float(np.std(sampled)),
+                             "deterministic_return": float(np.mean(deterministic))})  # fmt: skip
     finally:
         env.close()
     return scored(unit.env, measured)
@@ -225,7 +232,7 @@ def _expert(
     return {
         **next(e for e in candidates if e["step"] == best["step"]),
         "rule": f"best of the {len(candidates)} best kept evaluations by "
-        f"{unit.confirm_episodes} fresh episodes",
+        f"{unit.confirm_episodes} fresh episodes of sampled actions",
         "expert_return": best["return"],
         "measured": {**best, "episodes": unit.confirm_episodes},
         "confirmed": fresh,
