@@ -8,25 +8,34 @@
 #
 #   D3PY=/path/to/d3rlpy-venv/bin/python bash pipelines/learner-experiment.sh
 #   PARTS="original bc" D3PY=... bash pipelines/learner-experiment.sh   # some parts only
+#
+# `decayed` (not in the default PARTS) is the default learner with its schedule as long as its
+# budget, so the actor's learning rate has decayed to 0 by the last evaluation, as the
+# original's 1e6-step runs end. DATA_SEED picks whose rows: the grid's 100% target of that
+# seed (seed 2's default run fell to the behaviour's level there by 1.5e5), e.g.
+#   DATA_SEED=2 SEEDS=0,1,2 PARTS="decayed default" D3PY=... bash pipelines/learner-experiment.sh
+# (landed in docs/results/learner-s2, trained in workdir/learner-s2)
 set -euo pipefail
 PYTHON=${PYTHON:-python}
 D3PY=${D3PY:?set D3PY to the python of a venv with d3rlpy==2.8.1 and dynshift (see the script)}
 SIZE=${SIZE:-1000000}
+DATA_SEED=${DATA_SEED:-0}  # whose 100% target: the grid unit of this seed
 SEEDS=${SEEDS:-0,1}
 BUDGET=${BUDGET:-150000}
 HORIZON=${HORIZON:-300000}
 EVAL_EVERY=${EVAL_EVERY:-10000}
 EVAL_EPISODES=${EVAL_EPISODES:-10}
-WORK=${WORK:-workdir/learner}
-RESULTS=${RESULTS:-docs/results/learner}
+rows=""; [ "$DATA_SEED" = 0 ] || rows="-s$DATA_SEED"  # another seed's rows: folders of their own
+WORK=${WORK:-workdir/learner$rows}
+RESULTS=${RESULTS:-docs/results/learner$rows}
 PARTS=${PARTS:-default bc standardised as-before d3rlpy-returns d3rlpy-none}
 POLICY=${POLICY:-docs/results/policies/hopper-medium-b2ec29bb.safetensors}  # the grid's
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 
-DATASET=$("$PYTHON" - "$SIZE" "$POLICY" <<'EOF'
+DATASET=$("$PYTHON" - "$SIZE" "$POLICY" "$DATA_SEED" <<'EOF'
 import sys
 from dynshift.offline.units import UnitConfig, draw_data
-cfg = UnitConfig(seed=0, size=int(sys.argv[1]), policy_file=sys.argv[2])
+cfg = UnitConfig(seed=int(sys.argv[3]), size=int(sys.argv[1]), policy_file=sys.argv[2])
 drawn = draw_data(cfg, ("target_full",), lambda m: None)
 print(drawn["target_full"]["id"])
 EOF
@@ -62,13 +71,14 @@ for part in $PARTS; do
   case $part in
     default) dynshift_part default target-only ;;  # the original's settings
     bc) dynshift_part default bc ;;
+    decayed) dynshift_part decayed target-only --horizon "$BUDGET" ;;  # lr at 0 at the end
     standardised) dynshift_part standardised target-only --iql normalise_states=true ;;
     as-before) dynshift_part as-before target-only --iql reward_scaling=none \
       --iql log_std_min=-20 --iql normalise_states=true ;;
     d3rlpy-returns) d3rlpy_part returns ;;
     d3rlpy-none) d3rlpy_part none ;;
-    *) echo "unknown part $part; valid: default bc standardised as-before d3rlpy-returns" \
-      "d3rlpy-none" >&2; exit 2 ;;
+    *) echo "unknown part $part; valid: default bc decayed standardised as-before" \
+      "d3rlpy-returns d3rlpy-none" >&2; exit 2 ;;
   esac
 done
 "$PYTHON" pipelines/learner_report.py --results "$RESULTS"
