@@ -56,12 +56,16 @@ def main() -> None:
     parser.add_argument("--size", type=int, default=50_000, help="transitions per policy")
     parser.add_argument("--seed", type=int, default=11)
     args = parser.parse_args()
+    if not args.out.parent.is_dir():  # before a minute of rollouts, not after
+        parser.error(f"--out {args.out}: no folder {args.out.parent}")
+    if args.size < 2:
+        parser.error(f"--size must be >= 2, got {args.size}")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["MINARI_DATASETS_PATH"] = tmp
         for name in shipped_policies():
-            rows.append(measure(name, args.size, args.seed, Path(tmp) / "work"))
-            row = rows[-1]
+            row = measure(name, args.size, args.seed, Path(tmp) / "work")
+            rows.append(row)
             print(f"{name}: return {row['return']['mean']:.1f} over {row['episodes']} episodes, "
                   f"D4RL {row['d4rl_score']['mean']:.1f} ({row['seconds']} s)")  # fmt: skip
     record = {
