@@ -125,6 +125,29 @@ def test_bc_is_the_actor_update_with_every_weight_one() -> None:
     assert iql.update(batch)["actor_loss"] != pytest.approx(expected, rel=1e-3)
 
 
+def test_the_actor_is_weighted_by_the_advantage_under_the_updated_v() -> None:
+    """The original (V, then the actor, then Q) and d3rlpy (Q and V, then the actor) both weigh
+    the actor's regression by Q_target - V with V already stepped on the batch."""
+    data = hopper_data(500)
+    batch = {**arrays(data).rows(torch.arange(64)), "weight": torch.ones(64)}
+    config = IQLConfig(steps=10, batch=64, hidden=(32, 32), lr=1e-2, beta=10.0)
+    model = IQL(config, 11, 3)
+    with torch.no_grad():
+        target_q = model.q_target(batch["s"], batch["a"])
+        log_prob = model.actor.distribution(batch["s"]).log_prob(batch["a"]).sum(1)
+
+    def actor_loss() -> float:
+        with torch.no_grad():
+            adv = target_q - model.v(batch["s"])[:, 0]
+        weight = torch.exp(config.beta * adv).clamp(max=config.max_adv_weight)
+        return float((weight * -log_prob).mean())
+
+    before = actor_loss()  # V as initialised: the weights of the order before this fix
+    reported = model.update(batch)["actor_loss"]  # V steps once, the actor after it
+    assert reported == pytest.approx(actor_loss(), rel=1e-5)
+    assert reported != pytest.approx(before, rel=1e-3)
+
+
 @pytest.fixture
 def data_root(tmp_path: Path, minari_root: Path) -> Path:
     write_random("test/hopper/random-v0", "hopper", 400, refs=(-20.0, 3000.0))

@@ -230,8 +230,11 @@ class IQL:
         with torch.no_grad():
             for p, p_target in zip(self.q.parameters(), self.q_target.parameters(), strict=True):
                 p_target.lerp_(p, cfg.tau)
-        # Policy: advantage-weighted regression, merged batch, unweighted.
-        exp_adv = torch.exp(cfg.beta * adv.detach()).clamp(max=cfg.max_adv_weight)
+        # Policy: advantage-weighted regression, merged batch, unweighted, its advantage under
+        # the V just updated (the original's order and d3rlpy's).
+        with torch.no_grad():
+            adv = target_q - self.v(s)[:, 0]
+        exp_adv = torch.exp(cfg.beta * adv).clamp(max=cfg.max_adv_weight)
         actor_loss = self._actor_step(s, a, exp_adv)
         return {"q_loss": q_loss.item(), "v_loss": v_loss.item(), "actor_loss": actor_loss}
 

@@ -164,7 +164,9 @@ class StackedIQL:
         with torch.no_grad():
             targets, params = tuple(self.q_target.parameters()), tuple(self.q.parameters())
             torch._foreach_lerp_(targets, params, cfg.tau)
-        exp_adv = torch.exp(cfg.beta * adv.detach()).clamp(max=cfg.max_adv_weight)
+        with torch.no_grad():  # the actor's advantage under the V just updated (`IQL.update`)
+            adv = target_q - self.v(s)[..., 0]
+        exp_adv = torch.exp(cfg.beta * adv).clamp(max=cfg.max_adv_weight)
         actor_losses = self._actor_step(s, a, torch.where(self.cloning, 1.0, exp_adv))
         rows = torch.stack([q_losses, v_losses, actor_losses]).detach().tolist()
         return [
