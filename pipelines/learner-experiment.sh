@@ -81,4 +81,7 @@ for part in $PARTS; do
       "d3rlpy-returns d3rlpy-none" >&2; exit 2 ;;
   esac
 done
-"$PYTHON" pipelines/learner_report.py --results "$RESULTS"
+also=()  # another seed's rows: beside them, its grid unit's own run of the default learner
+[ "$DATA_SEED" = 0 ] ||
+  also=(--also "default (grid unit)=docs/results/grid-v2/s$DATA_SEED/b150000/target-only-100pct")
+"$PYTHON" pipelines/learner_report.py --results "$RESULTS" "${also[@]}"

@@ -29,6 +29,12 @@ import numpy as np
 from dynshift.offline.compare import bootstrap_interval, evaluation_scores, evaluations
 
 ALSO = ("as-before (grid)=docs/results/grid/s*/b150000/target-only-100pct",)
+ALSO_NOTES = {  # what a learner added with --also is, in the report's words
+    "as-before (grid)": "dynshift's IQL before the fix (raw rewards, standardised states, "
+    "log-std floor -20), the old grid's runs on 100% of its targets",
+    "default (grid unit)": "the default learner as the grid v2 unit of the same seed trained it "
+    "on its own draw of the rows (an Intel Xeon's), to 1.5e5 of a 3e5-step schedule",
+}
 
 
 def run_summary(
@@ -133,8 +139,8 @@ def report(
     folders: list[tuple[Path, str | None]] = [
         (p.parent, None) for p in sorted(results.glob("*/*/run.json"))
     ]
-    for item in also:
-        learner, _, pattern = item.partition("=")
+    extra = [item.partition("=")[::2] for item in also]
+    for learner, pattern in extra:
         folders += [(p, learner) for p in sorted(Path().glob(pattern))]
     runs = [r for f, name in folders if (r := run_summary(f, None, name)) is not None]
     common = [r for f, name in folders if (r := run_summary(f, at, name)) is not None]
@@ -147,10 +153,10 @@ def report(
         "best 3 = the best mean of three consecutive evaluations; the "
         "interval is a 95% bootstrap over seeds; data = the first 8 hex digits of the rows' "
         "content hash, one per draw its seeds trained on (257348b4: seed 0's 1e6 rows of the "
-        "Hopper medium policy b2ec29bb, drawn on an AMD EPYC; the same seed's draw on an Intel "
-        "Xeon is another set of rows of the same policy). `as-before (grid)`: dynshift's IQL "
-        "before the fix (raw rewards, standardised states, log-std floor -20), the old grid's "
-        "runs on 100% of its targets (`docs/results/grid/`).",
+        "Hopper medium policy b2ec29bb, drawn on an AMD EPYC; a draw of the same seed on an "
+        "Intel Xeon is another set of rows of the same policy).",
+        "",
+        *(f"- `{name}`: {ALSO_NOTES.get(name, 'runs')} (`{pattern}`)." for name, pattern in extra),
         "",
         f"## Every run at step {at} (the evaluations up to it)",
         "",
