@@ -144,6 +144,22 @@ def test_the_learner_report_is_its_committed_runs(monkeypatch: pytest.MonkeyPatc
     assert {r["seed"] for r in runs if r["learner"] == "as-before (grid)"} == {0, 1, 2}
 
 
+
+def test_the_seed_2_learner_report_is_its_committed_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """docs/results/learner-s2/learner.md: the decayed schedule on one draw of seed 2's rows,
+    beside the grid unit's own default run (its own draw), as learner-experiment.sh builds it."""
+    monkeypatch.chdir(ROOT)
+    learner_report = _pipeline("learner_report")
+    results = Path("docs/results/learner-s2")
+    unit = "default (grid unit)=docs/results/grid-v2/s2/b150000/target-only-100pct"
+    text, runs = learner_report.report(results, 100_000, (unit,))
+    assert (ROOT / results / "learner.md").read_text() == text, (
+        "regenerate with `python pipelines/learner_report.py --results docs/results/learner-s2 "
+        f"--also '{unit}'`"
+    )
+    assert {r["data"] for r in runs if r["learner"] == "decayed"} == {"e06477db"}
+    assert {r["seed"] for r in runs if r["learner"] == "decayed"} == {0, 1, 2}
+
 def test_leaderboard_md_holds_the_scorers_judged_on_the_mass_study() -> None:
     """docs/leaderboard.md's table of scorers on the mass-shift study is its committed rows."""
     study = _pipeline("mass_error")
