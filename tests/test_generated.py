@@ -144,7 +144,6 @@ def test_the_learner_report_is_its_committed_runs(monkeypatch: pytest.MonkeyPatc
     assert {r["seed"] for r in runs if r["learner"] == "as-before (grid)"} == {0, 1, 2}
 
 
-
 def test_the_seed_2_learner_report_is_its_committed_runs(monkeypatch: pytest.MonkeyPatch) -> None:
     """docs/results/learner-s2/learner.md: the decayed schedule on one draw of seed 2's rows,
     beside the grid unit's own default run (its own draw), as learner-experiment.sh builds it."""
@@ -159,6 +158,7 @@ def test_the_seed_2_learner_report_is_its_committed_runs(monkeypatch: pytest.Mon
     )
     assert {r["data"] for r in runs if r["learner"] == "decayed"} == {"e06477db"}
     assert {r["seed"] for r in runs if r["learner"] == "decayed"} == {0, 1, 2}
+
 
 def test_leaderboard_md_holds_the_scorers_judged_on_the_mass_study() -> None:
     """docs/leaderboard.md's table of scorers on the mass-shift study is its committed rows."""
