@@ -33,7 +33,7 @@ ALSO_NOTES = {  # what a learner added with --also is, in the report's words
     "as-before (grid)": "dynshift's IQL before the fix (raw rewards, standardised states, "
     "log-std floor -20), the old grid's runs on 100% of its targets",
     "default (grid unit)": "the default learner as the grid v2 unit of the same seed trained it "
-    "on its own draw of the rows (an Intel Xeon's), to 1.5e5 of a 3e5-step schedule",
+    "on its own draw of the rows (its hash under data), to 1.5e5 of a 3e5-step schedule",
 }
 
 
