@@ -2,7 +2,7 @@
 # The reproduction grid in units (`dynshift unit`): per seed, its own data drawn from the
 # Hopper medium policy (POLICY, pinned below), every method of the grid as one stack on 10% of
 # the target and the behaviour-matched source, then target-only on 100%, all to BUDGET IQL
-# steps of a HORIZON-step schedule. Each finished unit lands its small outputs in docs/results/grid-v2/ and is
+# steps of a HORIZON-step schedule. Each finished unit lands its small outputs in RESULTS and is
 # committed (COMMIT=1), then what each landed stack drew from the labelled source is measured
 # (grid_labels.py) and the report and docs/results.md's table are rebuilt from whatever has
 # landed. A unit killed midway lands nothing; the same command resumes it, and with the
@@ -17,13 +17,16 @@
 set -euo pipefail
 SEEDS=${SEEDS:-"0 1 2"}
 BUDGET=${BUDGET:-150000}
-RESULTS=${RESULTS:-docs/results/grid-v2}  # docs/results/grid: the units of IQL before v2
+# docs/results/grid: the units of IQL before v2; grid-v2: the learner before its update-order fix
+# (docs/offline.md), on the Hopper medium shipped before the experts issue; grid-v3: the fixed
+# learner on the medium of the experts issue's 1e6-step SAC run
+RESULTS=${RESULTS:-docs/results/grid-v3}
 WORK=${WORK:-workdir/grid}
 COMMIT=${COMMIT:-1}
 PART=${PART:-all}
-# the policy that records every unit's data, pinned by its bytes: grid v2 began on the Hopper
-# medium shipped before the experts issue, and a unit recorded by another policy is refused
-POLICY=${POLICY:-docs/results/policies/hopper-medium-b2ec29bb.safetensors}
+# the policy that records every unit's data, pinned by its bytes (a unit recorded by another
+# policy is refused): grid v2's was docs/results/policies/hopper-medium-b2ec29bb.safetensors
+POLICY=${POLICY:-docs/results/policies/hopper-medium-59d04d83.safetensors}
 UNIT_ARGS=${UNIT_ARGS:-}  # e.g. "--size 2000 --horizon 400 --eval-every 100" for a smoke run
 D=${DYNSHIFT:-dynshift}
 PY=${PYTHON:-python}
@@ -39,7 +42,8 @@ done
 $PY "$here/grid_labels.py" --units "$RESULTS" --budget "$BUDGET" --work "$WORK"
 $PY "$here/grid_report.py" --units "$RESULTS" --budget "$BUDGET" --out "$RESULTS/report-b$BUDGET" \
   || echo "no unit has landed whole at $BUDGET steps: no report yet"
-if [ "$RESULTS" = docs/results/grid-v2 ]; then
+# docs/results.md's table follows the units it has a block for (grid_report.py's BLOCK)
+if grep -qF "<!-- grid units: $RESULTS -->" docs/results.md; then
   $PY "$here/grid_report.py" --units "$RESULTS" --update docs/results.md
   if [ "$COMMIT" = 1 ]; then
     report=()

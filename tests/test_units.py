@@ -15,6 +15,7 @@ import pytest
 from click.testing import CliRunner, Result
 
 from dynshift.cli import main
+from dynshift.core.errors import DynshiftError
 from dynshift.data.policy_file import resolve_policy
 from dynshift.offline.compare import run_score
 from dynshift.offline.units import (
@@ -24,6 +25,7 @@ from dynshift.offline.units import (
     UnitConfig,
     budgets,
     configs,
+    draw_data,
     landed_units,
 )
 
@@ -227,3 +229,13 @@ def test_a_candidate_trains_with_its_pinned_settings_on_every_seed() -> None:
     smoke = UnitConfig(seed=0, scorer_settings={"updates": "10"})
     assert all(r.scorer_settings == {"updates": "10"} for r in configs(smoke, "scorers")[0])
     assert all("updates" not in r.scorer_settings for r in configs(UnitConfig(seed=0), "stack")[0])
+
+
+def test_rows_another_policy_recorded_under_the_same_id_are_refused(minari_root: Path) -> None:
+    """A unit's dataset ids name its seed and size, not its policy: a grid drawn with another
+    medium in the same MINARI_DATASETS_PATH must not pass for this one's rows."""
+    drawn = draw_data(UnitConfig(seed=0, size=600), ("target_full",), lambda m: None)
+    assert drawn["target_full"]["id"].endswith("n600-s0-v0")
+    other = UnitConfig(seed=0, size=600, policy_file="hopper-expert")
+    with pytest.raises(DynshiftError, match=r"recorded by policy .* not by 'hopper-expert'"):
+        draw_data(other, ("target_full",), lambda m: None)

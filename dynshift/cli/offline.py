@@ -226,7 +226,7 @@ def compare(run_dirs: tuple[Path, ...], baseline: str | None, last: int, referen
 @click.option(
     "--results",
     type=click.Path(file_okay=False, path_type=Path),
-    default=Path("docs/results/grid-v2"),
+    default=Path("docs/results/grid-v3"),
     show_default=True,
     help="Where a finished unit lands: RESULTS/s<seed>/b<budget>/.",
 )

@@ -250,9 +250,21 @@ def draw_data(cfg: UnitConfig, keys: tuple[str, ...], log: Log) -> dict[str, dic
         subset_dataset(ids["target_full"], ids["target"], transitions=cfg.small_target_size)
     if "source" in keys:
         record("source", cfg.shift, cfg.seed + 100, label=True)
+    records = {key: provenance(load(ids[key])) for key in keys}
+    # the ids name seed, size and shift but not the policy: rows another policy recorded
+    # under the same id (an older grid's, in the same MINARI_DATASETS_PATH) are refused
+    wanted = read_policy(cfg.policy_file).sha256
+    for key, record_of in records.items():
+        recorded = record_of.get("policy", {}).get("policy_sha256")
+        if recorded != wanted:
+            raise DynshiftError(
+                f"dataset {ids[key]!r} was recorded by policy {str(recorded)[:12]}, not by "
+                f"{cfg.policy_file!r} ({wanted[:12]}): remove it or set another "
+                "MINARI_DATASETS_PATH"
+            )
     return {
-        key: {"id": ids[key], "content_sha256": provenance(load(ids[key]))["content_sha256"]}
-        for key in keys
+        key: {"id": ids[key], "content_sha256": record_of["content_sha256"]}
+        for key, record_of in records.items()
     }
 
 
