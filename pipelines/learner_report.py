@@ -12,8 +12,10 @@ hash of every run) and ``curves.png`` (each run's D4RL score at every evaluation
 ``--also LEARNER=GLOB`` adds runs recorded elsewhere as a learner of their own: the default
 adds the old grid's 100%-target runs (dynshift's IQL before the fix, on 1e6 rows of the same
 policy, the same schedule, three seeds and three draws of their own) as ``as-before (grid)``.
-A row lists the content hash of every draw its seeds trained on: rows drawn on another machine
-(another CPU's floating point) are the same distribution, not the same bytes.
+A row lists the content hash of every draw its seeds trained on, and the report says which
+dataset each hash is and where its runs trained: rows drawn on another machine (another CPU's
+floating point) are the same distribution, not the same bytes. ``--policy`` names the policy
+file that recorded the rows drawn for this folder (learner-experiment.sh passes its own).
 """
 
 from __future__ import annotations
@@ -26,14 +28,16 @@ from typing import Any
 
 import numpy as np
 
+from dynshift.data.policy_file import read_policy
 from dynshift.offline.compare import bootstrap_interval, evaluation_scores, evaluations
 
 ALSO = ("as-before (grid)=docs/results/grid/s*/b150000/target-only-100pct",)
 ALSO_NOTES = {  # what a learner added with --also is, in the report's words
     "as-before (grid)": "dynshift's IQL before the fix (raw rewards, standardised states, "
     "log-std floor -20), the old grid's runs on 100% of its targets",
-    "default (grid unit)": "the default learner as the grid v2 unit of the same seed trained it "
-    "on its own draw of the rows (its hash under data), to 1.5e5 of a 3e5-step schedule",
+    "default (grid unit)": "the default learner as the grid unit of the same seed trained it "
+    "(grid v2's: before the update-order fix) on its own draw of the rows (its hash under "
+    "data), to 1.5e5 of a 3e5-step schedule",
 }
 
 
@@ -71,6 +75,8 @@ def run_summary(
         "held": last3 / best3 if best3 > 0 else float("nan"),
         "length_end": float(np.mean([r.get("length_mean", np.nan) for r in rows[-3:]])),
         "data": run["target"]["content_sha256"][:8],
+        "dataset": run["target"]["id"],
+        "cpu": run["machine"]["cpu"],
         "reward_factor": run.get("reward_factor"),
     }
 
@@ -131,11 +137,25 @@ def curves(runs: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
+def draws(runs: list[dict[str, Any]]) -> list[str]:
+    """One line per draw of rows: its hash, dataset id, learners and the CPUs they trained on."""
+    by_hash: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in runs:
+        by_hash[r["data"]].append(r)
+    return [
+        f"- `{data}`: `{group[0]['dataset']}` "
+        f"({', '.join(sorted({r['learner'] for r in group}))}; trained on "
+        f"{' and '.join(sorted({r['cpu'] for r in group}))})"
+        for data, group in sorted(by_hash.items())
+    ]
+
+
 def report(
-    results: Path, at: int, also: tuple[str, ...] = ALSO
+    results: Path, at: int, also: tuple[str, ...] = ALSO, policy: str | None = None
 ) -> tuple[str, list[dict[str, Any]]]:
     """learner.md's text from the runs landed under `results` and those `also` names
-    (LEARNER=GLOB), and the runs for the curves."""
+    (LEARNER=GLOB), and the runs for the curves; `policy`: the file that recorded the rows
+    drawn for `results`."""
     folders: list[tuple[Path, str | None]] = [
         (p.parent, None) for p in sorted(results.glob("*/*/run.json"))
     ]
@@ -144,6 +164,11 @@ def report(
         folders += [(p, learner) for p in sorted(Path().glob(pattern))]
     runs = [r for f, name in folders if (r := run_summary(f, None, name)) is not None]
     common = [r for f, name in folders if (r := run_summary(f, at, name)) is not None]
+    recorded = ""
+    if policy:
+        sha = read_policy(policy).sha256
+        recorded = f" The rows drawn for this folder were recorded by `{policy}` ({sha[:8]})."
+    added = {r["learner"] for r in runs}
     lines = [
         "# The collapse experiment: every learner on the same rows",
         "",
@@ -152,11 +177,18 @@ def report(
         "(Hopper: random -20.3, expert 3234.3); last 3 = mean of the last three evaluations, "
         "best 3 = the best mean of three consecutive evaluations; the "
         "interval is a 95% bootstrap over seeds; data = the first 8 hex digits of the rows' "
-        "content hash, one per draw its seeds trained on (257348b4: seed 0's 1e6 rows of the "
-        "Hopper medium policy b2ec29bb, drawn on an AMD EPYC; a draw of the same seed on an "
-        "Intel Xeon is another set of rows of the same policy).",
+        "content hash, one per draw its seeds trained on (a draw of the same dataset id on "
+        f"another CPU is another set of rows of the same policy).{recorded}",
         "",
-        *(f"- `{name}`: {ALSO_NOTES.get(name, 'runs')} (`{pattern}`)." for name, pattern in extra),
+        *(
+            f"- `{name}`: {ALSO_NOTES.get(name, 'runs')} (`{pattern}`)."
+            for name, pattern in extra
+            if name in added
+        ),
+        "",
+        "The draws:",
+        "",
+        *draws(runs),
         "",
         f"## Every run at step {at} (the evaluations up to it)",
         "",
@@ -177,8 +209,9 @@ def main() -> None:
     parser.add_argument("--results", type=Path, default=Path("docs/results/learner"))
     parser.add_argument("--at", type=int, default=100_000, help="the common step of table 1")
     parser.add_argument("--also", nargs="*", default=list(ALSO), help="LEARNER=GLOB (doc)")
+    parser.add_argument("--policy", help="the policy file that recorded the rows drawn here")
     args = parser.parse_args()
-    text, runs = report(args.results, args.at, tuple(args.also))
+    text, runs = report(args.results, args.at, tuple(args.also), args.policy)
     (args.results / "learner.md").write_text(text)
     curves(runs, args.results / "curves.png")
     print(text)

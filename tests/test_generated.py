@@ -128,14 +128,18 @@ def test_results_md_holds_the_grid_units_that_landed(folder: str) -> None:
     )
 
 
+GRID_V2_POLICY = "docs/results/policies/hopper-medium-b2ec29bb.safetensors"  # its rows' policy
+
+
 def test_the_learner_report_is_its_committed_runs(monkeypatch: pytest.MonkeyPatch) -> None:
     """docs/results/learner/learner.md is rebuilt from the collapse experiment's landed runs."""
     monkeypatch.chdir(ROOT)
     learner_report = _pipeline("learner_report")
     results = Path("docs/results/learner")
-    text, runs = learner_report.report(results, 100_000)
+    text, runs = learner_report.report(results, 100_000, policy=GRID_V2_POLICY)
     assert (ROOT / results / "learner.md").read_text() == text, (
-        "regenerate with `python pipelines/learner_report.py --results docs/results/learner`"
+        "regenerate with `python pipelines/learner_report.py --results docs/results/learner "
+        f"--policy {GRID_V2_POLICY}`"
     )
     # every learner's seed 0 on the same rows; the old grid's runs on their own three draws
     assert {r["data"] for r in runs if r["seed"] == 0 and "(grid)" not in r["learner"]} == {
@@ -151,10 +155,10 @@ def test_the_seed_2_learner_report_is_its_committed_runs(monkeypatch: pytest.Mon
     learner_report = _pipeline("learner_report")
     results = Path("docs/results/learner-s2")
     unit = "default (grid unit)=docs/results/grid-v2/s2/b150000/target-only-100pct"
-    text, runs = learner_report.report(results, 100_000, (unit,))
+    text, runs = learner_report.report(results, 100_000, (unit,), GRID_V2_POLICY)
     assert (ROOT / results / "learner.md").read_text() == text, (
         "regenerate with `python pipelines/learner_report.py --results docs/results/learner-s2 "
-        f"--also '{unit}'`"
+        f"--also '{unit}' --policy {GRID_V2_POLICY}`"
     )
     assert {r["data"] for r in runs if r["learner"] == "decayed"} == {"e06477db"}
     assert {r["seed"] for r in runs if r["learner"] == "decayed"} == {0, 1, 2}
