@@ -35,9 +35,11 @@ ALSO = ("as-before (grid)=docs/results/grid/s*/b150000/target-only-100pct",)
 ALSO_NOTES = {  # what a learner added with --also is, in the report's words
     "as-before (grid)": "dynshift's IQL before the fix (raw rewards, standardised states, "
     "log-std floor -20), the old grid's runs on 100% of its targets",
-    "default (grid unit)": "the default learner as the grid unit of the same seed trained it "
-    "(grid v2's: before the update-order fix) on its own draw of the rows (its hash under "
-    "data), to 1.5e5 of a 3e5-step schedule",
+    "default (grid v2 unit)": "the default learner before its update-order fix, as the grid "
+    "v2 unit of the same seed trained it on its own draw of the rows (its hash under data), to "
+    "1.5e5 of a 3e5-step schedule",
+    "default (grid v3 unit)": "the default learner as the grid v3 unit of the same seed "
+    "trained it on its draw of the rows (its hash under data), to 1.5e5 of a 3e5-step schedule",
 }
 
 

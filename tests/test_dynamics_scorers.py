@@ -3,6 +3,8 @@ MuJoCo data: random actions in stock Hopper against a source half stock, half bi
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -10,7 +12,7 @@ import torch
 from dynshift import DynshiftError
 from dynshift import data as D
 from dynshift.filtering.select import select_top
-from dynshift.scoring import make_scorer, scorer_entry
+from dynshift.scoring import load_scorer, make_scorer, scorer_entry
 from dynshift.scoring.otdf import OTDFConfig, transported_cost, unit_rows
 from tests.helpers import random_data
 
@@ -47,6 +49,7 @@ def test_otdf_and_the_predicted_gap_beat_random(hopper) -> None:
         ("otdf", {"iterations": "50"}),
         ("model-domain-gap", FEW),
         ("model-shared-gap", FEW),
+        ("model-shared-gap", {**FEW, "heads": "3", "gap_scale": "held-out"}),
     ):
         scorer = make_scorer(name, overrides=settings)
         scorer.fit(target, source)
@@ -100,6 +103,34 @@ def test_the_shared_model_fits_the_source_and_its_head_the_targets_difference(ho
     )
 
 
+def test_the_heads_train_apart_and_their_mean_is_the_difference(hopper, tmp_path: Path) -> None:
+    """Three heads on one f_S start apart and stay apart (each fits the target on its own);
+    the model's difference is their mean, and a saved scorer scores as the one it was."""
+    target, source, _ = hopper
+    scorer = make_scorer("model-shared-gap", overrides={**FEW, "heads": "3"})
+    scorer.fit(target, source)
+    x = scorer._inputs(*(torch.as_tensor(v[:300], dtype=torch.float32)
+                         for v in (source.observations, source.actions)))  # fmt: skip
+    with torch.no_grad():
+        each = torch.stack([scorer.nets[name](x) for name in ("head", "head1", "head2")])
+        assert float(each.std(dim=0).mean()) > 0
+        assert torch.allclose(scorer._difference(x), each.mean(dim=0))
+    scorer.save(tmp_path / "scorer")
+    again = load_scorer(tmp_path / "scorer")
+    assert np.array_equal(again.score(source), scorer.score(source))
+
+
+def test_the_predicted_gap_in_held_out_units_reweighs_its_dimensions(hopper) -> None:
+    target, source, _ = hopper
+    scores = {}
+    for units in ("label", "held-out"):
+        scorer = make_scorer("model-shared-gap", overrides={**FEW, "gap_scale": units})
+        scorer.fit(target, source)
+        scores[units] = scorer.score(source)
+    # the same fit (same seed), the gap read in other units: another ranking of the rows
+    assert not np.allclose(scores["label"], scores["held-out"])
+
+
 def test_a_cosine_schedule_changes_the_fit_from_the_same_seed(hopper) -> None:
     target, source, _ = hopper
     scores = []
@@ -130,6 +161,8 @@ def test_rows_near_the_target_set_pay_less_transport_cost() -> None:
         ("model-shared", {"head": "0"}, "head must be"),
         ("model-delta", {"lr_schedule": "linear"}, "unknown lr_schedule 'linear'; valid: constant"),
         ("model-shared", {"score_by": "gap"}, "score_by"),
+        ("model-shared-gap", {"heads": "0"}, "setting heads must be in"),
+        ("model-shared-gap", {"gap_scale": "raw"}, "unknown gap_scale 'raw'; valid: label"),
         ("otdf", {"epsilon": "0"}, "epsilon must be > 0"),
         ("otdf", {"inputs": "pixels"}, "unknown inputs 'pixels'; valid: raw, normalised"),
         ("model-ensemble", {"members": "3"}, "members"),

@@ -154,7 +154,7 @@ def test_the_seed_2_learner_report_is_its_committed_runs(monkeypatch: pytest.Mon
     monkeypatch.chdir(ROOT)
     learner_report = _pipeline("learner_report")
     results = Path("docs/results/learner-s2")
-    unit = "default (grid unit)=docs/results/grid-v2/s2/b150000/target-only-100pct"
+    unit = "default (grid v2 unit)=docs/results/grid-v2/s2/b150000/target-only-100pct"
     text, runs = learner_report.report(results, 100_000, (unit,), GRID_V2_POLICY)
     assert (ROOT / results / "learner.md").read_text() == text, (
         "regenerate with `python pipelines/learner_report.py --results docs/results/learner-s2 "

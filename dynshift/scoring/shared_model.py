@@ -20,6 +20,13 @@ transition scores, in the units of the ground-truth labels (`dynshift.scoring.re
 * ``"predicted-gap"``: minus the RMS of h(s, a), the difference the model believes there
   is, blind to the row's own s'.
 
+Two settings aim the predicted gap at a mass shift's small difference (docs/leaderboard.md
+measures them): ``heads`` trains several heads on the one f_S and averages them, so that
+what one head's initialisation and batches put into h cancels (a head costs a tenth of f_S
+per row); ``gap_scale = "held-out"`` reads h in units of each dimension's held-out error, as
+the whitened residual does, so a difference in a dimension the model predicts badly counts
+for less.
+
 Its defaults (1.5e4 updates, the step size 3e-3 decaying to 0 on a cosine, Adam's fused
 step) are what fits within twice `igdf`'s time (`benchmarks/bench_filter.py --fits`): each
 update passes two batches through the 2 x 256 network, and 2.5e4 updates, the most precise
@@ -42,12 +49,14 @@ import torch
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.nets import as_tensor, mlp
-from dynshift.core.ranges import OPEN_UNIT, check_ranges
+from dynshift.core.ranges import OPEN_UNIT, Range, check_ranges
 from dynshift.core.transitions import Transitions
 from dynshift.scoring.base import LR_SCHEDULES, SCORER_RANGES, check_lr_schedule
 from dynshift.scoring.residual import LabelUnitScorer, register_score_by, rms
 
 SCORE_BY = ("residual", "whitened", "predicted-gap")
+GAP_SCALES = ("label", "held-out")  # the units the predicted gap is read in
+HEADS = Range(1, 64)
 FLOOR = 0.01  # a dimension's error scale at least this share of the mean: no division by ~0
 
 
@@ -60,6 +69,10 @@ class SharedModelConfig:
             doc).
         hidden: Hidden layers of f_S, the source's model.
         head: Hidden layers of h, the target's difference.
+        heads: Heads h trained on the one f_S (each its own initialisation); the target's
+            difference is their mean.
+        gap_scale: The units of the predicted gap: "label" (the labels'), or "held-out" (each
+            dimension in units of the model's held-out error there).
         updates: Adam updates (each fits both datasets).
         lr: Adam step size.
         lr_schedule: "constant", or "cosine" (the step size decays to 0 over the updates).
@@ -74,6 +87,8 @@ class SharedModelConfig:
     score_by: str = "residual"
     hidden: tuple[int, ...] = (256, 256)
     head: tuple[int, ...] = (64, 64)
+    heads: int = 1
+    gap_scale: str = field(default="label", metadata={"choices": GAP_SCALES})
     updates: int = 15_000
     lr: float = 3e-3
     lr_schedule: str = field(default="cosine", metadata={"choices": LR_SCHEDULES})
@@ -86,11 +101,20 @@ class SharedModelConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
         object.__setattr__(self, "head", tuple(self.head))
-        ranges = {**SCORER_RANGES, "head": SCORER_RANGES["hidden"], "holdout": OPEN_UNIT}
+        ranges = {
+            **SCORER_RANGES,
+            "head": SCORER_RANGES["hidden"],
+            "heads": HEADS,
+            "holdout": OPEN_UNIT,
+        }
         check_ranges(self, "scorer", ranges)
         check_lr_schedule(self.lr_schedule)
         if self.score_by not in SCORE_BY:
             raise DynshiftError(f"unknown score_by {self.score_by!r}; valid: {', '.join(SCORE_BY)}")
+        if self.gap_scale not in GAP_SCALES:
+            raise DynshiftError(
+                f"unknown gap_scale {self.gap_scale!r}; valid: {', '.join(GAP_SCALES)}"
+            )
 
 
 NAMES = {
@@ -114,10 +138,13 @@ class SharedModelScorer(LabelUnitScorer):
 
     def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
         cfg = self.config
-        return {
-            "shared": mlp(obs_dim + act_dim, cfg.hidden, obs_dim),
-            "head": mlp(obs_dim + act_dim, cfg.head, obs_dim),
-        }
+        heads = {_head_name(k): mlp(obs_dim + act_dim, cfg.head, obs_dim) for k in range(cfg.heads)}
+        return {"shared": mlp(obs_dim + act_dim, cfg.hidden, obs_dim), **heads}
+
+    def _difference(self, x: torch.Tensor) -> torch.Tensor:
+        """h(x): the mean of the heads' predictions of the target's difference."""
+        heads = [self.nets[_head_name(k)](x) for k in range(self.config.heads)]
+        return heads[0] if len(heads) == 1 else torch.stack(heads).mean(dim=0)
 
     def optimiser(self, params: list[torch.nn.Parameter]) -> torch.optim.Optimizer:
         # the fused step takes about half the per-tensor one's time: a tenth off each update
@@ -138,10 +165,12 @@ class SharedModelScorer(LabelUnitScorer):
         s = torch.randint(len(data["source_x"]), (n,), generator=gen)
         x_t = data["target_x"][t]
         shared = self.nets["shared"](torch.cat([x_t, data["source_x"][s]]))
-        on_target = shared[:n] + self.nets["head"](x_t)
-        return (on_target - data["target_y"][t]).pow(2).mean() + (
-            shared[n:] - data["source_y"][s]
-        ).pow(2).mean()
+        # every head fits the target on its own (the mean of their losses), not their mean
+        on_target = sum(
+            (shared[:n] + self.nets[_head_name(k)](x_t) - data["target_y"][t]).pow(2).mean()
+            for k in range(self.config.heads)
+        )
+        return on_target / self.config.heads + (shared[n:] - data["source_y"][s]).pow(2).mean()
 
     def _predict(self, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The predicted next state under the target's and the source's dynamics, in label
@@ -149,7 +178,7 @@ class SharedModelScorer(LabelUnitScorer):
         assert self.scale is not None
         x = self._inputs(s, a)
         shared = self.nets["shared"](x)
-        on_target = self.scale.next_state(s, shared + self.nets["head"](x))
+        on_target = self.scale.next_state(s, shared + self._difference(x))
         return on_target / self.scale.sigma, self.scale.next_state(s, shared) / self.scale.sigma
 
     def _target_residuals(self, data: Transitions) -> torch.Tensor:
@@ -183,11 +212,17 @@ class SharedModelScorer(LabelUnitScorer):
         assert self.scale is not None and self.error_scale is not None
         on_target, on_source = self._predict(s, a)
         if self.config.score_by == "predicted-gap":
-            return -rms(on_source - on_target)
+            gap = on_source - on_target
+            return -rms(gap / self.error_scale if self.config.gap_scale == "held-out" else gap)
         residual = s_next / self.scale.sigma - on_target
         if self.config.score_by == "whitened":
             residual = residual / self.error_scale
         return -rms(residual)
+
+
+def _head_name(k: int) -> str:
+    """The k-th head's network name (the first keeps the name of a one-head model's)."""
+    return "head" if k == 0 else f"head{k}"
 
 
 SUMMARIES = {
