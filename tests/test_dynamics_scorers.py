@@ -11,6 +11,7 @@ import torch
 
 from dynshift import DynshiftError
 from dynshift import data as D
+from dynshift.core.nets import mlp
 from dynshift.filtering.select import select_top
 from dynshift.scoring import load_scorer, make_scorer, scorer_entry
 from dynshift.scoring.otdf import OTDFConfig, transported_cost, unit_rows
@@ -118,6 +119,19 @@ def test_the_heads_train_apart_and_their_mean_is_the_difference(hopper, tmp_path
     scorer.save(tmp_path / "scorer")
     again = load_scorer(tmp_path / "scorer")
     assert np.array_equal(again.score(source), scorer.score(source))
+
+
+def test_a_one_head_model_draws_its_weights_as_before_heads_existed() -> None:
+    """f_S, then h: the order the shared model drew its initial weights in before `heads`, so
+    a seed gives the fits (and the committed boards' numbers) it gave then."""
+    torch.manual_seed(0)
+    nets = make_scorer("model-shared-gap").make_networks(11, 3)
+    torch.manual_seed(0)
+    shared, head = mlp(14, (256, 256), 11), mlp(14, (64, 64), 11)
+    assert list(nets) == ["shared", "head"]
+    for mine, theirs in ((nets["shared"], shared), (nets["head"], head)):
+        for a, b in zip(mine.parameters(), theirs.parameters(), strict=True):
+            assert torch.equal(a, b)
 
 
 def test_the_predicted_gap_in_held_out_units_reweighs_its_dimensions(hopper) -> None:

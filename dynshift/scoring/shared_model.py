@@ -138,8 +138,11 @@ class SharedModelScorer(LabelUnitScorer):
 
     def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
         cfg = self.config
-        heads = {_head_name(k): mlp(obs_dim + act_dim, cfg.head, obs_dim) for k in range(cfg.heads)}
-        return {"shared": mlp(obs_dim + act_dim, cfg.hidden, obs_dim), **heads}
+        # f_S first, then the heads: a one-head model draws its initial weights as before
+        nets = {"shared": mlp(obs_dim + act_dim, cfg.hidden, obs_dim)}
+        for k in range(cfg.heads):
+            nets[_head_name(k)] = mlp(obs_dim + act_dim, cfg.head, obs_dim)
+        return nets
 
     def _difference(self, x: torch.Tensor) -> torch.Tensor:
         """h(x): the mean of the heads' predictions of the target's difference."""
