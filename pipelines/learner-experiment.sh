@@ -14,7 +14,10 @@
 # original's 1e6-step runs end. DATA_SEED picks whose rows: the grid's 100% target of that
 # seed (seed 2's default run fell to the behaviour's level there by 1.5e5), e.g.
 #   DATA_SEED=2 SEEDS=0,1,2 PARTS="decayed default" D3PY=... bash pipelines/learner-experiment.sh
-# (landed in docs/results/learner-s2, trained in workdir/learner-s2)
+# (landed in docs/results/learner-s2, trained in workdir/learner-s2). POLICY picks which
+# policy's rows; the experts issue's Hopper medium:
+#   POLICY=docs/results/policies/hopper-medium-59d04d83.safetensors SEEDS=0,1,2 \
+#     RESULTS=docs/results/learner-v3 WORK=workdir/learner-v3 D3PY=... bash pipelines/learner-experiment.sh
 set -euo pipefail
 PYTHON=${PYTHON:-python}
 D3PY=${D3PY:?set D3PY to the python of a venv with d3rlpy==2.8.1 and dynshift (see the script)}
@@ -81,7 +84,12 @@ for part in $PARTS; do
       "d3rlpy-returns d3rlpy-none" >&2; exit 2 ;;
   esac
 done
-also=()  # another seed's rows: beside them, its grid unit's own run of the default learner
-[ "$DATA_SEED" = 0 ] ||
-  also=(--also "default (grid unit)=docs/results/grid-v2/s$DATA_SEED/b150000/target-only-100pct")
-"$PYTHON" pipelines/learner_report.py --results "$RESULTS" "${also[@]}"
+# beside the rows' own runs: on seed 0's rows of grid v2's policy the old grid's runs, on
+# another seed's rows that seed's grid unit (its own draw) of the grid that policy records
+case "$DATA_SEED:$(basename "$POLICY")" in
+  0:hopper-medium-b2ec29bb.safetensors) also=() ;;  # the report's default: the old grid
+  *:hopper-medium-b2ec29bb.safetensors)
+    also=(--also "default (grid v2 unit)=docs/results/grid-v2/s$DATA_SEED/b150000/target-only-100pct") ;;
+  *) also=(--also "default (grid v3 unit)=docs/results/grid-v3/s$DATA_SEED/b150000/target-only-100pct") ;;
+esac
+"$PYTHON" pipelines/learner_report.py --results "$RESULTS" --policy "$POLICY" "${also[@]}"

@@ -171,6 +171,11 @@ def report(
         sha = read_policy(policy).sha256
         recorded = f" The rows drawn for this folder were recorded by `{policy}` ({sha[:8]})."
     added = {r["learner"] for r in runs}
+    notes = [
+        f"- `{name}`: {ALSO_NOTES.get(name, 'runs')} (`{pattern}`)."
+        for name, pattern in extra
+        if name in added
+    ]
     lines = [
         "# The collapse experiment: every learner on the same rows",
         "",
@@ -182,12 +187,8 @@ def report(
         "content hash, one per draw its seeds trained on (a draw of the same dataset id on "
         f"another CPU is another set of rows of the same policy).{recorded}",
         "",
-        *(
-            f"- `{name}`: {ALSO_NOTES.get(name, 'runs')} (`{pattern}`)."
-            for name, pattern in extra
-            if name in added
-        ),
-        "",
+        *notes,
+        *([""] if notes else []),
         "The draws:",
         "",
         *draws(runs),

@@ -129,6 +129,7 @@ def test_results_md_holds_the_grid_units_that_landed(folder: str) -> None:
 
 
 GRID_V2_POLICY = "docs/results/policies/hopper-medium-b2ec29bb.safetensors"  # its rows' policy
+NEW_MEDIUM = "docs/results/policies/hopper-medium-59d04d83.safetensors"  # the experts issue's
 
 
 def test_the_learner_report_is_its_committed_runs(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -162,6 +163,24 @@ def test_the_seed_2_learner_report_is_its_committed_runs(monkeypatch: pytest.Mon
     )
     assert {r["data"] for r in runs if r["learner"] == "decayed"} == {"e06477db"}
     assert {r["seed"] for r in runs if r["learner"] == "decayed"} == {0, 1, 2}
+
+
+def test_the_new_medium_learner_report_is_its_committed_runs(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """docs/results/learner-v3/learner.md: the learners on one draw of the experts issue's
+    Hopper medium, as learner-experiment.sh builds it (the grid v3 unit beside, once landed)."""
+    monkeypatch.chdir(ROOT)
+    learner_report = _pipeline("learner_report")
+    results, policy = Path("docs/results/learner-v3"), NEW_MEDIUM
+    unit = "default (grid v3 unit)=docs/results/grid-v3/s0/b150000/target-only-100pct"
+    text, runs = learner_report.report(results, 100_000, (unit,), policy)
+    assert (ROOT / results / "learner.md").read_text() == text, (
+        "regenerate with `python pipelines/learner_report.py --results docs/results/learner-v3 "
+        f"--also '{unit}' --policy {policy}`"
+    )
+    assert {r["data"] for r in runs if "unit" not in r["learner"]} == {"1365660d"}
+    assert {r["seed"] for r in runs if r["learner"] == "default"} == {0, 1, 2}
 
 
 def test_leaderboard_md_holds_the_scorers_judged_on_the_mass_study() -> None:
