@@ -139,7 +139,7 @@ class SharedModelScorer(LabelUnitScorer):
     def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
         cfg = self.config
         # f_S first, then the heads: a one-head model draws its initial weights as before
-        nets = {"shared": mlp(obs_dim + act_dim, cfg.hidden, obs_dim)}
+        nets: dict[str, torch.nn.Module] = {"shared": mlp(obs_dim + act_dim, cfg.hidden, obs_dim)}
         for k in range(cfg.heads):
             nets[_head_name(k)] = mlp(obs_dim + act_dim, cfg.head, obs_dim)
         return nets
