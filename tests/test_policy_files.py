@@ -200,9 +200,9 @@ def test_shipped_pairs_from_expert_units_meet_the_bar() -> None:
 
 # measured by pipelines/pair_returns.py; rerun it whenever a shipped policy changes
 PAIR_RETURNS = Path(__file__).parents[1] / "docs/results/experts/collect-returns.json"
-# envs whose shipped expert is below the experts issue's bar of 70 on `collect` rollouts:
-# HalfCheetah's samples to 65.8 (its deterministic fresh return is 70.5)
-BELOW_BAR = {"halfcheetah"}
+# envs whose shipped expert is below the experts issue's bar of 70 on `collect` rollouts
+# (HalfCheetah's was, at 65.8, until its seed-1 run shipped)
+BELOW_BAR: set[str] = set()
 
 
 def test_shipped_pairs_meet_the_bar_on_collect_rollouts() -> None:
