@@ -185,8 +185,8 @@ def test_shipped_pairs_from_expert_units_meet_the_bar() -> None:
     checked = []
     for name in shipped_policies():
         expert = read_policy(name)
-        if expert.record["quality"] != "expert" or "measured" not in expert.record:
-            continue  # an early checkpoint, shipped before the expert units
+        if expert.record["quality"] != "expert":
+            continue
         base = get_base_env(expert.record["env"])
         fresh = expert.record["measured"]["return"]
         assert 100 * (fresh - base.d4rl_random) / (base.d4rl_expert - base.d4rl_random) >= 70
@@ -195,21 +195,17 @@ def test_shipped_pairs_from_expert_units_meet_the_bar() -> None:
         assert medium.record["measured"]["episodes"] == expert.record["measured"]["episodes"]
         assert fresh / 4 <= medium.record["measured"]["return"] <= fresh / 2
         checked.append(name)
-    assert "hopper-expert" in checked
+    assert checked == [n for n in shipped_policies() if n.endswith("-expert")]  # every one
 
 
 # measured by pipelines/pair_returns.py; rerun it whenever a shipped policy changes
 PAIR_RETURNS = Path(__file__).parents[1] / "docs/results/experts/collect-returns.json"
-# envs whose shipped expert is below the experts issue's bar of 70 on `collect` rollouts
-# (HalfCheetah's was, at 65.8, until its seed-1 run shipped)
-BELOW_BAR: set[str] = set()
 
 
 def test_shipped_pairs_meet_the_bar_on_collect_rollouts() -> None:
     """The experts issue's bar on its own measure: `collect --policy-file` (sampled actions)
-    scores every shipped expert at 70 or more on D4RL's scale but those of BELOW_BAR (listed,
-    and held below, so a stronger expert shows up here), and its medium returns a quarter to
-    a half of it. The record must be of the very files shipped."""
+    scores every shipped expert at 70 or more on D4RL's scale, and its medium returns a
+    quarter to a half of it. The record must be of the very files shipped."""
     record = json.loads(PAIR_RETURNS.read_text())
     rows = {row["policy"]: row for row in record["policies"]}
     assert set(rows) == set(shipped_policies())
@@ -218,9 +214,8 @@ def test_shipped_pairs_meet_the_bar_on_collect_rollouts() -> None:
     envs = {row["env"] for row in rows.values()}
     for env in envs:
         expert, medium = rows[f"{env}-expert"], rows[f"{env}-medium"]
-        assert (expert["d4rl_score"]["mean"] >= 70) == (env not in BELOW_BAR), env
+        assert expert["d4rl_score"]["mean"] >= 70, env
         assert 1 / 4 <= medium["return"]["mean"] / expert["return"]["mean"] <= 1 / 2, env
-    assert envs >= BELOW_BAR  # every listed env is measured
 
 
 class NearestTargetState:
