@@ -6,6 +6,7 @@ Real data from the shipped Hopper policy, real scorers and stacked IQL, at a tin
 from __future__ import annotations
 
 import argparse
+import csv
 import importlib.util
 import json
 import shutil
@@ -30,6 +31,7 @@ from dynshift.offline.units import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+CRITICS = ("q_loss", "v_loss")  # metrics.csv's critic losses
 TINY = [
     "--size",
     "600",
@@ -194,6 +196,40 @@ def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
     assert "| igdf-model-domain-gap >= balanced |" in text
 
 
+def test_a_parts_runs_train_apart_and_land_together(minari_root: Path, tmp_path: Path) -> None:
+    """--run trains some of a part's runs and lands nothing; the call without it trains the
+    others up to them, goes on with all in one stack and lands the part, as the part trained
+    in one stack from the start would have."""
+    full = ["--seed", "2", "--part", "full"]
+    for budget in ("10", "20"):  # bc alone to step 10, twice (the second call continues it)
+        alone = _unit(tmp_path, *full, "--budget", budget, "--run", FULL_BC)
+        assert alone.exit_code == 0, alone.output
+        assert f"trained {FULL_BC} to step {budget}" in alone.output
+    assert not (tmp_path / "results" / "s2").exists()
+    alone = _unit(tmp_path, *full, "--budget", "10", "--run", FULL_RUN)
+    assert alone.exit_code == 0, alone.output
+    landed = _unit(tmp_path, *full, "--budget", "30")  # target-only to 20 alone, then both
+    assert landed.exit_code == 0, landed.output
+    unit = json.loads((tmp_path / "results" / "s2" / "b30" / "unit.json").read_text())
+    assert unit["parts"]["full"]["resumed_from_step"] == {FULL_RUN: 20, FULL_BC: 20}
+    straight = _unit(tmp_path, *full, "--budget", "30", work="w2", results="r2")
+    assert straight.exit_code == 0, straight.output
+
+    def evaluations(results: str, name: str) -> list[dict[str, float]]:
+        """The run's evaluations without the critics' losses (bc alone trains no critics)."""
+        with (tmp_path / results / "s2" / "b30" / name / "metrics.csv").open() as f:
+            rows = list(csv.DictReader(f))
+        return [{k: float(v) for k, v in row.items() if k not in CRITICS} for row in rows]
+
+    # a stack of one rounds its matrix products otherwise than a stack of two: the same runs
+    # to float rounding, not bit for bit (a lost optimiser state would be far off)
+    for name in (FULL_RUN, FULL_BC):
+        split, whole = evaluations("results", name), evaluations("r2", name)
+        assert [row["step"] for row in split] == [5, 10, 15, 20, 25, 30]
+        for a, b in zip(split, whole, strict=True):
+            assert a == pytest.approx(b, rel=1e-5), name
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -206,6 +242,9 @@ def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
         (["--part", "half"], "half"),
         (["--candidate", "dara"], "igdf needs a similarity one"),
         (["--candidate", "nosuchscorer"], "nosuchscorer"),
+        (["--part", "stack", "--run", "nosuchrun"], "not a run of the stack part; valid: "),
+        (["--run", "igdf"], "--run needs one --part"),
+        (["--part", "full", "--run", FULL_RUN, "--budget", "40"], "below the horizon"),
     ],
 )
 def test_a_bad_unit_is_one_line_and_writes_nothing(

@@ -194,7 +194,7 @@ def compare(run_dirs: tuple[Path, ...], baseline: str | None, last: int, referen
 
 
 @click.command()
-@config_options(UnitConfig, exclude=("iql_settings", "scorer_settings", "candidates"))
+@config_options(UnitConfig, exclude=("iql_settings", "scorer_settings", "candidates", "runs"))
 @click.option(
     "--candidate",
     "candidates",
@@ -203,6 +203,13 @@ def compare(run_dirs: tuple[Path, ...], baseline: str | None, last: int, referen
     help="A scorer the scorers part trains igdf with (repeatable; default: "
     + ", ".join(CANDIDATES)
     + ").",
+)
+@click.option(
+    "--run",
+    "runs",
+    multiple=True,
+    help="Train only this run of --part (repeatable; its folder name, e.g. igdf): it stays "
+    "checkpointed and nothing lands until a call without --run finds every run of the part.",
 )
 @click.option(
     "--iql-set",
@@ -233,6 +240,7 @@ def compare(run_dirs: tuple[Path, ...], baseline: str | None, last: int, referen
 @click.option("--commit", is_flag=True, help="git-commit the landed unit's folder when it lands.")
 def unit(
     candidates: tuple[str, ...],
+    runs: tuple[str, ...],
     iql_items: tuple[str, ...],
     scorer_items: tuple[str, ...],
     work: Path,
@@ -249,7 +257,8 @@ def unit(
     stack's data). Each finished part lands its run records, metrics and curves in
     RESULTS/s<seed>/b<budget>/; a killed one lands nothing and the same command resumes it.
     With the work folder kept, the next --budget continues the same runs from their
-    checkpoints.
+    checkpoints. --run trains some of a part's runs, so that they share out over cores: the
+    part lands when a call without --run finds every one of them checkpointed at the budget.
     """
     from dynshift.offline.units import commit_landed, run_unit
 
@@ -259,8 +268,9 @@ def unit(
         iql_settings=read_settings(iql_items, "--iql-set"),
         scorer_settings=read_settings(scorer_items, "--scorer-set"),
         candidates=candidates or CANDIDATES,
+        runs=runs,
     )
     folder = run_unit(cfg, work, results, log=lambda line: click.echo(line, err=True))
-    if commit:
+    if commit and not runs:  # runs trained on their own land nothing to commit
         click.echo(commit_landed(folder))
     click.echo(f"seed {cfg.seed} at {cfg.budget} steps: {folder}")

@@ -105,9 +105,10 @@ def _percentiles(samples: np.ndarray, confidence: float) -> tuple[float, float]:
 
 
 def evaluations(folder: Path) -> list[dict[str, float]]:
-    """A run's metrics.csv rows, numbers parsed."""
+    """A run's metrics.csv rows, numbers parsed; a blank cell (a loss that the row's stack
+    did not train: a `bc` run's critics in a stack of `bc` runs alone) is left out."""
     with (folder / "metrics.csv").open() as f:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+        return [{k: float(v) for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
 
 
 def evaluation_scores(

@@ -206,17 +206,39 @@ class StackedIQL:
 
 def _member(value: Any, rows: list[int]) -> Any:
     """A member's rows of a stacked tensor (scalars, such as Adam's step, are shared)."""
-    return value[rows].clone() if isinstance(value, torch.Tensor) and value.dim() > 0 else value
+    return value[rows].clone() if _per_member(value) else value
 
 
 def _stacked(values: list[Any], name: str) -> Any:
     """The stack's tensor from its members' rows (the inverse of `_member`)."""
     first = values[0]
-    if not (isinstance(first, torch.Tensor) and first.dim() > 0):
+    if not _per_member(first):
         return first
     if name.startswith("q"):  # twins: all members' q1 rows, then all q2 rows
         return torch.cat([v[:1] for v in values] + [v[1:] for v in values])
     return torch.cat(values)
+
+
+def _states(parts: list[dict[str, Any]], name: str) -> dict[int, dict[str, Any]]:
+    """The stack's optimiser state from its members' (`_regrouped`).
+
+    A member may hold none for a tensor: a `bc` run trained in a stack of `bc` runs alone,
+    whose critics never stepped. It gets zero moments, what zero gradients would have left,
+    at the others' step count; its policy never reads those critics.
+    """
+    indices = sorted({i for p in parts for i in p["state"]})
+    stacked = {}
+    for i in indices:
+        some = next(p["state"][i] for p in parts if i in p["state"])
+        blank = {k: torch.zeros_like(v) if _per_member(v) else v for k, v in some.items()}
+        entries = [p["state"].get(i, blank) for p in parts]
+        stacked[i] = {key: _stacked([e[key] for e in entries], name) for key in some}
+    return stacked
+
+
+def _per_member(value: Any) -> bool:
+    """Whether a state entry has rows per member (a moment), not one shared value (a step)."""
+    return isinstance(value, torch.Tensor) and value.dim() > 0
 
 
 def _networks(model: StackedIQL) -> dict[str, torch.nn.Module]:
@@ -301,15 +323,8 @@ def load_members(model: StackedIQL, states: list[dict[str, Any]]) -> None:
     order = _optimised(model)
     for name, opt in _optimisers(model).items():
         parts = [_regrouped(s["optimisers"][name], opt, order[name]) for s in states]
-        opt.load_state_dict(
-            {
-                "state": {
-                    i: {key: _stacked([p["state"][i][key] for p in parts], name) for key in entry}
-                    for i, entry in parts[0]["state"].items()
-                },
-                "param_groups": parts[0]["param_groups"],
-            }
-        )
+        groups = parts[0]["param_groups"]
+        opt.load_state_dict({"state": _states(parts, name), "param_groups": groups})
     schedule = dict(states[0]["schedule"])
     for key in ("base_lrs", "_last_lr"):  # one entry per group (one-group checkpoints: copied)
         schedule[key] = schedule[key][:1] * len(model.actor_opt.param_groups)

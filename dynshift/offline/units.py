@@ -16,7 +16,9 @@ Every run follows one learning-rate schedule of `UnitConfig.horizon` steps and a
 at its budget on it, so where the work folder survives, the unit of the next budget continues
 the same runs from their checkpoints (on the same data: the runner checks the hashes) and adds
 up to one uninterrupted run; where it did not, that unit starts from step 0. A part killed
-midway lands nothing, and the same call resumes it from its last evaluation.
+midway lands nothing, and the same call resumes it from its last evaluation. Where one
+part's stack would outlast a sitting, its runs can train in several processes
+(`UnitConfig.runs`), each resuming from its own checkpoints, and land together.
 
 What stays machine-dependent: the rollouts' floating point (the policy's matmuls, MuJoCo), so
 a seed drawn on another machine may give other data; `unit.json` names the hashes it drew.
@@ -35,8 +37,10 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from minari.storage import get_dataset_path
+
 from dynshift.core.errors import DynshiftError
-from dynshift.core.files import check_writable_dir
+from dynshift.core.files import check_writable_dir, exclusive_lock
 from dynshift.core.overrides import with_settings
 from dynshift.core.provenance import machine
 from dynshift.core.ranges import SEED, check_seed
@@ -119,6 +123,10 @@ class UnitConfig:
             ``scorers`` (igdf with each of `candidates` on the stack's data; not in ``all``).
         candidates: The scorers the ``scorers`` part trains igdf with (registered scorers of
             igdf's kind).
+        runs: Only these runs of the part (default: every one). They train to the budget and
+            stay checkpointed in the work folder, and nothing lands: the part lands when a
+            call without `runs` finds each of its runs there. So one part's runs can train
+            in two processes, one per core, where a single stack would outlast a sitting.
     """
 
     seed: int = field(metadata={"range": SEED})
@@ -136,10 +144,12 @@ class UnitConfig:
     log_every: float = 600.0
     part: str = field(default="all", metadata={"choices": ("all", *ALL_PARTS)})
     candidates: tuple[str, ...] = CANDIDATES
+    runs: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         check_seed(self.seed)
         object.__setattr__(self, "candidates", tuple(self.candidates))
+        object.__setattr__(self, "runs", tuple(self.runs))
         for name in self.candidates:
             if SCORERS.get(name).estimates != METHODS.get("igdf").scores:
                 raise DynshiftError(
@@ -164,6 +174,36 @@ class UnitConfig:
             raise DynshiftError(f"--target-fraction must be in (0, 1), got {self.target_fraction}")
         if not (math.isfinite(self.log_every) and self.log_every >= 0):
             raise DynshiftError(f"--log-every must be a finite number >= 0, got {self.log_every}")
+        if self.runs:
+            self._check_runs()
+
+    def _check_runs(self) -> None:
+        """--run names runs of one part, stopped short of the horizon (where they stay
+        checkpointed for the landing call)."""
+        if self.part == "all":
+            raise DynshiftError("--run needs one --part (stack, full or scorers)")
+        names = self.run_names(self.part)
+        unknown = [name for name in self.runs if name not in names]
+        if unknown:
+            raise DynshiftError(
+                f"--run {unknown[0]!r} is not a run of the {self.part} part; valid: "
+                + ", ".join(names)
+            )
+        if self.budget == self.horizon:
+            raise DynshiftError(
+                "--run needs a --budget below the horizon: runs that finish their schedule "
+                "leave no checkpoint for the landing call"
+            )
+
+    def scored_runs(self, part: str) -> tuple[tuple[str, str | None], ...]:
+        """(method, scorer) of each run of a part on the small target and the source."""
+        return RUNS if part == "stack" else tuple(("igdf", s) for s in self.candidates)
+
+    def run_names(self, part: str) -> tuple[str, ...]:
+        """The names of the part's runs, in the order its stack trains them."""
+        if ALL_PARTS[part][0]:
+            return (FULL_RUN, FULL_BC)
+        return tuple(run_name(m, s) for m, s in self.scored_runs(part))
 
     @property
     def parts(self) -> tuple[str, ...]:
@@ -226,9 +266,33 @@ def budgets(results: Path) -> list[int]:
 def draw_data(cfg: UnitConfig, keys: tuple[str, ...], log: Log) -> dict[str, dict[str, str]]:
     """Records what is missing of the unit's datasets `keys`; returns each one's id and hash.
 
-    Rollout seeds: the target the unit's seed, the source seed + 100 (no repeated episodes).
+    Two processes of one unit (its runs apart) record each dataset once: the second waits
+    for the first's lock, then finds it.
     """
     ids = cfg.ids()
+    with exclusive_lock(get_dataset_path() / NAMESPACE / ".recording.lock"):
+        _record_missing(cfg, ids, keys, log)
+    records = {key: provenance(load(ids[key])) for key in keys}
+    # the ids name seed, size and shift but not the policy: rows another policy recorded
+    # under the same id (an older grid's, in the same MINARI_DATASETS_PATH) are refused
+    wanted = read_policy(cfg.policy_file).sha256
+    for key, record_of in records.items():
+        recorded = record_of.get("policy", {}).get("policy_sha256")
+        if recorded != wanted:
+            raise DynshiftError(
+                f"dataset {ids[key]!r} was recorded by policy {str(recorded)[:12]}, not by "
+                f"{cfg.policy_file!r} ({wanted[:12]}): remove it or set another "
+                "MINARI_DATASETS_PATH"
+            )
+    return {
+        key: {"id": ids[key], "content_sha256": record_of["content_sha256"]}
+        for key, record_of in records.items()
+    }
+
+
+def _record_missing(cfg: UnitConfig, ids: dict[str, str], keys: tuple[str, ...], log: Log) -> None:
+    """Rollout seeds: the target the unit's seed, the source seed + 100 (no repeated
+    episodes)."""
 
     def record(key: str, shift: str, seed: int, label: bool) -> None:
         if dataset_exists(ids[key]):
@@ -250,22 +314,6 @@ def draw_data(cfg: UnitConfig, keys: tuple[str, ...], log: Log) -> dict[str, dic
         subset_dataset(ids["target_full"], ids["target"], transitions=cfg.small_target_size)
     if "source" in keys:
         record("source", cfg.shift, cfg.seed + 100, label=True)
-    records = {key: provenance(load(ids[key])) for key in keys}
-    # the ids name seed, size and shift but not the policy: rows another policy recorded
-    # under the same id (an older grid's, in the same MINARI_DATASETS_PATH) are refused
-    wanted = read_policy(cfg.policy_file).sha256
-    for key, record_of in records.items():
-        recorded = record_of.get("policy", {}).get("policy_sha256")
-        if recorded != wanted:
-            raise DynshiftError(
-                f"dataset {ids[key]!r} was recorded by policy {str(recorded)[:12]}, not by "
-                f"{cfg.policy_file!r} ({wanted[:12]}): remove it or set another "
-                "MINARI_DATASETS_PATH"
-            )
-    return {
-        key: {"id": ids[key], "content_sha256": record_of["content_sha256"]}
-        for key, record_of in records.items()
-    }
 
 
 def configs(cfg: UnitConfig, part: str) -> tuple[list[TrainConfig], list[str]]:
@@ -287,10 +335,9 @@ def configs(cfg: UnitConfig, part: str) -> tuple[list[TrainConfig], list[str]]:
             TrainConfig(target=ids["target_full"], method=method, **common)
             for method in ("target-only", "bc")
         ]
-        return whole, [FULL_RUN, FULL_BC]
-    runs = RUNS if part == "stack" else tuple(("igdf", s) for s in cfg.candidates)
+        return whole, list(cfg.run_names(part))
     out = []
-    for method, scorer in runs:
+    for method, scorer in cfg.scored_runs(part):
         learns = trained_scorer(method, scorer, None) is not None
         pinned = CANDIDATE_SETTINGS.get(scorer or "", {}) if part == "scorers" else {}
         out.append(
@@ -299,7 +346,7 @@ def configs(cfg: UnitConfig, part: str) -> tuple[list[TrainConfig], list[str]]:
                 scorer_settings={**pinned, **cfg.scorer_settings} if learns else {}, **common,
             )
         )  # fmt: skip
-    return out, [run_name(m, s) for m, s in runs]
+    return out, list(cfg.run_names(part))
 
 
 class Clock:
@@ -326,8 +373,12 @@ class Clock:
 def train_stage(
     cfg: UnitConfig, work: Path, part: str, log: Log
 ) -> dict[str, tuple[dict[str, Any], Path]]:
-    """Trains one part's stack to the budget; each run's record and the folder of its files."""
+    """Trains one part's stack (its `cfg.runs` where given) to the budget; each run's record
+    and the folder of its files."""
     stack, names = configs(cfg, part)
+    if cfg.runs:
+        chosen = [k for k, name in enumerate(names) if name in cfg.runs]
+        stack, names = [stack[k] for k in chosen], [names[k] for k in chosen]
     outs = [work / "runs" / f"s{cfg.seed}" / name for name in names]
     label = f"seed {cfg.seed}, {len(stack)} run{'s' * (len(stack) > 1)}"
     until = cfg.budget if cfg.budget < cfg.horizon else None
@@ -379,8 +430,15 @@ def run_part(cfg: UnitConfig, part: str, work: Path, results: Path, log: Log) ->
     began, start = datetime.now(timezone.utc), time.perf_counter()
     data = draw_data(cfg, keys, log)
     seconds = {"data": time.perf_counter() - start}
-    log(f"training the {part} part of seed {cfg.seed} to step {cfg.budget}")
+    which = f"runs {', '.join(cfg.runs)} of the {part} part" if cfg.runs else f"{part} part"
+    log(f"training the {which} of seed {cfg.seed} to step {cfg.budget}")
     runs = train_stage(cfg, Path(work), part, log)
+    if cfg.runs:
+        log(
+            f"trained {', '.join(cfg.runs)} to step {cfg.budget}, checkpointed in {work}: the "
+            f"{part} part lands when the same call without --run finds all its runs there"
+        )
+        return
     seconds["train"] = time.perf_counter() - start - seconds["data"]
     record = {
         "data": data,
@@ -399,11 +457,11 @@ def run_part(cfg: UnitConfig, part: str, work: Path, results: Path, log: Log) ->
 
 
 def _config(cfg: UnitConfig) -> dict[str, Any]:
-    """What a unit folder's parts must share: every setting but the part and the candidates
-    (the scorers part records its own), and the learner's resolved settings (so units of
-    another IQL default never share a folder)."""
+    """What a unit folder's parts must share: every setting but the part, the candidates
+    (the scorers part records its own) and the runs, and the learner's resolved settings (so
+    units of another IQL default never share a folder)."""
     learner = asdict(configs(cfg, "full")[0][0].iql)
-    record = {k: v for k, v in asdict(cfg).items() if k not in ("part", "candidates")}
+    record = {k: v for k, v in asdict(cfg).items() if k not in ("part", "candidates", "runs")}
     record["iql"] = {k: v for k, v in learner.items() if k not in ("steps", "seed")}
     return json.loads(json.dumps(record))
 
