@@ -97,7 +97,13 @@ def test_the_cli_trains_methods_and_seeds_as_one_stack(data_root: Path) -> None:
         "mix-s1",
     ]
     record = json.loads((out / "mix-s1" / "run.json").read_text())
-    assert record["seed"] == 1 and record["stack"] == {"runs": 4, "resumed_from_step": 0}
+    assert record["seed"] == 1 and record["stack"] == {
+        "runs": 4,
+        "resumed_from_step": 0,
+        "history": [
+            {"from": 0, "to": 60, "stack": ["mix-s0", "mix-s1", "balanced-s0", "balanced-s1"]}
+        ],
+    }
     solo_args = ["train", *data, "--method", "mix", "--seed", "1", *budget]
     solo = CliRunner().invoke(main, [*solo_args, "--out", str(data_root / "solo")])
     assert solo.exit_code == 0, solo.output
@@ -189,7 +195,16 @@ def test_a_stack_takes_a_run_it_lacked_and_resumes_the_others(data_root: Path) -
         train_runs(configs[:2], outs[:2], progress=_stop_at(100))
     assert [torch.load(partial_folder(o) / "checkpoint.pt")["step"] for o in outs[:2]] == [100] * 2
     records = train_runs(configs, outs)
-    assert [r["stack"] for r in records] == [{"runs": 3, "resumed_from_step": 100}] * 3
+    assert [(r["stack"]["runs"], r["stack"]["resumed_from_step"]) for r in records] == [
+        (3, 100)
+    ] * 3
+    stacks = [[(h["from"], h["to"], h["stack"]) for h in r["stack"]["history"]] for r in records]
+    names = [o.name for o in outs]
+    assert stacks == [
+        [(0, 100, names[:2]), (100, 200, names)],
+        [(0, 100, names[:2]), (100, 200, names)],
+        [(0, 100, names[2:]), (100, 200, names)],  # the one it lacked: caught up alone
+    ]
     for config, out in zip(configs, outs, strict=True):
         train_runs([config], [data_root / "solo" / config.method])
         solo = _rows(data_root / "solo" / config.method)

@@ -13,12 +13,14 @@ import shutil
 from pathlib import Path
 
 import pytest
+import torch
 from click.testing import CliRunner, Result
 
 from dynshift.cli import main
 from dynshift.core.errors import DynshiftError
 from dynshift.data.policy_file import resolve_policy
 from dynshift.offline.compare import run_score
+from dynshift.offline.runner import CHECKPOINT
 from dynshift.offline.units import (
     FULL_BC,
     FULL_RUN,
@@ -215,6 +217,16 @@ def test_a_parts_runs_train_apart_and_land_together(minari_root: Path, tmp_path:
     straight = _unit(tmp_path, *full, "--budget", "30", work="w2", results="r2")
     assert straight.exit_code == 0, straight.output
 
+    def history(results: str, name: str) -> list[tuple[int, int, list[str]]]:
+        """The stacks the landed run's record says it trained in."""
+        run = json.loads((tmp_path / results / "s2" / "b30" / name / "run.json").read_text())
+        return [(h["from"], h["to"], h["stack"]) for h in run["stack"]["history"]]
+
+    both = [FULL_RUN, FULL_BC]
+    for name in both:  # each alone to 20 (bc in two calls, one entry), then the two together
+        assert history("results", name) == [(0, 20, [name]), (20, 30, both)]
+        assert history("r2", name) == [(0, 30, both)]
+
     def evaluations(results: str, name: str) -> list[dict[str, float]]:
         """The run's evaluations without the critics' losses (bc alone trains no critics)."""
         with (tmp_path / results / "s2" / "b30" / name / "metrics.csv").open() as f:
@@ -228,6 +240,27 @@ def test_a_parts_runs_train_apart_and_land_together(minari_root: Path, tmp_path:
         assert [row["step"] for row in split] == [5, 10, 15, 20, 25, 30]
         for a, b in zip(split, whole, strict=True):
             assert a == pytest.approx(b, rel=1e-5), name
+
+
+def test_a_checkpoint_from_before_histories_lands_with_its_stacks_unknown(
+    minari_root: Path, tmp_path: Path
+) -> None:
+    """A run checkpointed by a version that kept no history resumes, and its record says
+    which stacks it trained in from then on and that the ones before are not known."""
+    full = ["--seed", "2", "--part", "full"]
+    alone = _unit(tmp_path, *full, "--budget", "10", "--run", FULL_BC)
+    assert alone.exit_code == 0, alone.output
+    path = tmp_path / "work" / "runs" / "s2" / f".{FULL_BC}.partial" / CHECKPOINT
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    assert state.pop("history") == [{"from": 0, "to": 10, "stack": [FULL_BC]}]
+    torch.save(state, path)
+    landed = _unit(tmp_path, *full, "--budget", "20")
+    assert landed.exit_code == 0, landed.output
+    run = json.loads((tmp_path / "results" / "s2" / "b20" / FULL_BC / "run.json").read_text())
+    assert run["stack"]["history"] == [
+        {"from": 0, "to": 10, "stack": None},
+        {"from": 10, "to": 20, "stack": [FULL_RUN, FULL_BC]},
+    ]
 
 
 @pytest.mark.parametrize(

@@ -15,7 +15,7 @@ import json
 import math
 import shutil
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +61,8 @@ class Member:
     prepared: Prepared | None = None
     rows: list[dict[str, float]] | None = None
     data: dict[str, str | None] | None = None  # content hashes of the data it trains on
+    # the stacks it trained in, as its checkpoint has them (`stack_history`)
+    history: list[dict[str, Any]] = field(default_factory=list)
 
 
 def partial_folder(out: Path) -> Path:
@@ -173,7 +175,9 @@ def _same_data(member: Member, state: dict[str, Any] | None, force: bool) -> dic
     )
 
 
-def _checkpoint(member: Member, model: StackedIQL, k: int, step: int) -> None:
+def _checkpoint(
+    member: Member, model: StackedIQL, k: int, step: int, history: list[dict[str, Any]]
+) -> None:
     assert member.prepared is not None and member.rows is not None
     rows = member.rows
     state = {
@@ -183,6 +187,7 @@ def _checkpoint(member: Member, model: StackedIQL, k: int, step: int) -> None:
         "sampler": member.prepared.sampler.gen.get_state(),
         "rows": rows,
         "data": member.data,
+        "history": history,
     }
     atomic_file(member.work / CHECKPOINT, lambda path: torch.save(state, path))
     # the curve so far, readable while the run trains (the final one replaces it)
@@ -235,6 +240,7 @@ def _train_stack(
     ready: list[Prepared] = [p for p in prepared if p is not None]
     envs = [[gymnasium.make(data.eval_spec) for _ in range(config.eval_episodes)] for _ in members]
     keys = ("s", "a", "r", "s_next", "done", "weight")
+    names = [m.out.name for m in members]
     GOVERNOR.start()
     for step in range(start + 1, (stop or config.iql.steps) + 1):
         GOVERNOR.tick()
@@ -263,7 +269,7 @@ def _train_stack(
                         **losses[k],
                     }
                 )
-                _checkpoint(member, model, k, step)
+                _checkpoint(member, model, k, step, stack_history(member, names, start, step))
         if progress and (step % 100 == 0 or step == config.iql.steps):
             last = [m.rows[-1]["normalised_score"] for m in members if m.rows]
             progress(step, config.iql.steps, float(np.mean(last)) if last else None)
@@ -336,6 +342,9 @@ def train_runs(
     began = time.perf_counter()
     _train_stack(members, data, model, start, progress, stop=stop)
     seconds = time.perf_counter() - began
+    names = [m.out.name for m in members]
+    for m in members:
+        m.history = stack_history(m, names, start, stop)
     if stop < configs[0].iql.steps:
         return [_so_far(m, len(members), data, seconds, (start, stop), hashes) for m in members]
     return [_finish(m, k, model, data, seconds, start, hashes) for k, m in enumerate(members)]
@@ -356,7 +365,7 @@ def _so_far(
     record = run_record(
         member.config, data, member.prepared, member.rows, seconds, stop - start, hashes
     )
-    record["stack"] = {"runs": runs, "resumed_from_step": start}
+    record["stack"] = {"runs": runs, "resumed_from_step": start, "history": member.history}
     record["stopped_at"] = stop
     return record
 
@@ -368,7 +377,7 @@ def _step(state: dict[str, Any] | None) -> int:
 def _resume(model: StackedIQL, members: list[Member], states: list[dict[str, Any] | None]) -> int:
     """Loads every member's checkpoint (all at one step) into `model`; that step, 0 afresh."""
     for m in members:
-        m.rows = []
+        m.rows, m.history = [], []
     if not all(states):
         return 0
     load_members(model, [s["model"] for s in states if s])
@@ -376,7 +385,25 @@ def _resume(model: StackedIQL, members: list[Member], states: list[dict[str, Any
         assert m.prepared is not None and s is not None
         m.prepared.sampler.gen.set_state(s["sampler"])
         m.rows = list(s["rows"])
+        # a checkpoint written before histories were kept: its stacks are not known
+        m.history = list(s.get("history") or [{"from": 0, "to": s["step"], "stack": None}])
     return _step(states[0])
+
+
+def stack_history(member: Member, names: list[str], start: int, step: int) -> list[dict[str, Any]]:
+    """The stacks the run trained in up to `step`: what its checkpoint had, then this call's
+    stack (`names`, its runs) from `start`; a run continued in the same stack stays one entry.
+
+    A stack's runs share their schedule but not their float rounding, so where a run trained
+    alone or beside others is part of what its curve is (docs/offline.md, "Training in
+    pieces").
+    """
+    earlier = member.history
+    if step == start:  # nothing trained (the runs already stood at the stop)
+        return earlier
+    if earlier and earlier[-1]["stack"] == names and earlier[-1]["to"] == start:
+        return [*earlier[:-1], {**earlier[-1], "to": step}]
+    return [*earlier, {"from": start, "to": step, "stack": names}]
 
 
 def _catch_up(
@@ -430,7 +457,7 @@ def _finish(
     record = run_record(
         member.config, data, member.prepared, member.rows, seconds, steps_done, hashes
     )
-    record["stack"] = {"runs": model.k, "resumed_from_step": start}
+    record["stack"] = {"runs": model.k, "resumed_from_step": start, "history": member.history}
     (member.work / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
     (member.work / CHECKPOINT).unlink()
     write_marker(member.work, "iql-run")
