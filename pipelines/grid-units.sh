@@ -13,7 +13,7 @@
 #
 # With PROCS=2 each part's runs train in two processes of one thread, one per core (`--run`),
 # and one more call lands the part when both are done: on a 2-core machine the stack's eight
-# runs then take about 2.2 hours instead of 3.6 (docs/offline.md, "Training in pieces").
+# runs then take about 2 hours instead of 3.6 (docs/offline.md, "Training in pieces").
 #
 #   bash pipelines/grid-units.sh                 # seeds 0 1 2 at 150000 steps
 #   SEEDS=1 bash pipelines/grid-units.sh         # one unit

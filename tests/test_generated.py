@@ -113,10 +113,12 @@ def _pipeline(name: str) -> ModuleType:
     return module
 
 
-@pytest.mark.parametrize("folder", ["docs/results/grid", "docs/results/grid-v2"])
+@pytest.mark.parametrize(
+    "folder", ["docs/results/grid", "docs/results/grid-v2", "docs/results/grid-v3"]
+)
 def test_results_md_holds_the_grid_units_that_landed(folder: str) -> None:
-    """docs/results.md's grid tables are rebuilt from the committed units (the old learner's
-    and v2's)."""
+    """docs/results.md's grid tables are rebuilt from the committed units (the old learner's,
+    v2's and v3's)."""
     grid_report = _pipeline("grid_report")
     results = Path(folder)
     start, end = (marker.format(results) for marker in grid_report.BLOCK)
