@@ -273,6 +273,8 @@ def _train_stack(
         if progress and (step % 100 == 0 or step == config.iql.steps):
             last = [m.rows[-1]["normalised_score"] for m in members if m.rows]
             progress(step, config.iql.steps, float(np.mean(last)) if last else None)
+    for m in members:  # what their records say (a catch-up's are read back from checkpoints)
+        m.history = stack_history(m, names, start, stop or config.iql.steps)
 
 
 def _check_finite(members: list[Member], losses: list[dict[str, float]], step: int) -> None:
@@ -342,9 +344,6 @@ def train_runs(
     began = time.perf_counter()
     _train_stack(members, data, model, start, progress, stop=stop)
     seconds = time.perf_counter() - began
-    names = [m.out.name for m in members]
-    for m in members:
-        m.history = stack_history(m, names, start, stop)
     if stop < configs[0].iql.steps:
         return [_so_far(m, len(members), data, seconds, (start, stop), hashes) for m in members]
     return [_finish(m, k, model, data, seconds, start, hashes) for k, m in enumerate(members)]
