@@ -197,9 +197,10 @@ def precision(row: dict[str, Any]) -> float:
     return row["residual_precision"]
 
 
-def judged_rows(folder: Path) -> list[dict[str, Any]]:
-    """`mass_judge.py`'s rows, in the order judged."""
-    return [json.loads(line) for line in (folder / "judged.jsonl").read_text().splitlines()]
+def judged_rows(where: Path) -> list[dict[str, Any]]:
+    """`mass_judge.py`'s rows, in the order judged: a rows file, or a study's judged.jsonl."""
+    path = where if where.suffix == ".jsonl" else where / "judged.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()]
 
 
 def judged_table(folder: Path, case: str = "") -> str:
@@ -220,10 +221,11 @@ def judged_table(folder: Path, case: str = "") -> str:
 CASES_BLOCK = ("<!-- mass-judged-cases: {} -->", "<!-- end mass-judged-cases -->")
 
 
-def cases_table(folder: Path) -> str:
-    """The scorers judged on board cases (`mass_judge.py --case`): precision per seed."""
+def cases_table(where: Path) -> str:
+    """The scorers judged on board cases (`mass_judge.py --case`; a study's rows or those of
+    one `--out` file): precision per seed."""
     by: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for r in (r for r in judged_rows(folder) if r.get("case")):
+    for r in (r for r in judged_rows(where) if r.get("case")):
         by.setdefault((r["case"], r["scorer"]), []).append(r)
     lines = ["| case | scorer | precision (seeds) | fit + score (s) |", "|---|---|---|---|"]
     for (case, name), rs in by.items():

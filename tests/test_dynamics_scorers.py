@@ -51,13 +51,16 @@ def test_otdf_and_the_predicted_gap_beat_random(hopper) -> None:
         ("model-domain-gap", FEW),
         ("model-shared-gap", FEW),
         ("model-shared-gap", {**FEW, "heads": "3", "gap_scale": "held-out"}),
+        ("model-shared-map", FEW),
     ):
         scorer = make_scorer(name, overrides=settings)
         scorer.fit(target, source)
         assert precision(scorer.score(source), truth) > 0.52, name
 
 
-@pytest.mark.parametrize("name", [*DYNAMICS, "model-domain-gap", "model-shared-gap", "otdf"])
+@pytest.mark.parametrize(
+    "name", [*DYNAMICS, "model-domain-gap", "model-shared-gap", "model-shared-map", "otdf"]
+)
 def test_td_weights_lie_in_zero_alpha(hopper, name: str) -> None:
     target, source, _ = hopper
     settings = {"iterations": "5"} if name == "otdf" else FEW
@@ -143,6 +146,28 @@ def test_the_predicted_gap_in_held_out_units_reweighs_its_dimensions(hopper) -> 
         scores[units] = scorer.score(source)
     # the same fit (same seed), the gap read in other units: another ranking of the rows
     assert not np.allclose(scores["label"], scores["held-out"])
+
+
+def test_the_mapped_gap_is_the_least_squares_fit_of_the_residual(hopper, tmp_path: Path) -> None:
+    """The map fitted block by block from the normal equations is numpy's least squares on
+    all source rows at once, and a saved scorer scores with the map it was fitted with."""
+    target, source, _ = hopper
+    scorer = make_scorer("model-shared-map", overrides={**FEW, "score_batch": "700"})
+    scorer.fit(target, source)
+    s, a, s_next = (
+        torch.as_tensor(x, dtype=torch.float32)
+        for x in (source.observations, source.actions, source.next_observations)
+    )
+    with torch.no_grad():
+        dv, h, r = (v.double().numpy() for v in scorer._map_parts(s, a, s_next))
+    size = np.sqrt((h**2).mean(1, keepdims=True)) / np.sqrt((h**2).mean(1)).mean()
+    x = np.c_[dv, h, dv * size]
+    coef, *_ = np.linalg.lstsq(x, r, rcond=None)
+    expected = -np.sqrt(((x @ coef) ** 2).mean(1))
+    assert np.allclose(scorer.score(source), expected, atol=1e-4)
+    assert not np.allclose(expected, -np.sqrt((h**2).mean(1)))  # not the predicted gap's score
+    scorer.save(tmp_path / "scorer")
+    assert np.array_equal(load_scorer(tmp_path / "scorer").score(source), scorer.score(source))
 
 
 def test_a_cosine_schedule_changes_the_fit_from_the_same_seed(hopper) -> None:

@@ -200,3 +200,16 @@ def test_leaderboard_md_holds_the_scorers_judged_on_the_mass_study() -> None:
     assert block == "\n" + study.cases_table(ROOT / results), (
         "regenerate the block from `pipelines/mass_error.cases_table`"
     )
+    variants = _pipeline("map_variants")
+    rows = Path("docs/results/mass-error-v2/map-variants.jsonl")
+    start, end = (marker.format(rows) for marker in variants.VARIANTS_BLOCK)
+    block = page.split(start, 1)[1].split(end, 1)[0]
+    assert block == "\n" + variants.variants_table(ROOT / rows), (
+        "regenerate the block from `pipelines/map_variants.variants_table`"
+    )
+    rows = Path("docs/results/mass-error-v2/judged-map.jsonl")  # the velocity map's cases
+    start, end = (marker.format(rows) for marker in study.CASES_BLOCK)
+    block = page.split(start, 1)[1].split(end, 1)[0]
+    assert block == "\n" + study.cases_table(ROOT / rows), (
+        "regenerate the block from `pipelines/mass_error.cases_table`"
+    )

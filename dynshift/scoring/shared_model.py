@@ -18,7 +18,19 @@ transition scores, in the units of the ground-truth labels (`dynshift.scoring.re
   the model predicts precisely (positions, a few velocities) speaks louder than one it cannot
   (the torso's angular velocity, whose error is several times its gap);
 * ``"predicted-gap"``: minus the RMS of h(s, a), the difference the model believes there
-  is, blind to the row's own s'.
+  is, blind to the row's own s';
+* ``"mapped-gap"``: minus the RMS of the part of the residual that a linear map of the row's
+  own change explains (below).
+
+The mapped gap reads a mass shift's structure. Masses enter the dynamics through the inertia
+matrix, so for one (s, a) the target's velocity change is about (M_T^-1 M_S) times the source's:
+the gap is close to a linear function of the row's own change dv = (s' - s) / sigma. After
+training, one least-squares fit over every source row maps the features [dv, h, dv * |h|]
+(|h| the row's predicted gap relative to its mean over the source) to the row's residual r
+under f_S + h, and the row scores minus the RMS of the fitted value. The fit averages the
+model's own error out of r over 1e5 or more rows, where h carries it row by row; h and
+dv * |h| let the map follow a source that is partly target-like (a same-behaviour mixture:
+there the map alone keeps about random, docs/leaderboard.md measures it).
 
 Two settings aim the predicted gap at a mass shift's small difference (docs/leaderboard.md
 measures them): ``heads`` trains several heads on the one f_S and averages them, so that
@@ -54,7 +66,7 @@ from dynshift.core.transitions import Transitions
 from dynshift.scoring.base import LR_SCHEDULES, SCORER_RANGES, check_lr_schedule
 from dynshift.scoring.residual import LabelUnitScorer, register_score_by, rms
 
-SCORE_BY = ("residual", "whitened", "predicted-gap")
+SCORE_BY = ("residual", "whitened", "predicted-gap", "mapped-gap")
 GAP_SCALES = ("label", "held-out")  # the units the predicted gap is read in
 HEADS = Range(1, 64)
 FLOOR = 0.01  # a dimension's error scale at least this share of the mean: no division by ~0
@@ -65,8 +77,8 @@ class SharedModelConfig:
     """Settings of the shared model and its target head.
 
     Attributes:
-        score_by: What a source row scores: "residual", "whitened" or "predicted-gap" (module
-            doc).
+        score_by: What a source row scores: "residual", "whitened", "predicted-gap" or
+            "mapped-gap" (module doc).
         hidden: Hidden layers of f_S, the source's model.
         head: Hidden layers of h, the target's difference.
         heads: Heads h trained on the one f_S (each its own initialisation); the target's
@@ -121,6 +133,7 @@ NAMES = {
     "residual": "model-shared",
     "whitened": "model-shared-white",
     "predicted-gap": "model-shared-gap",
+    "mapped-gap": "model-shared-map",
 }
 
 
@@ -134,6 +147,7 @@ class SharedModelScorer(LabelUnitScorer):
     ) -> None:
         self.name = NAMES[config.score_by]
         self.error_scale: torch.Tensor | None = None
+        self.gap_map: torch.Tensor | None = None  # "mapped-gap": (3 obs_dim + 1, obs_dim)
         super().__init__(config, obs_dim, act_dim)
 
     def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
@@ -192,8 +206,11 @@ class SharedModelScorer(LabelUnitScorer):
             return as_tensor(data.next_observations) / self.scale.sigma - self._predict(s, a)[0]
 
     def after_fit(self, data: dict[str, Any], source: Transitions) -> dict[str, float]:
-        """The held-out residual (label units) and, from it, each dimension's error scale."""
+        """The held-out residual (label units) and, from it, each dimension's error scale; the
+        mapped gap's map."""
         self.held_out = data["held_out"]
+        if self.config.score_by == "mapped-gap":
+            self.gap_map = self._fit_gap_map(source)
         if self.held_out is None:  # too few target rows to hold any out: no whitening
             self.error_scale = torch.ones(self.obs_dim)
             return {}
@@ -203,16 +220,62 @@ class SharedModelScorer(LabelUnitScorer):
         self.error_scale = (per_dim / mean).clamp(min=FLOOR) if mean > 0 else per_dim + 1
         return {"held_out_residual_mean": float(rms(residuals).mean())}
 
+    def _map_parts(
+        self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """A block's change dv, predicted gap h and residual r under f_S + h, in label units."""
+        assert self.scale is not None
+        on_target, on_source = self._predict(s, a)
+        sigma = self.scale.sigma
+        return (s_next - s) / sigma, on_source - on_target, s_next / sigma - on_target
+
+    @staticmethod
+    def _map_features(dv: torch.Tensor, h: torch.Tensor, h_scale: torch.Tensor) -> torch.Tensor:
+        """[dv, h, dv * |h| / h_scale] in float64 (the map's inputs, module doc)."""
+        size = (rms(h) / h_scale).unsqueeze(1)
+        return torch.cat([dv, h, dv * size], dim=1).double()
+
+    @torch.inference_mode()
+    def _fit_gap_map(self, source: Transitions) -> torch.Tensor:
+        """The least-squares map from the source rows' features to their residuals, from the
+        normal equations summed block by block (a million rows never sit in memory at once);
+        its last row holds the mean predicted gap |h| that scales the features."""
+        blocks = []
+        for lo in range(0, len(source), self.config.score_batch):
+            rows = slice(lo, lo + self.config.score_batch)
+            s, a, s_next = (
+                as_tensor(x[rows])
+                for x in (source.observations, source.actions, source.next_observations)
+            )
+            blocks.append(self._map_parts(s, a, s_next))
+        h_scale = torch.cat([rms(h) for _, h, _ in blocks]).mean().clamp(min=1e-12)
+        width = 3 * self.obs_dim
+        xtx = torch.zeros(width, width, dtype=torch.float64)
+        xty = torch.zeros(width, self.obs_dim, dtype=torch.float64)
+        for dv, h, r in blocks:
+            x = self._map_features(dv, h, h_scale)
+            xtx += x.T @ x
+            xty += x.T @ r.double()
+        coef = torch.linalg.lstsq(xtx, xty).solution.float()
+        return torch.cat([coef, h_scale.reshape(1, 1).expand(1, self.obs_dim)])
+
     def extra_tensors(self) -> dict[str, torch.Tensor]:
         assert self.error_scale is not None
-        return {**super().extra_tensors(), "error_scale": self.error_scale}
+        extra = {**super().extra_tensors(), "error_scale": self.error_scale}
+        return extra if self.gap_map is None else {**extra, "gap_map": self.gap_map}
 
     def load_extra(self, tensors: dict[str, torch.Tensor]) -> None:
         super().load_extra(tensors)
         self.error_scale = tensors["error_scale"]
+        self.gap_map = tensors.get("gap_map")
 
     def score_rows(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
         assert self.scale is not None and self.error_scale is not None
+        if self.config.score_by == "mapped-gap":
+            assert self.gap_map is not None
+            dv, h, _ = self._map_parts(s, a, s_next)
+            x = self._map_features(dv, h, self.gap_map[-1, 0]).float()
+            return -rms(x @ self.gap_map[:-1])
         on_target, on_source = self._predict(s, a)
         if self.config.score_by == "predicted-gap":
             gap = on_source - on_target
@@ -232,5 +295,6 @@ SUMMARIES = {
     "residual": "minus the residual of s' under a source model plus a small target head",
     "whitened": "that residual with each dimension in units of the model's held-out error",
     "predicted-gap": "minus the size of the target head: the gap that model predicts",
+    "mapped-gap": "minus the residual's part that a linear map of the row's own change explains",
 }
 register_score_by(SharedModelScorer, NAMES, SUMMARIES)

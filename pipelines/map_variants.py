@@ -1,0 +1,113 @@
+"""The velocity map's feature sets, on one board case: why `model-shared-map` maps what it maps.
+
+One fit of the shared model (`model-shared-gap`'s defaults, the scorer seed `--seed`) on a
+full-board case (seed 0's draw, as `mass_judge.py --case` records it). On every source row:
+its change dv = (s' - s) / sigma, the predicted gap h and the residual r under f_S + h, all in
+the label's units. Each variant maps a feature set to r (or to h) by least squares over the
+source rows and scores minus the RMS of the fitted value; the rows are judged at xi = 0.25
+against the labels, as the board judges a scorer. One row per variant is appended to `--out`.
+
+    python pipelines/map_variants.py --case hopper/mixture-morph \\
+        --out docs/results/mass-error-v2/map-variants.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).parent))
+from mass_judge import case_data
+
+from dynshift.core.nets import as_tensor
+from dynshift.filtering.select import label_agreement, select_top
+from dynshift.scoring import make_scorer
+
+Parts = dict[str, np.ndarray]
+
+
+def rms(x: np.ndarray) -> np.ndarray:
+    return np.sqrt((x**2).mean(axis=1))
+
+
+def mapped(features: np.ndarray, response: np.ndarray) -> np.ndarray:
+    """Minus the RMS of the least-squares fit of `response` from `features`."""
+    coef, *_ = np.linalg.lstsq(features, response, rcond=None)
+    return -rms(features @ coef)
+
+
+def size(p: Parts) -> np.ndarray:
+    """|h| of each row relative to its mean over the source (a column)."""
+    return (rms(p["h"]) / rms(p["h"]).mean())[:, None]
+
+
+VARIANTS: dict[str, Callable[[Parts], np.ndarray]] = {
+    "h (model-shared-gap)": lambda p: -rms(p["h"]),
+    "r (model-shared)": lambda p: -rms(p["r"]),
+    "dv -> r": lambda p: mapped(p["dv"], p["r"]),
+    "dv -> h": lambda p: mapped(p["dv"], p["h"]),
+    "[dv, h] -> r": lambda p: mapped(np.c_[p["dv"], p["h"]], p["r"]),
+    "[dv * |h|, h] -> r": lambda p: mapped(np.c_[p["dv"] * size(p), p["h"]], p["r"]),
+    "[dv, h, dv * |h|] -> r (model-shared-map)": lambda p: mapped(
+        np.c_[p["dv"], p["h"], p["dv"] * size(p)], p["r"]
+    ),
+}
+
+
+VARIANTS_BLOCK = ("<!-- map-variants: {} -->", "<!-- end map-variants -->")
+
+
+def variants_table(path: Path) -> str:
+    """The variants' precision, one column per case judged (in the order judged)."""
+    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    cases = list(dict.fromkeys(f"{r['case']} (seed {r['seed']})" for r in rows))
+    by = {(r["variant"], f"{r['case']} (seed {r['seed']})"): r["precision"] for r in rows}
+    lines = ["| features -> response | " + " | ".join(cases) + " |", "|---|" + "---|" * len(cases)]
+    for name in dict.fromkeys(r["variant"] for r in rows):
+        cells = [f"{by[name, c]:.3f}" if (name, c) in by else "" for c in cases]
+        label = name.replace("|", r"\|")  # a bar inside a cell would end it
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def parts(case: str, seed: int) -> tuple[Parts, np.ndarray, dict[str, Any]]:
+    """The fit's dv, h and r on every source row of the case, its gap labels and data ids."""
+    ids, target, source = case_data(case)
+    scorer = make_scorer("model-shared-gap", seed)
+    scorer.fit(target, source)
+    s, a, s_next = (
+        as_tensor(x) for x in (source.observations, source.actions, source.next_observations)
+    )
+    with torch.inference_mode():
+        dv, h, r = scorer._map_parts(s, a, s_next)
+    fitted = {"dv": dv.double().numpy(), "h": h.double().numpy(), "r": r.double().numpy()}
+    return fitted, source.gaps, ids
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--case", required=True, help="a full-board case, e.g. hopper/mass-paper")
+    parser.add_argument("--seed", type=int, default=0, help="the scorer's seed")
+    parser.add_argument("--out", type=Path, required=True, help="rows file (appended)")
+    args = parser.parse_args()
+    fitted, gaps, ids = parts(args.case, args.seed)
+    for name, variant in VARIANTS.items():
+        scores = variant(fitted)
+        keep, _ = select_top(scores, 0.25)
+        precision = float(label_agreement(scores, gaps, keep)["precision"])
+        row = {"case": args.case, "seed": args.seed, "variant": name, "precision": precision,
+               "target": ids["target"], "source": ids["source"]}  # fmt: skip
+        with args.out.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+        print(f"{args.case} seed {args.seed} {name}: precision {precision:.3f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
