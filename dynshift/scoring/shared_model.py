@@ -147,7 +147,8 @@ class SharedModelScorer(LabelUnitScorer):
     ) -> None:
         self.name = NAMES[config.score_by]
         self.error_scale: torch.Tensor | None = None
-        self.gap_map: torch.Tensor | None = None  # "mapped-gap": (3 obs_dim + 1, obs_dim)
+        self.gap_map: torch.Tensor | None = None  # "mapped-gap": (3 obs_dim, obs_dim)
+        self.gap_size: torch.Tensor | None = None  # "mapped-gap": the source's mean |h|
         super().__init__(config, obs_dim, act_dim)
 
     def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
@@ -210,7 +211,7 @@ class SharedModelScorer(LabelUnitScorer):
         mapped gap's map."""
         self.held_out = data["held_out"]
         if self.config.score_by == "mapped-gap":
-            self.gap_map = self._fit_gap_map(source)
+            self.gap_map, self.gap_size = self._fit_gap_map(source)
         if self.held_out is None:  # too few target rows to hold any out: no whitening
             self.error_scale = torch.ones(self.obs_dim)
             return {}
@@ -236,10 +237,10 @@ class SharedModelScorer(LabelUnitScorer):
         return torch.cat([dv, h, dv * size], dim=1).double()
 
     @torch.inference_mode()
-    def _fit_gap_map(self, source: Transitions) -> torch.Tensor:
-        """The least-squares map from the source rows' features to their residuals, from the
-        normal equations summed block by block (a million rows never sit in memory at once);
-        its last row holds the mean predicted gap |h| that scales the features."""
+    def _fit_gap_map(self, source: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
+        """The least-squares map from the source rows' features to their residuals, and the
+        mean predicted gap |h| that scales the features. The normal equations are summed block
+        by block: a million rows' float64 features never sit in memory at once."""
         blocks = []
         for lo in range(0, len(source), self.config.score_batch):
             rows = slice(lo, lo + self.config.score_batch)
@@ -256,26 +257,27 @@ class SharedModelScorer(LabelUnitScorer):
             x = self._map_features(dv, h, h_scale)
             xtx += x.T @ x
             xty += x.T @ r.double()
-        coef = torch.linalg.lstsq(xtx, xty).solution.float()
-        return torch.cat([coef, h_scale.reshape(1, 1).expand(1, self.obs_dim)])
+        # contiguous, as a loaded map is: the same matmul kernel, the same scores to the bit
+        return torch.linalg.lstsq(xtx, xty).solution.float().contiguous(), h_scale
 
     def extra_tensors(self) -> dict[str, torch.Tensor]:
         assert self.error_scale is not None
         extra = {**super().extra_tensors(), "error_scale": self.error_scale}
-        return extra if self.gap_map is None else {**extra, "gap_map": self.gap_map}
+        if self.gap_map is None or self.gap_size is None:
+            return extra
+        return {**extra, "gap_map": self.gap_map, "gap_size": self.gap_size}
 
     def load_extra(self, tensors: dict[str, torch.Tensor]) -> None:
         super().load_extra(tensors)
         self.error_scale = tensors["error_scale"]
-        self.gap_map = tensors.get("gap_map")
+        self.gap_map, self.gap_size = tensors.get("gap_map"), tensors.get("gap_size")
 
     def score_rows(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
         assert self.scale is not None and self.error_scale is not None
         if self.config.score_by == "mapped-gap":
-            assert self.gap_map is not None
+            assert self.gap_map is not None and self.gap_size is not None
             dv, h, _ = self._map_parts(s, a, s_next)
-            x = self._map_features(dv, h, self.gap_map[-1, 0]).float()
-            return -rms(x @ self.gap_map[:-1])
+            return -rms(self._map_features(dv, h, self.gap_size).float() @ self.gap_map)
         on_target, on_source = self._predict(s, a)
         if self.config.score_by == "predicted-gap":
             gap = on_source - on_target
