@@ -113,6 +113,12 @@ def _pipeline(name: str) -> ModuleType:
     return module
 
 
+def _block(page: str, markers: tuple[str, str], where: Path) -> str:
+    """The text between a generated block's two markers, formatted with `where`."""
+    start, end = (marker.format(where) for marker in markers)
+    return page.split(start, 1)[1].split(end, 1)[0]
+
+
 @pytest.mark.parametrize(
     "folder", ["docs/results/grid", "docs/results/grid-v2", "docs/results/grid-v3"]
 )
@@ -121,10 +127,8 @@ def test_results_md_holds_the_grid_units_that_landed(folder: str) -> None:
     v2's and v3's)."""
     grid_report = _pipeline("grid_report")
     results = Path(folder)
-    start, end = (marker.format(results) for marker in grid_report.BLOCK)
     page = (ROOT / "docs" / "results.md").read_text()
-    block = page.split(start, 1)[1].split(end, 1)[0]
-    assert block == "\n" + grid_report.summary(ROOT / results), (
+    assert _block(page, grid_report.BLOCK, results) == "\n" + grid_report.summary(ROOT / results), (
         f"regenerate with `python pipelines/grid_report.py --units {folder} "
         "--update docs/results.md`"
     )
@@ -186,30 +190,19 @@ def test_the_new_medium_learner_report_is_its_committed_runs(
 
 
 def test_leaderboard_md_holds_the_scorers_judged_on_the_mass_study() -> None:
-    """docs/leaderboard.md's table of scorers on the mass-shift study is its committed rows."""
-    study = _pipeline("mass_error")
+    """docs/leaderboard.md's tables of scorers on the mass-shift study and the board cases
+    are their committed rows."""
+    study, variants = _pipeline("mass_error"), _pipeline("map_variants")
     results = Path("docs/results/mass-error")
-    start, end = (marker.format(results) for marker in study.JUDGED_BLOCK)
+    maps = Path("docs/results/mass-error-v2/map-variants.jsonl")
+    judged = Path("docs/results/mass-error-v2/judged-map.jsonl")  # the velocity map's cases
     page = (ROOT / "docs" / "leaderboard.md").read_text()
-    block = page.split(start, 1)[1].split(end, 1)[0]
-    assert block == "\n" + study.judged_table(ROOT / results), (
-        "regenerate the block from `pipelines/mass_error.judged_table`"
-    )
-    start, end = (marker.format(results) for marker in study.CASES_BLOCK)
-    block = page.split(start, 1)[1].split(end, 1)[0]
-    assert block == "\n" + study.cases_table(ROOT / results), (
-        "regenerate the block from `pipelines/mass_error.cases_table`"
-    )
-    variants = _pipeline("map_variants")
-    rows = Path("docs/results/mass-error-v2/map-variants.jsonl")
-    start, end = (marker.format(rows) for marker in variants.VARIANTS_BLOCK)
-    block = page.split(start, 1)[1].split(end, 1)[0]
-    assert block == "\n" + variants.variants_table(ROOT / rows), (
-        "regenerate the block from `pipelines/map_variants.variants_table`"
-    )
-    rows = Path("docs/results/mass-error-v2/judged-map.jsonl")  # the velocity map's cases
-    start, end = (marker.format(rows) for marker in study.CASES_BLOCK)
-    block = page.split(start, 1)[1].split(end, 1)[0]
-    assert block == "\n" + study.cases_table(ROOT / rows), (
-        "regenerate the block from `pipelines/mass_error.cases_table`"
-    )
+    for markers, where, table, name in (
+        (study.JUDGED_BLOCK, results, study.judged_table, "mass_error.judged_table"),
+        (study.CASES_BLOCK, results, study.cases_table, "mass_error.cases_table"),
+        (variants.VARIANTS_BLOCK, maps, variants.variants_table, "map_variants.variants_table"),
+        (study.CASES_BLOCK, judged, study.cases_table, "mass_error.cases_table"),
+    ):
+        assert _block(page, markers, where) == "\n" + table(ROOT / where), (
+            f"regenerate the block from `pipelines/{name}`"
+        )
