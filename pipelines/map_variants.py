@@ -7,8 +7,15 @@ the label's units. Each variant maps a feature set to r (or to h) by least squar
 source rows and scores minus the RMS of the fitted value; the rows are judged at xi = 0.25
 against the labels, as the board judges a scorer. One row per variant is appended to `--out`.
 
+With `--ceilings` nothing is fitted: each ceiling maps a feature set to the true gap vector
+(s' - s'_T, from the labels' s'_T, in the labels' units) by least squares on a random half of
+the source rows and is judged on the other half. It bounds what a map of that form could keep
+if its response carried no model error: how much of the gap is a function of those features.
+
     python pipelines/map_variants.py --case hopper/mixture-morph \\
         --out docs/results/mass-error-v2/map-variants.jsonl
+    python pipelines/map_variants.py --ceilings --case hopper/mass-paper \\
+        --out docs/results/mass-error-v2/map-ceilings.jsonl
 """
 
 from __future__ import annotations
@@ -27,6 +34,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 from mass_judge import case_data
 
 from dynshift.core.nets import as_tensor
+from dynshift.data.labels import TARGET_NEXT_KEY
+from dynshift.data.minari_io import load, read_step_info
 from dynshift.filtering.select import label_agreement, select_top
 from dynshift.scoring import make_scorer
 
@@ -61,7 +70,31 @@ VARIANTS: dict[str, Callable[[Parts], np.ndarray]] = {
 }
 
 
+def state_linear(p: Parts) -> np.ndarray:
+    """[1, s, dv, s * dv] with s standardised over the source: a map whose matrix is linear in
+    the state, as the inertia matrix is smooth in the pose."""
+    s = (p["s"] - p["s"].mean(axis=0)) / (p["s"].std(axis=0) + 1e-8)
+    outer = (s[:, :, None] * p["dv"][:, None, :]).reshape(len(s), -1)
+    return np.c_[np.ones((len(s), 1)), s, p["dv"], outer]
+
+
+CEILINGS: dict[str, Callable[[Parts], np.ndarray]] = {
+    "dv -> gap (one matrix)": lambda p: p["dv"],
+    "[1, s, dv, s * dv] -> gap (a matrix linear in s)": state_linear,
+}
+HALF_SEED = 0  # the random half of the source rows a ceiling is fitted on
+
+
+def ceiling_scores(features: np.ndarray, gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Minus the RMS of a least-squares map to the true gap, fitted on a random half of the
+    rows; the scores of the other half and which rows those are."""
+    fit = np.random.default_rng(HALF_SEED).random(len(gap)) < 0.5
+    coef, *_ = np.linalg.lstsq(features[fit], gap[fit], rcond=None)
+    return -rms(features[~fit] @ coef), ~fit
+
+
 VARIANTS_BLOCK = ("<!-- map-variants: {} -->", "<!-- end map-variants -->")
+CEILINGS_BLOCK = ("<!-- map-ceilings: {} -->", "<!-- end map-ceilings -->")
 
 
 def variants_table(path: Path) -> str:
@@ -91,17 +124,40 @@ def parts(case: str, seed: int) -> tuple[Parts, np.ndarray, dict[str, Any]]:
     return fitted, source.gaps, ids
 
 
+def label_parts(case: str) -> tuple[Parts, np.ndarray, dict[str, Any]]:
+    """The source rows' state s, change dv and true gap vector, in the labels' units (the
+    target next observations' spread, as the labels measure the gap), with their gap labels."""
+    ids, _, source = case_data(case)
+    target_next = np.concatenate(
+        [read_step_info(load(i), TARGET_NEXT_KEY) for i in ids["source"]["ids"]]
+    )
+    sigma = target_next.std(axis=0)
+    sigma = np.where(sigma < 1e-8, 1.0, sigma)  # as the labels measure a flat dimension
+    s, s_next = source.observations.astype(np.float64), source.next_observations
+    fitted = {"s": s, "dv": (s_next - s) / sigma, "gap": (s_next - target_next) / sigma}
+    return fitted, source.gaps, ids
+
+
+def judged(scores: np.ndarray, gaps: np.ndarray) -> float:
+    keep, _ = select_top(scores, 0.25)
+    return float(label_agreement(scores, gaps, keep)["precision"])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--case", required=True, help="a full-board case, e.g. hopper/mass-paper")
     parser.add_argument("--seed", type=int, default=0, help="the scorer's seed")
     parser.add_argument("--out", type=Path, required=True, help="rows file (appended)")
+    parser.add_argument("--ceilings", action="store_true", help="the maps fitted to the labels")
     args = parser.parse_args()
-    fitted, gaps, ids = parts(args.case, args.seed)
-    for name, variant in VARIANTS.items():
-        scores = variant(fitted)
-        keep, _ = select_top(scores, 0.25)
-        precision = float(label_agreement(scores, gaps, keep)["precision"])
+    if args.ceilings:
+        fitted, gaps, ids = label_parts(args.case)
+        rows = {n: ceiling_scores(f(fitted), fitted["gap"]) for n, f in CEILINGS.items()}
+        precisions = {n: judged(scores, gaps[half]) for n, (scores, half) in rows.items()}
+    else:
+        fitted, gaps, ids = parts(args.case, args.seed)
+        precisions = {n: judged(v(fitted), gaps) for n, v in VARIANTS.items()}
+    for name, precision in precisions.items():
         row = {"case": args.case, "seed": args.seed, "variant": name, "precision": precision,
                "target": ids["target"], "source": ids["source"]}  # fmt: skip
         with args.out.open("a") as f:
