@@ -7,14 +7,16 @@ the label's units. Each variant maps a feature set to r (or to h) by least squar
 source rows and scores minus the RMS of the fitted value; the rows are judged at xi = 0.25
 against the labels, as the board judges a scorer. One row per variant is appended to `--out`.
 
-With `--ceilings` nothing is fitted: each ceiling maps a feature set to the true gap vector
+With `--kind ceilings` nothing is fitted: each ceiling maps a feature set to the true gap vector
 (s' - s'_T, from the labels' s'_T, in the labels' units) by least squares on a random half of
 the source rows and is judged on the other half. It bounds what a map of that form could keep
 if its response carried no model error: how much of the gap is a function of those features.
+With `--kind splits` the fit's residual r = h + e_S (the predicted gap h and f_S's own error
+e_S) is judged with the head's error h - d taken out by the labels' true gap d.
 
     python pipelines/map_variants.py --case hopper/mixture-morph \\
         --out docs/results/mass-error-v2/map-variants.jsonl
-    python pipelines/map_variants.py --ceilings --case hopper/mass-paper \\
+    python pipelines/map_variants.py --kind ceilings --case hopper/mass-paper \\
         --out docs/results/mass-error-v2/map-ceilings.jsonl
 """
 
@@ -93,8 +95,18 @@ def ceiling_scores(features: np.ndarray, gap: np.ndarray) -> tuple[np.ndarray, n
     return -rms(features[~fit] @ coef), ~fit
 
 
+# r = h + e_S: the predicted gap h = d + (h - d) and f_S's own error e_S = s' / sigma - f_S.
+# With the labels' d, each part of the residual's error can be taken out on its own.
+SPLITS: dict[str, Callable[[Parts], np.ndarray]] = {
+    "h = d + (h - d), the predicted gap": lambda p: -rms(p["h"]),
+    "r = h + e_S, the residual": lambda p: -rms(p["r"]),
+    "d + e_S: the head's error taken out": lambda p: -rms(p["d"] + p["r"] - p["h"]),
+    "[1, s, dv, s * dv] -> d + e_S": lambda p: mapped(state_linear(p), p["d"] + p["r"] - p["h"]),
+}
+
 VARIANTS_BLOCK = ("<!-- map-variants: {} -->", "<!-- end map-variants -->")
 CEILINGS_BLOCK = ("<!-- map-ceilings: {} -->", "<!-- end map-ceilings -->")
+SPLITS_BLOCK = ("<!-- map-splits: {} -->", "<!-- end map-splits -->")
 
 
 def variants_table(path: Path) -> str:
@@ -110,8 +122,14 @@ def variants_table(path: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-def parts(case: str, seed: int) -> tuple[Parts, np.ndarray, dict[str, Any]]:
-    """The fit's dv, h and r on every source row of the case, its gap labels and data ids."""
+def target_next(ids: dict[str, Any]) -> np.ndarray:
+    """The labels' s'_T of every source row, in the source's order."""
+    return np.concatenate([read_step_info(load(i), TARGET_NEXT_KEY) for i in ids["source"]["ids"]])
+
+
+def parts(case: str, seed: int, labels: bool = False) -> tuple[Parts, np.ndarray, dict[str, Any]]:
+    """The fit's s, dv, h and r on every source row of the case (with `labels`, also the true
+    gap d = (s' - s'_T) / sigma in the same units), its gap labels and data ids."""
     ids, target, source = case_data(case)
     scorer = make_scorer("model-shared-gap", seed)
     scorer.fit(target, source)
@@ -121,6 +139,10 @@ def parts(case: str, seed: int) -> tuple[Parts, np.ndarray, dict[str, Any]]:
     with torch.inference_mode():
         dv, h, r = scorer._map_parts(s, a, s_next)
     fitted = {"dv": dv.double().numpy(), "h": h.double().numpy(), "r": r.double().numpy()}
+    fitted["s"] = source.observations.astype(np.float64)
+    if labels:
+        sigma = scorer.scale.sigma.double().numpy()
+        fitted["d"] = (source.next_observations - target_next(ids)) / sigma
     return fitted, source.gaps, ids
 
 
@@ -128,13 +150,11 @@ def label_parts(case: str) -> tuple[Parts, np.ndarray, dict[str, Any]]:
     """The source rows' state s, change dv and true gap vector, in the labels' units (the
     target next observations' spread, as the labels measure the gap), with their gap labels."""
     ids, _, source = case_data(case)
-    target_next = np.concatenate(
-        [read_step_info(load(i), TARGET_NEXT_KEY) for i in ids["source"]["ids"]]
-    )
-    sigma = target_next.std(axis=0)
+    s_target = target_next(ids)
+    sigma = s_target.std(axis=0)
     sigma = np.where(sigma < 1e-8, 1.0, sigma)  # as the labels measure a flat dimension
     s, s_next = source.observations.astype(np.float64), source.next_observations
-    fitted = {"s": s, "dv": (s_next - s) / sigma, "gap": (s_next - target_next) / sigma}
+    fitted = {"s": s, "dv": (s_next - s) / sigma, "gap": (s_next - s_target) / sigma}
     return fitted, source.gaps, ids
 
 
@@ -148,15 +168,20 @@ def main() -> None:
     parser.add_argument("--case", required=True, help="a full-board case, e.g. hopper/mass-paper")
     parser.add_argument("--seed", type=int, default=0, help="the scorer's seed")
     parser.add_argument("--out", type=Path, required=True, help="rows file (appended)")
-    parser.add_argument("--ceilings", action="store_true", help="the maps fitted to the labels")
+    parser.add_argument(
+        "--kind", choices=("variants", "ceilings", "splits"), default="variants",
+        help="the maps of r (VARIANTS), the maps fitted to the labels (CEILINGS, no model "
+        "fitted), or the residual with each part of its error taken out (SPLITS)",
+    )  # fmt: skip
     args = parser.parse_args()
-    if args.ceilings:
+    if args.kind == "ceilings":
         fitted, gaps, ids = label_parts(args.case)
         rows = {n: ceiling_scores(f(fitted), fitted["gap"]) for n, f in CEILINGS.items()}
         precisions = {n: judged(scores, gaps[half]) for n, (scores, half) in rows.items()}
     else:
-        fitted, gaps, ids = parts(args.case, args.seed)
-        precisions = {n: judged(v(fitted), gaps) for n, v in VARIANTS.items()}
+        fitted, gaps, ids = parts(args.case, args.seed, labels=args.kind == "splits")
+        chosen = SPLITS if args.kind == "splits" else VARIANTS
+        precisions = {n: judged(v(fitted), gaps) for n, v in chosen.items()}
     for name, precision in precisions.items():
         row = {"case": args.case, "seed": args.seed, "variant": name, "precision": precision,
                "target": ids["target"], "source": ids["source"]}  # fmt: skip

@@ -197,6 +197,7 @@ def test_leaderboard_md_holds_the_scorers_judged_on_the_mass_study() -> None:
     maps = Path("docs/results/mass-error-v2/map-variants.jsonl")
     judged = Path("docs/results/mass-error-v2/judged-map.jsonl")  # the velocity map's cases
     ceilings = Path("docs/results/mass-error-v2/map-ceilings.jsonl")
+    splits = Path("docs/results/mass-error-v2/map-splits.jsonl")
     page = (ROOT / "docs" / "leaderboard.md").read_text()
     for markers, where, table, name in (
         (study.JUDGED_BLOCK, results, study.judged_table, "mass_error.judged_table"),
@@ -204,6 +205,7 @@ def test_leaderboard_md_holds_the_scorers_judged_on_the_mass_study() -> None:
         (variants.VARIANTS_BLOCK, maps, variants.variants_table, "map_variants.variants_table"),
         (study.CASES_BLOCK, judged, study.cases_table, "mass_error.cases_table"),
         (variants.CEILINGS_BLOCK, ceilings, variants.variants_table, "map_variants.variants_table"),
+        (variants.SPLITS_BLOCK, splits, variants.variants_table, "map_variants.variants_table"),
     ):
         assert _block(page, markers, where) == "\n" + table(ROOT / where), (
             f"regenerate the block from `pipelines/{name}`"
