@@ -18,6 +18,8 @@ e_S) is judged with the head's error h - d taken out by the labels' true gap d.
         --out docs/results/mass-error-v2/map-variants.jsonl
     python pipelines/map_variants.py --kind ceilings --case hopper/mass-paper \\
         --out docs/results/mass-error-v2/map-ceilings.jsonl
+    python pipelines/map_variants.py --kind splits --case hopper/mass-paper \\
+        --out docs/results/mass-error-v2/map-splits.jsonl
 """
 
 from __future__ import annotations
@@ -159,6 +161,7 @@ def label_parts(case: str) -> tuple[Parts, np.ndarray, dict[str, Any]]:
 
 
 def judged(scores: np.ndarray, gaps: np.ndarray) -> float:
+    """The precision at xi = 0.25 against the labels, as the board judges a scorer."""
     keep, _ = select_top(scores, 0.25)
     return float(label_agreement(scores, gaps, keep)["precision"])
 
