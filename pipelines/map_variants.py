@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from mass_judge import case_data
 
 from dynshift.core.nets import as_tensor
-from dynshift.data.labels import TARGET_NEXT_KEY
+from dynshift.data.labels import TARGET_NEXT_KEY, label_scale
 from dynshift.data.minari_io import load, read_step_info
 from dynshift.filtering.select import label_agreement, select_top
 from dynshift.scoring import make_scorer
@@ -153,8 +153,7 @@ def label_parts(case: str) -> tuple[Parts, np.ndarray, dict[str, Any]]:
     target next observations' spread, as the labels measure the gap), with their gap labels."""
     ids, _, source = case_data(case)
     s_target = target_next(ids)
-    sigma = s_target.std(axis=0)
-    sigma = np.where(sigma < 1e-8, 1.0, sigma)  # as the labels measure a flat dimension
+    sigma = label_scale(s_target.std(axis=0))
     s, s_next = source.observations.astype(np.float64), source.next_observations
     fitted = {"s": s, "dv": (s_next - s) / sigma, "gap": (s_next - s_target) / sigma}
     return fitted, source.gaps, ids

@@ -151,9 +151,14 @@ def target_next_observations(
     return out
 
 
+def label_scale(std: np.ndarray) -> np.ndarray:
+    """sigma as the label divides by it: a flat dimension (std < 1e-8) stays in raw units."""
+    return np.where(std < 1e-8, 1.0, std)
+
+
 def gap(next_observations: np.ndarray, target_next: np.ndarray, std: np.ndarray) -> np.ndarray:
     """The label (module doc) of each row."""
-    scale = np.where(std < 1e-8, 1.0, std)
+    scale = label_scale(std)
     return np.sqrt(np.mean(((next_observations - target_next) / scale) ** 2, axis=1))
 
 
