@@ -19,6 +19,7 @@ from tests.helpers import random_data
 
 DYNAMICS = ("model-delta", "model-ensemble", "model-domain", "model-domain-contrast",
             "model-shared", "model-shared-white")  # fmt: skip
+GAPS = ("model-domain-gap", "model-shared-gap", "model-shared-map", "model-shared-support")
 FEW = {"updates": "300"}
 
 
@@ -52,15 +53,14 @@ def test_otdf_and_the_predicted_gap_beat_random(hopper) -> None:
         ("model-shared-gap", FEW),
         ("model-shared-gap", {**FEW, "heads": "3", "gap_scale": "held-out"}),
         ("model-shared-map", FEW),
+        ("model-shared-support", FEW),
     ):
         scorer = make_scorer(name, overrides=settings)
         scorer.fit(target, source)
         assert precision(scorer.score(source), truth) > 0.52, name
 
 
-@pytest.mark.parametrize(
-    "name", [*DYNAMICS, "model-domain-gap", "model-shared-gap", "model-shared-map", "otdf"]
-)
+@pytest.mark.parametrize("name", [*DYNAMICS, *GAPS, "otdf"])
 def test_td_weights_lie_in_zero_alpha(hopper, name: str) -> None:
     target, source, _ = hopper
     settings = {"iterations": "5"} if name == "otdf" else FEW
@@ -168,6 +168,38 @@ def test_the_mapped_gap_is_the_least_squares_fit_of_the_residual(hopper, tmp_pat
     assert not np.allclose(expected, -np.sqrt((h**2).mean(1)))  # not the predicted gap's score
     scorer.save(tmp_path / "scorer")
     assert np.array_equal(load_scorer(tmp_path / "scorer").score(source), scorer.score(source))
+
+
+def test_the_supported_gap_adds_the_distance_to_the_nearest_target_rows(
+    hopper, tmp_path: Path
+) -> None:
+    """The score is minus (the predicted gap + its weight x the mean distance to the k nearest
+    support rows), the neighbours found by brute force here; with weight 0 it is the default's
+    score, and a saved scorer scores the same."""
+    target, source, _ = hopper
+    settings = {**FEW, "support_k": "3", "support_rows": "500", "score_batch": "700"}
+    scorer = make_scorer("model-shared-support", overrides=settings)
+    scorer.fit(target, source)
+    assert scorer.support_x is not None and scorer.support_scale is not None
+    assert scorer.support_x.shape == (500, source.observations.shape[1] + source.actions.shape[1])
+    s, a = (torch.as_tensor(x, dtype=torch.float32) for x in (source.observations, source.actions))
+    with torch.no_grad():
+        on_target, on_source = scorer._predict(s, a)
+        x = scorer._inputs(s, a).double().numpy()
+    gap = np.sqrt(((on_source - on_target).double().numpy() ** 2).mean(1))
+    support = scorer.support_x.double().numpy()
+    distance = np.sqrt(((x[:, None, :] - support[None]) ** 2).sum(-1))
+    nearest = np.sort(distance, axis=1)[:, :3].mean(1)
+    expected = -(gap + float(scorer.support_scale) * nearest)
+    assert np.allclose(scorer.score(source), expected, atol=1e-4)
+    assert float(scorer.support_scale) > 0
+    scorer.save(tmp_path / "scorer")
+    assert np.array_equal(load_scorer(tmp_path / "scorer").score(source), scorer.score(source))
+    plain = make_scorer("model-shared-gap", overrides=FEW)
+    plain.fit(target, source)
+    unweighted = make_scorer("model-shared-support", overrides={**FEW, "support": "0"})
+    unweighted.fit(target, source)
+    assert np.array_equal(unweighted.score(source), plain.score(source))
 
 
 def test_a_cosine_schedule_changes_the_fit_from_the_same_seed(hopper) -> None:

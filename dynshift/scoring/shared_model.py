@@ -20,7 +20,9 @@ transition scores, in the units of the ground-truth labels (`dynshift.scoring.re
 * ``"predicted-gap"``: minus the RMS of h(s, a), the difference the model believes there
   is, blind to the row's own s';
 * ``"mapped-gap"``: minus the RMS of the part of the residual that a linear map of the row's
-  own change explains (below).
+  own change explains (below);
+* ``"supported-gap"``: the predicted gap plus the row's distance from the target's rows
+  (below).
 
 The mapped gap reads a mass shift's structure. Masses enter the dynamics through the inertia
 matrix, so for one (s, a) the target's velocity change is about (M_T^-1 M_S) times the source's:
@@ -31,6 +33,19 @@ under f_S + h, and the row scores minus the RMS of the fitted value. The fit ave
 model's own error out of r over 1e5 or more rows, where h carries it row by row; h and
 dv * |h| let the map follow a source that is partly target-like (a same-behaviour mixture:
 there the map alone keeps about random, docs/leaderboard.md measures it).
+
+The supported gap reads where the head has been trained. h learns the target's difference
+only at the target's (s, a); at a state the target never visits it extrapolates, and f_S + h
+is then about f_S, the source's own dynamics. A same-behaviour mixture's shifted half visits
+such states (another body walks differently), so its rows look target-like to the predicted
+gap: on Walker2d's morphology mixture it keeps about 0.90 of the target-like rows where `igdf`
+keeps 0.99. The score adds the row's mean distance to its `support_k` nearest target rows
+(in the networks' input units, [normalised s, a]), weighed by `support` in units of the
+source's spread of each: -(|h| + support * (std |h| / std distance) * distance), stds over
+the source, so the score stays in the label's units. On seed 0's draws of Hopper's and
+Walker2d's paper mass shifts and Walker2d's morphology mixture (where `support` and
+`support_k` were chosen) that gave 0.44 / 0.39 / 0.97 against the predicted gap's
+0.48 / 0.35 / 0.91; docs/leaderboard.md judges it on the boards.
 
 Two settings aim the predicted gap at a mass shift's small difference (docs/leaderboard.md
 measures them): ``heads`` trains several heads on the one f_S and averages them, so that
@@ -61,15 +76,19 @@ import torch
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.nets import as_tensor, mlp
-from dynshift.core.ranges import OPEN_UNIT, Range, check_ranges
+from dynshift.core.ranges import NON_NEGATIVE, OPEN_UNIT, Range, check_ranges
 from dynshift.core.transitions import Transitions
 from dynshift.scoring.base import LR_SCHEDULES, SCORER_RANGES, check_lr_schedule
 from dynshift.scoring.residual import LabelUnitScorer, register_score_by, rms
 
-SCORE_BY = ("residual", "whitened", "predicted-gap", "mapped-gap")
+SCORE_BY = ("residual", "whitened", "predicted-gap", "mapped-gap", "supported-gap")
 GAP_SCALES = ("label", "held-out")  # the units the predicted gap is read in
 HEADS = Range(1, 64)
+SUPPORT_K = Range(1, 1000)
+SUPPORT_ROWS = Range(1, 10_000_000)
 FLOOR = 0.01  # a dimension's error scale at least this share of the mean: no division by ~0
+SPREAD_ROWS = 20_000  # source rows that measure the supported gap's two spreads
+NEAREST_BLOCK = 1024  # rows per distance matrix against the support (1024 x 1e4 floats)
 
 
 @dataclass(frozen=True)
@@ -78,13 +97,18 @@ class SharedModelConfig:
 
     Attributes:
         score_by: What a source row scores: "residual", "whitened", "predicted-gap" or
-            "mapped-gap" (module doc).
+            "mapped-gap" or "supported-gap" (module doc).
         hidden: Hidden layers of f_S, the source's model.
         head: Hidden layers of h, the target's difference.
         heads: Heads h trained on the one f_S (each its own initialisation); the target's
             difference is their mean.
         gap_scale: The units of the predicted gap: "label" (the labels'), or "held-out" (each
             dimension in units of the model's held-out error there).
+        support: The supported gap's weight on the distance from the target's rows, in units
+            of the source's spread of the distance and of the predicted gap.
+        support_k: The target rows nearest a row whose mean distance the supported gap adds.
+        support_rows: At most this many of the target's training rows (a seeded draw) are
+            the support: it bounds the scoring's cost and the saved model's size.
         updates: Adam updates (each fits both datasets).
         lr: Adam step size.
         lr_schedule: "constant", or "cosine" (the step size decays to 0 over the updates).
@@ -101,6 +125,9 @@ class SharedModelConfig:
     head: tuple[int, ...] = (64, 64)
     heads: int = 1
     gap_scale: str = field(default="label", metadata={"choices": GAP_SCALES})
+    support: float = 0.5
+    support_k: int = 10
+    support_rows: int = 10_000
     updates: int = 15_000
     lr: float = 3e-3
     lr_schedule: str = field(default="cosine", metadata={"choices": LR_SCHEDULES})
@@ -118,6 +145,9 @@ class SharedModelConfig:
             "head": SCORER_RANGES["hidden"],
             "heads": HEADS,
             "holdout": OPEN_UNIT,
+            "support": NON_NEGATIVE,
+            "support_k": SUPPORT_K,
+            "support_rows": SUPPORT_ROWS,
         }
         check_ranges(self, "scorer", ranges)
         check_lr_schedule(self.lr_schedule)
@@ -134,6 +164,7 @@ NAMES = {
     "whitened": "model-shared-white",
     "predicted-gap": "model-shared-gap",
     "mapped-gap": "model-shared-map",
+    "supported-gap": "model-shared-support",
 }
 
 
@@ -149,6 +180,8 @@ class SharedModelScorer(LabelUnitScorer):
         self.error_scale: torch.Tensor | None = None
         self.gap_map: torch.Tensor | None = None  # "mapped-gap": (3 obs_dim, obs_dim)
         self.gap_size: torch.Tensor | None = None  # "mapped-gap": the source's mean |h|
+        self.support_x: torch.Tensor | None = None  # "supported-gap": target rows' inputs
+        self.support_scale: torch.Tensor | None = None  # "supported-gap": the distance's weight
         super().__init__(config, obs_dim, act_dim)
 
     def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
@@ -212,6 +245,8 @@ class SharedModelScorer(LabelUnitScorer):
         self.held_out = data["held_out"]
         if self.config.score_by == "mapped-gap":
             self.gap_map, self.gap_size = self._fit_gap_map(source)
+        if self.config.score_by == "supported-gap":
+            self._fit_support(data["target_x"], source)
         if self.held_out is None:  # too few target rows to hold any out: no whitening
             self.error_scale = torch.ones(self.obs_dim)
             return {}
@@ -260,17 +295,45 @@ class SharedModelScorer(LabelUnitScorer):
         # contiguous, as a loaded map is: the same matmul kernel, the same scores to the bit
         return torch.linalg.lstsq(xtx, xty).solution.float().contiguous(), h_scale
 
+    def _nearest(self, x: torch.Tensor) -> torch.Tensor:
+        """Each input row's mean distance to its `support_k` nearest support rows."""
+        assert self.support_x is not None
+        k = min(self.config.support_k, len(self.support_x))
+        return torch.cat([
+            torch.cdist(x[lo : lo + NEAREST_BLOCK], self.support_x)
+            .topk(k, largest=False).values.mean(dim=1)
+            for lo in range(0, len(x), NEAREST_BLOCK)
+        ])  # fmt: skip
+
+    @torch.inference_mode()
+    def _fit_support(self, target_x: torch.Tensor, source: Transitions) -> None:
+        """The support (at most `support_rows` of the target's training inputs) and the
+        distance's weight: `support` times the source's spread of |h| over its spread of the
+        distance, both over a seeded draw of at most `SPREAD_ROWS` source rows."""
+        gen = torch.Generator().manual_seed(self.config.seed)
+        pick = torch.randperm(len(target_x), generator=gen)[: self.config.support_rows]
+        self.support_x = target_x[pick.sort().values].contiguous()
+        rows = torch.randperm(len(source), generator=gen)[:SPREAD_ROWS].sort().values.numpy()
+        s, a = as_tensor(source.observations[rows]), as_tensor(source.actions[rows])
+        on_target, on_source = self._predict(s, a)
+        gap, distance = rms(on_source - on_target), self._nearest(self._inputs(s, a))
+        spread = self.config.support * gap.std() / distance.std().clamp(min=1e-12)
+        self.support_scale = spread.reshape(1)
+
     def extra_tensors(self) -> dict[str, torch.Tensor]:
         assert self.error_scale is not None
         extra = {**super().extra_tensors(), "error_scale": self.error_scale}
-        if self.gap_map is None or self.gap_size is None:
-            return extra
-        return {**extra, "gap_map": self.gap_map, "gap_size": self.gap_size}
+        if self.gap_map is not None and self.gap_size is not None:
+            extra |= {"gap_map": self.gap_map, "gap_size": self.gap_size}
+        if self.support_x is not None and self.support_scale is not None:
+            extra |= {"support_x": self.support_x, "support_scale": self.support_scale}
+        return extra
 
     def load_extra(self, tensors: dict[str, torch.Tensor]) -> None:
         super().load_extra(tensors)
         self.error_scale = tensors["error_scale"]
         self.gap_map, self.gap_size = tensors.get("gap_map"), tensors.get("gap_size")
+        self.support_x, self.support_scale = tensors.get("support_x"), tensors.get("support_scale")
 
     def score_rows(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
         assert self.scale is not None and self.error_scale is not None
@@ -279,6 +342,10 @@ class SharedModelScorer(LabelUnitScorer):
             dv, h, _ = self._map_parts(s, a, s_next)
             return -rms(self._map_features(dv, h, self.gap_size).float() @ self.gap_map)
         on_target, on_source = self._predict(s, a)
+        if self.config.score_by == "supported-gap":
+            assert self.support_scale is not None
+            distance = self._nearest(self._inputs(s, a))
+            return -(rms(on_source - on_target) + self.support_scale * distance)
         if self.config.score_by == "predicted-gap":
             gap = on_source - on_target
             return -rms(gap / self.error_scale if self.config.gap_scale == "held-out" else gap)
@@ -298,5 +365,6 @@ SUMMARIES = {
     "whitened": "that residual with each dimension in units of the model's held-out error",
     "predicted-gap": "minus the size of the target head: the gap that model predicts",
     "mapped-gap": "minus the residual's part that a linear map of the row's own change explains",
+    "supported-gap": "the predicted gap plus the row's distance from the target's rows",
 }
 register_score_by(SharedModelScorer, NAMES, SUMMARIES)
