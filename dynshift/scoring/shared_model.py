@@ -40,12 +40,16 @@ is then about f_S, the source's own dynamics. A same-behaviour mixture's shifted
 such states (another body walks differently), so its rows look target-like to the predicted
 gap: on Walker2d's morphology mixture it keeps about 0.90 of the target-like rows where `igdf`
 keeps 0.99. The score adds the row's mean distance to its `support_k` nearest target rows
-(in the networks' input units, [normalised s, a]), weighed by `support` in units of the
-source's spread of each: -(|h| + support * (std |h| / std distance) * distance), stds over
-the source, so the score stays in the label's units. On seed 0's draws of Hopper's and
-Walker2d's paper mass shifts and Walker2d's morphology mixture (where `support` and
-`support_k` were chosen) that gave 0.44 / 0.39 / 0.97 against the predicted gap's
-0.48 / 0.35 / 0.91; docs/leaderboard.md judges it on the boards.
+(in the networks' input units, [normalised s, a]): -(|h| + w * distance), w in the label's
+units per unit of distance. The distance only speaks where the source leaves the target's
+support. On HalfCheetah's mass shift the source lies as close to the target's rows as the
+target's own held-out rows do, and there the distance does not follow the gap (Spearman
+-0.06) and only adds noise. So w = support * outside * std |h| / std distance, the stds over
+the source, where `outside` is the share of source rows farther from the support than 90% of
+the held-out target rows are, beyond the 10% a target-like source would have there, as a
+fraction of the 90% it could have. `support`, `support_k` and that rule were chosen on seed
+0's draws of six board cases (the paper mass shifts of the three envs and three mixtures);
+docs/leaderboard.md judges it on the boards.
 
 Two settings aim the predicted gap at a mass shift's small difference (docs/leaderboard.md
 measures them): ``heads`` trains several heads on the one f_S and averages them, so that
@@ -88,6 +92,7 @@ SUPPORT_K = Range(1, 1000)
 SUPPORT_ROWS = Range(1, 10_000_000)
 FLOOR = 0.01  # a dimension's error scale at least this share of the mean: no division by ~0
 SPREAD_ROWS = 20_000  # source rows that measure the supported gap's two spreads
+OWN_QUANTILE = 0.9  # the held-out target's distance quantile a source row is "outside" beyond
 NEAREST_BLOCK = 1024  # rows per distance matrix against the support (1024 x 1e4 floats)
 
 
@@ -105,7 +110,8 @@ class SharedModelConfig:
         gap_scale: The units of the predicted gap: "label" (the labels'), or "held-out" (each
             dimension in units of the model's held-out error there).
         support: The supported gap's weight on the distance from the target's rows, in units
-            of the source's spread of the distance and of the predicted gap.
+            of the source's spread of the distance and of the predicted gap, where the whole
+            source lies outside the target's support (less as less of it does: module doc).
         support_k: The target rows nearest a row whose mean distance the supported gap adds.
         support_rows: At most this many of the target's training rows (a seeded draw) are
             the support: it bounds the scoring's cost and the saved model's size.
@@ -125,7 +131,7 @@ class SharedModelConfig:
     head: tuple[int, ...] = (64, 64)
     heads: int = 1
     gap_scale: str = field(default="label", metadata={"choices": GAP_SCALES})
-    support: float = 0.5
+    support: float = 1.0
     support_k: int = 10
     support_rows: int = 10_000
     updates: int = 15_000
@@ -245,16 +251,17 @@ class SharedModelScorer(LabelUnitScorer):
         self.held_out = data["held_out"]
         if self.config.score_by == "mapped-gap":
             self.gap_map, self.gap_size = self._fit_gap_map(source)
+        support = {}
         if self.config.score_by == "supported-gap":
-            self._fit_support(data["target_x"], source)
+            support = self._fit_support(data["target_x"], source, self.held_out)
         if self.held_out is None:  # too few target rows to hold any out: no whitening
             self.error_scale = torch.ones(self.obs_dim)
-            return {}
+            return support
         residuals = self._target_residuals(self.held_out)
         per_dim = residuals.pow(2).mean(dim=0).sqrt()
         mean = rms(per_dim)
         self.error_scale = (per_dim / mean).clamp(min=FLOOR) if mean > 0 else per_dim + 1
-        return {"held_out_residual_mean": float(rms(residuals).mean())}
+        return {"held_out_residual_mean": float(rms(residuals).mean()), **support}
 
     def _map_parts(
         self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor
@@ -306,10 +313,13 @@ class SharedModelScorer(LabelUnitScorer):
         ])  # fmt: skip
 
     @torch.inference_mode()
-    def _fit_support(self, target_x: torch.Tensor, source: Transitions) -> None:
+    def _fit_support(
+        self, target_x: torch.Tensor, source: Transitions, held_out: Transitions | None
+    ) -> dict[str, float]:
         """The support (at most `support_rows` of the target's training inputs) and the
-        distance's weight: `support` times the source's spread of |h| over its spread of the
-        distance, both over a seeded draw of at most `SPREAD_ROWS` source rows."""
+        distance's weight (module doc), from a seeded draw of at most `SPREAD_ROWS` source
+        rows; the share of them beyond the held-out target's 90th percentile and the weight
+        it gave, for the fit's metrics."""
         gen = torch.Generator().manual_seed(self.config.seed)
         pick = torch.randperm(len(target_x), generator=gen)[: self.config.support_rows]
         self.support_x = target_x[pick.sort().values].contiguous()
@@ -317,8 +327,15 @@ class SharedModelScorer(LabelUnitScorer):
         s, a = as_tensor(source.observations[rows]), as_tensor(source.actions[rows])
         on_target, on_source = self._predict(s, a)
         gap, distance = rms(on_source - on_target), self._nearest(self._inputs(s, a))
-        spread = self.config.support * gap.std() / distance.std().clamp(min=1e-12)
-        self.support_scale = spread.reshape(1)
+        beyond, outside = 1.0, 1.0  # no held-out target rows: nothing says the source is inside
+        if held_out is not None:
+            inputs = self._inputs(as_tensor(held_out.observations), as_tensor(held_out.actions))
+            own = self._nearest(inputs)
+            beyond = float((distance > torch.quantile(own, OWN_QUANTILE)).float().mean())
+            outside = min(max((beyond - (1 - OWN_QUANTILE)) / OWN_QUANTILE, 0.0), 1.0)
+        weight = self.config.support * outside * gap.std() / distance.std().clamp(min=1e-12)
+        self.support_scale = weight.reshape(1)
+        return {"support_beyond": beyond, "support_outside": outside}
 
     def extra_tensors(self) -> dict[str, torch.Tensor]:
         assert self.error_scale is not None
