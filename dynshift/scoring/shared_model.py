@@ -247,21 +247,28 @@ class SharedModelScorer(LabelUnitScorer):
 
     def after_fit(self, data: dict[str, Any], source: Transitions) -> dict[str, float]:
         """The held-out residual (label units) and, from it, each dimension's error scale; the
-        mapped gap's map."""
+        mapped gap's map; the supported gap's support and weight."""
         self.held_out = data["held_out"]
         if self.config.score_by == "mapped-gap":
             self.gap_map, self.gap_size = self._fit_gap_map(source)
-        support = {}
-        if self.config.score_by == "supported-gap":
-            support = self._fit_support(data["target_x"], source, self.held_out)
+        metrics: dict[str, float] = {}
         if self.held_out is None:  # too few target rows to hold any out: no whitening
             self.error_scale = torch.ones(self.obs_dim)
-            return support
-        residuals = self._target_residuals(self.held_out)
-        per_dim = residuals.pow(2).mean(dim=0).sqrt()
-        mean = rms(per_dim)
-        self.error_scale = (per_dim / mean).clamp(min=FLOOR) if mean > 0 else per_dim + 1
-        return {"held_out_residual_mean": float(rms(residuals).mean()), **support}
+        else:
+            residuals = self._target_residuals(self.held_out)
+            per_dim = residuals.pow(2).mean(dim=0).sqrt()
+            mean = rms(per_dim)
+            self.error_scale = (per_dim / mean).clamp(min=FLOOR) if mean > 0 else per_dim + 1
+            metrics["held_out_residual_mean"] = float(rms(residuals).mean())
+        if self.config.score_by == "supported-gap":
+            metrics |= self._fit_support(data["target_x"], source, self.held_out)
+        return metrics
+
+    def _gap_size(self, on_target: torch.Tensor, on_source: torch.Tensor) -> torch.Tensor:
+        """The RMS of the predicted gap, in the units `gap_scale` names."""
+        assert self.error_scale is not None
+        gap = on_source - on_target
+        return rms(gap / self.error_scale if self.config.gap_scale == "held-out" else gap)
 
     def _map_parts(
         self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor
@@ -318,15 +325,15 @@ class SharedModelScorer(LabelUnitScorer):
     ) -> dict[str, float]:
         """The support (at most `support_rows` of the target's training inputs) and the
         distance's weight (module doc), from a seeded draw of at most `SPREAD_ROWS` source
-        rows; the share of them beyond the held-out target's 90th percentile and the weight
-        it gave, for the fit's metrics."""
+        rows; for the fit's metrics, the share of them beyond the held-out target's 90th
+        percentile and the `outside` it gave."""
         gen = torch.Generator().manual_seed(self.config.seed)
         pick = torch.randperm(len(target_x), generator=gen)[: self.config.support_rows]
         self.support_x = target_x[pick.sort().values].contiguous()
         rows = torch.randperm(len(source), generator=gen)[:SPREAD_ROWS].sort().values.numpy()
         s, a = as_tensor(source.observations[rows]), as_tensor(source.actions[rows])
         on_target, on_source = self._predict(s, a)
-        gap, distance = rms(on_source - on_target), self._nearest(self._inputs(s, a))
+        gap, distance = self._gap_size(on_target, on_source), self._nearest(self._inputs(s, a))
         beyond, outside = 1.0, 1.0  # no held-out target rows: nothing says the source is inside
         if held_out is not None:
             inputs = self._inputs(as_tensor(held_out.observations), as_tensor(held_out.actions))
@@ -362,10 +369,9 @@ class SharedModelScorer(LabelUnitScorer):
         if self.config.score_by == "supported-gap":
             assert self.support_scale is not None
             distance = self._nearest(self._inputs(s, a))
-            return -(rms(on_source - on_target) + self.support_scale * distance)
+            return -(self._gap_size(on_target, on_source) + self.support_scale * distance)
         if self.config.score_by == "predicted-gap":
-            gap = on_source - on_target
-            return -rms(gap / self.error_scale if self.config.gap_scale == "held-out" else gap)
+            return -self._gap_size(on_target, on_source)
         residual = s_next / self.scale.sigma - on_target
         if self.config.score_by == "whitened":
             residual = residual / self.error_scale
