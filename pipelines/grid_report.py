@@ -203,13 +203,19 @@ def pending(results: Path) -> str:
         left = [p for p in PARTS if p not in done]
         seed, budget = unit.parent.name[1:], unit.name[1:]
         lines.append(
-            f"- seed {seed} at {budget} steps: the {', '.join(done)} part landed, the "
-            f"{', '.join(left)} part not yet (`SEEDS={seed} BUDGET={budget} PART={left[0]} "
-            "bash pipelines/grid-units.sh`)"
+            f"- seed {seed} at {budget} steps: {_parts(done)} landed, {_parts(left)} not yet "
+            f"(`SEEDS={seed} BUDGET={budget} PART={left[0]} bash pipelines/grid-units.sh`)"
         )
     if not lines:
         return ""
     return "Landed in part, so not in the tables:\n\n" + "\n".join(lines) + "\n"
+
+
+def _parts(names: list[str]) -> str:
+    """'the stack part', 'the full and scorers parts': the parts named in a sentence."""
+    if len(names) == 1:
+        return f"the {names[0]} part"
+    return f"the {', '.join(names[:-1])} and {names[-1]} parts"
 
 
 def score_table(rows: list[MethodScores]) -> str:
