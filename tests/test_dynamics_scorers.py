@@ -202,6 +202,30 @@ def test_the_supported_gap_adds_the_distance_to_the_nearest_target_rows(
     assert np.array_equal(unweighted.score(source), plain.score(source))
 
 
+def test_the_distance_is_off_where_no_source_row_is_inside_the_support(hopper) -> None:
+    """A source that lies wholly away from the target's rows (its states moved far off) gives
+    the distance nothing to separate: its weight is 0 and the scores are the default's, while
+    the half-stock source keeps its weight."""
+    target, source, _ = hopper
+    far = D.Transitions(
+        source.observations + 50.0, source.actions, source.rewards,
+        source.next_observations + 50.0, source.terminals, source.timeouts,
+    )  # fmt: skip
+    scorer = make_scorer("model-shared-support", overrides=FEW)
+    report = scorer.fit(target, far)
+    assert report.metrics["support_beyond"] == 1.0 and report.metrics["support_inside"] == 0.0
+    assert float(scorer.support_scale) == 0.0
+    plain = make_scorer("model-shared-gap", overrides=FEW)
+    plain.fit(target, far)
+    assert np.array_equal(scorer.score(far), plain.score(far))
+    assert (
+        make_scorer("model-shared-support", overrides=FEW)
+        .fit(target, source)
+        .metrics["support_inside"]
+        == 1.0
+    )
+
+
 def test_a_cosine_schedule_changes_the_fit_from_the_same_seed(hopper) -> None:
     target, source, _ = hopper
     scores = []
