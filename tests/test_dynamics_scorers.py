@@ -205,7 +205,7 @@ def test_the_supported_gap_adds_the_distance_to_the_nearest_target_rows(
 def test_the_distance_is_off_where_no_source_row_is_inside_the_support(hopper) -> None:
     """A source that lies wholly away from the target's rows (its states moved far off) gives
     the distance nothing to separate: its weight is 0 and the scores are the default's, while
-    the half-stock source keeps its weight."""
+    the half-stock source, whose stock half is spread like the target's rows, keeps it."""
     target, source, _ = hopper
     far = D.Transitions(
         source.observations + 50.0, source.actions, source.rewards,
@@ -218,12 +218,10 @@ def test_the_distance_is_off_where_no_source_row_is_inside_the_support(hopper) -
     plain = make_scorer("model-shared-gap", overrides=FEW)
     plain.fit(target, far)
     assert np.array_equal(scorer.score(far), plain.score(far))
-    assert (
-        make_scorer("model-shared-support", overrides=FEW)
-        .fit(target, source)
-        .metrics["support_inside"]
-        == 1.0
-    )
+    kept = make_scorer("model-shared-support", overrides=FEW).fit(target, source).metrics
+    # the stock half lies over the target's rows as the target's own held-out rows do
+    assert kept["support_inside"] == 1.0 and kept["support_alike"] == 1.0
+    assert kept["support_likeness"] > 0.6
 
 
 def test_a_cosine_schedule_changes_the_fit_from_the_same_seed(hopper) -> None:

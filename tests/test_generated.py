@@ -104,6 +104,24 @@ OLD_COMBINED = ("full-hopper", "walker2d", "halfcheetah")
 DEFAULT_BOARDS = ("v2/hopper",)
 
 
+def test_the_default_on_the_support_scorers_recording_is_on_its_bytes() -> None:
+    """v2/hopper-epyc measures the default on the recording where `model-shared-support`'s
+    Hopper rows were measured (docs/leaderboard.md compares the two): every row of it names the
+    same target and source bytes as the support scorer's row of that case and seed."""
+    boards = ROOT / "docs" / "results" / "leaderboard" / "v2"
+
+    def rows(folder: str, scorer: str) -> dict[tuple[str, int], dict[str, object]]:
+        found = json.loads((boards / folder / "results.json").read_text())
+        return {(r["case"], r["seed"]): r["made_with"] for r in found if r["scorer"] == scorer}
+
+    default = rows("hopper-epyc", "model-shared-gap")
+    support = rows("hopper", "model-shared-support")
+    assert default and default.keys() == support.keys()
+    for key, made in default.items():
+        for part in ("target_sha256", "source_sha256"):
+            assert made[part] == support[key][part], (key, part)
+
+
 def _pipeline(name: str) -> ModuleType:
     """A script of pipelines/ as a module (they are not a package)."""
     spec = importlib.util.spec_from_file_location(name, ROOT / "pipelines" / f"{name}.py")

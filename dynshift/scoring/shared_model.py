@@ -44,8 +44,9 @@ keeps 0.99. The score adds the row's mean distance to its `support_k` nearest ta
 units per unit of distance. The distance only speaks where the source leaves the target's
 support. On HalfCheetah's mass shift the source lies as close to the target's rows as the
 target's own held-out rows do, and there the distance does not follow the gap (Spearman
--0.06) and only adds noise. So w = support * outside * inside * std |h| / std distance, the
-stds over the source, where `outside` is the share of source rows farther from the support
+-0.06) and only adds noise. So w = support * outside * inside * alike * std |h| / std
+distance, the stds over the source, where `outside` is the share of source rows farther from
+the support
 than 90% of the held-out target rows are, beyond the 10% a target-like source would have
 there, as a fraction of the 90% it could have. The distance also needs some of the source
 inside the support to tell from the rest. A broken joint changes the whole gait: 95-99% of
@@ -54,10 +55,17 @@ rows among themselves, and it does not follow their gap there (Spearman -0.22 on
 paper joint, +0.05 on Hopper's; the weight of an outside-only rule cost both, 0.46 to 0.37
 and 0.63 to 0.53). So `inside` rises from 0 where at most 10% of the source is within that
 percentile to 1 where 20% is; the same-behaviour mixtures have 43-60% there, the mass shifts
-46-90%, the broken joints 1-5%. `support`, `support_k` and the outside rule were chosen on
-seed 0's draws of six board cases (the paper mass shifts of the three envs and three
-mixtures), the inside rule on that draw of the broken joints; docs/leaderboard.md judges it on
-the boards.
+46-90%, the broken joints 1-5%. Last, the part inside must look like the target's rows. A
+mixture's target-like part is spread over the support as the target's own held-out rows
+are, so of the source rows within their 90th percentile 5/9 are within their median
+(`likeness`, that share over 5/9, is 0.66-1.02 on the mixtures). A source that is all
+shifted but grazes the support (Hopper's foot at 0.25x, its thinner limbs) piles up at its
+edge (`likeness` 0.29-0.52), and there the distance ranks rows by how new their state is, not
+by their gap (it cost 0.07-0.09). `alike` rises from 0 at a likeness of 0.4 to 1 at 0.6.
+`support`, `support_k` and the outside rule were chosen on seed 0's draws of six board cases
+(the paper mass shifts of the three envs and three mixtures), `inside` on that draw of the
+broken joints, `alike` on that draw of Hopper's whole-source shifts; docs/leaderboard.md
+judges it on the boards.
 
 Two settings aim the predicted gap at a mass shift's small difference (docs/leaderboard.md
 measures them): ``heads`` trains several heads on the one f_S and averages them, so that
@@ -102,6 +110,7 @@ FLOOR = 0.01  # a dimension's error scale at least this share of the mean: no di
 SPREAD_ROWS = 20_000  # source rows that measure the supported gap's two spreads
 OWN_QUANTILE = 0.9  # the held-out target's distance quantile a source row is "outside" beyond
 INSIDE = (0.1, 0.2)  # shares of the source within that quantile where `inside` is 0 and 1
+ALIKE = (0.4, 0.6)  # the inside part's likeness to the target's rows where `alike` is 0 and 1
 NEAREST_BLOCK = 1024  # rows per distance matrix against the support (1024 x 1e4 floats)
 
 
@@ -335,7 +344,7 @@ class SharedModelScorer(LabelUnitScorer):
         """The support (at most `support_rows` of the target's training inputs) and the
         distance's weight (module doc), from a seeded draw of at most `SPREAD_ROWS` source
         rows; for the fit's metrics, the share of them beyond the held-out target's 90th
-        percentile and the `outside` and `inside` it gave."""
+        percentile, the likeness and the gates they gave."""
         gen = torch.Generator().manual_seed(self.config.seed)
         pick = torch.randperm(len(target_x), generator=gen)[: self.config.support_rows]
         self.support_x = target_x[pick.sort().values].contiguous()
@@ -344,19 +353,26 @@ class SharedModelScorer(LabelUnitScorer):
         on_target, on_source = self._predict(s, a)
         gap, distance = self._gap_size(on_target, on_source), self._nearest(self._inputs(s, a))
         # no held-out target rows: nothing measures the source against the target's own spread
-        beyond, outside, inside = 1.0, 1.0, 1.0
+        beyond, outside, inside, likeness, alike = 1.0, 1.0, 1.0, 1.0, 1.0
         if held_out is not None:
             inputs = self._inputs(as_tensor(held_out.observations), as_tensor(held_out.actions))
             own = self._nearest(inputs)
             beyond = float((distance > torch.quantile(own, OWN_QUANTILE)).float().mean())
             outside = min(max((beyond - (1 - OWN_QUANTILE)) / OWN_QUANTILE, 0.0), 1.0)
-            low, high = INSIDE
-            inside = min(max((1 - beyond - low) / (high - low), 0.0), 1.0)
-        weight = (
-            self.config.support * outside * inside * gap.std() / distance.std().clamp(min=1e-12)
-        )
+            inside = _ramp(1 - beyond, *INSIDE)
+            within_median = float((distance <= torch.quantile(own, 0.5)).float().mean())
+            likeness = within_median / max(1 - beyond, 1e-12) / (0.5 / OWN_QUANTILE)
+            alike = _ramp(likeness, *ALIKE)
+        gates = outside * inside * alike
+        weight = self.config.support * gates * gap.std() / distance.std().clamp(min=1e-12)
         self.support_scale = weight.reshape(1)
-        return {"support_beyond": beyond, "support_outside": outside, "support_inside": inside}
+        return {
+            "support_beyond": beyond,
+            "support_outside": outside,
+            "support_inside": inside,
+            "support_likeness": likeness,
+            "support_alike": alike,
+        }
 
     def extra_tensors(self) -> dict[str, torch.Tensor]:
         assert self.error_scale is not None
@@ -390,6 +406,11 @@ class SharedModelScorer(LabelUnitScorer):
         if self.config.score_by == "whitened":
             residual = residual / self.error_scale
         return -rms(residual)
+
+
+def _ramp(value: float, zero: float, one: float) -> float:
+    """0 at or below `zero`, 1 at or above `one`, linear between."""
+    return min(max((value - zero) / (one - zero), 0.0), 1.0)
 
 
 def _head_name(k: int) -> str:
