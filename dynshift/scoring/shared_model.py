@@ -46,10 +46,9 @@ support. On HalfCheetah's mass shift the source lies as close to the target's ro
 target's own held-out rows do, and there the distance does not follow the gap (Spearman
 -0.06) and only adds noise. So w = support * outside * inside * alike * std |h| / std
 distance, the stds over the source, where `outside` is the share of source rows farther from
-the support
-than 90% of the held-out target rows are, beyond the 10% a target-like source would have
-there, as a fraction of the 90% it could have. The distance also needs some of the source
-inside the support to tell from the rest. A broken joint changes the whole gait: 95-99% of
+the support than 90% of the held-out target rows are, beyond the 10% a target-like source
+would have there, as a fraction of the 90% it could have. The distance also needs some of the
+source inside the support to tell from the rest. A broken joint changes the whole gait: 95-99% of
 the source lies beyond the held-out rows' 90th percentile, the distance then ranks shifted
 rows among themselves, and it does not follow their gap there (Spearman -0.22 on Walker2d's
 paper joint, +0.05 on Hopper's; the weight of an outside-only rule cost both, 0.46 to 0.37
@@ -358,7 +357,7 @@ class SharedModelScorer(LabelUnitScorer):
             inputs = self._inputs(as_tensor(held_out.observations), as_tensor(held_out.actions))
             own = self._nearest(inputs)
             beyond = float((distance > torch.quantile(own, OWN_QUANTILE)).float().mean())
-            outside = min(max((beyond - (1 - OWN_QUANTILE)) / OWN_QUANTILE, 0.0), 1.0)
+            outside = _ramp(beyond, 1 - OWN_QUANTILE, 1.0)
             inside = _ramp(1 - beyond, *INSIDE)
             within_median = float((distance <= torch.quantile(own, 0.5)).float().mean())
             likeness = within_median / max(1 - beyond, 1e-12) / (0.5 / OWN_QUANTILE)
