@@ -198,6 +198,13 @@ def test_a_unit_lands_in_two_parts_and_is_reported_once_both_have(
     assert "| igdf-model-domain-gap >= balanced |" in text
 
 
+def test_the_pending_line_names_the_parts_in_a_sentence() -> None:
+    name = _grid_report()._parts
+    assert name(["stack"]) == "the stack part"
+    assert name(["full", "scorers"]) == "the full and scorers parts"
+    assert name(["stack", "full", "scorers"]) == "the stack, full and scorers parts"
+
+
 def test_a_parts_runs_train_apart_and_land_together(minari_root: Path, tmp_path: Path) -> None:
     """--run trains some of a part's runs and lands nothing; the call without it trains the
     others up to them, goes on with all in one stack and lands the part, as the part trained
