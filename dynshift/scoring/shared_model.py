@@ -47,15 +47,15 @@ target's own held-out rows do, and there the distance does not follow the gap (S
 -0.06) and only adds noise. So w = support * outside * inside * alike * std |h| / std
 distance, the stds over the source, where `outside` is the share of source rows farther from
 the support than 90% of the held-out target rows are, beyond the 10% a target-like source
-would have there, as a fraction of the 90% it could have. The distance also needs some of the
-source inside the support to tell from the rest. A broken joint changes the whole gait: 95-99% of
-the source lies beyond the held-out rows' 90th percentile, the distance then ranks shifted
-rows among themselves, and it does not follow their gap there (Spearman -0.22 on Walker2d's
-paper joint, +0.05 on Hopper's; the weight of an outside-only rule cost both, 0.46 to 0.37
-and 0.63 to 0.53). So `inside` rises from 0 where at most 10% of the source is within that
-percentile to 1 where 20% is; the same-behaviour mixtures have 43-60% there, the mass shifts
-46-90%, the broken joints 1-5%. Last, the part inside must look like the target's rows. A
-mixture's target-like part is spread over the support as the target's own held-out rows
+would have there, as a fraction of the 90% it could have. The distance also needs some of
+the source inside the support to tell from the rest. A broken joint changes the whole gait:
+95-99% of the source lies beyond the held-out rows' 90th percentile, the distance then ranks
+shifted rows among themselves, and it does not follow their gap there (Spearman -0.22 on
+Walker2d's paper joint, +0.05 on Hopper's; the weight of an outside-only rule cost both,
+0.46 to 0.37 and 0.63 to 0.53). So `inside` rises from 0 where at most 10% of the source is
+within that percentile to 1 where 20% is; the same-behaviour mixtures have 43-60% there, the
+mass shifts 46-90%, the broken joints 1-5%. Last, the part inside must look like the target's
+rows. A mixture's target-like part is spread over the support as the target's own held-out rows
 are, so of the source rows within their 90th percentile 5/9 are within their median
 (`likeness`, that share over 5/9, is 0.66-1.02 on the mixtures). A source that is all
 shifted but grazes the support (Hopper's foot at 0.25x, its thinner limbs) piles up at its
@@ -127,8 +127,8 @@ class SharedModelConfig:
         gap_scale: The units of the predicted gap: "label" (the labels'), or "held-out" (each
             dimension in units of the model's held-out error there).
         support: The supported gap's weight on the distance from the target's rows, in units
-            of the source's spread of the distance and of the predicted gap, where the whole
-            source lies outside the target's support (less as less of it does: module doc).
+            of the source's spread of the distance and of the predicted gap, where the three
+            gates (outside, inside, alike: module doc) are fully open.
         support_k: The target rows nearest a row whose mean distance the supported gap adds.
         support_rows: At most this many of the target's training rows (a seeded draw) are
             the support: it bounds the scoring's cost and the saved model's size.
@@ -355,11 +355,11 @@ class SharedModelScorer(LabelUnitScorer):
         beyond, outside, inside, likeness, alike = 1.0, 1.0, 1.0, 1.0, 1.0
         if held_out is not None:
             inputs = self._inputs(as_tensor(held_out.observations), as_tensor(held_out.actions))
-            own = self._nearest(inputs)
-            beyond = float((distance > torch.quantile(own, OWN_QUANTILE)).float().mean())
+            median, edge = torch.quantile(self._nearest(inputs), torch.tensor([0.5, OWN_QUANTILE]))
+            beyond = float((distance > edge).float().mean())
             outside = _ramp(beyond, 1 - OWN_QUANTILE, 1.0)
             inside = _ramp(1 - beyond, *INSIDE)
-            within_median = float((distance <= torch.quantile(own, 0.5)).float().mean())
+            within_median = float((distance <= median).float().mean())
             likeness = within_median / max(1 - beyond, 1e-12) / (0.5 / OWN_QUANTILE)
             alike = _ramp(likeness, *ALIKE)
         gates = outside * inside * alike
