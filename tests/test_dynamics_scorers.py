@@ -19,7 +19,8 @@ from tests.helpers import random_data
 
 DYNAMICS = ("model-delta", "model-ensemble", "model-domain", "model-domain-contrast",
             "model-shared", "model-shared-white")  # fmt: skip
-GAPS = ("model-domain-gap", "model-shared-gap", "model-shared-map", "model-shared-support")
+GAPS = ("model-domain-gap", "model-shared-gap", "model-shared-map", "model-shared-support",
+        "model-shared-map-support")  # fmt: skip
 FEW = {"updates": "300"}
 
 
@@ -54,6 +55,7 @@ def test_otdf_and_the_predicted_gap_beat_random(hopper) -> None:
         ("model-shared-gap", {**FEW, "heads": "3", "gap_scale": "held-out"}),
         ("model-shared-map", FEW),
         ("model-shared-support", FEW),
+        ("model-shared-map-support", FEW),
     ):
         scorer = make_scorer(name, overrides=settings)
         scorer.fit(target, source)
@@ -202,23 +204,51 @@ def test_the_supported_gap_adds_the_distance_to_the_nearest_target_rows(
     assert np.array_equal(unweighted.score(source), plain.score(source))
 
 
-def test_the_distance_is_off_where_no_source_row_is_inside_the_support(hopper) -> None:
+def test_the_supported_map_adds_the_distance_to_the_mapped_gap(hopper) -> None:
+    """The same fit as `model-shared-map`'s (same seed), minus its weight x the distance; with
+    weight 0 the map's scores exactly."""
+    target, source, _ = hopper
+    mapped = make_scorer("model-shared-map", overrides=FEW)
+    mapped.fit(target, source)
+    both = make_scorer("model-shared-map-support", overrides=FEW)
+    both.fit(target, source)
+    s, a = (torch.as_tensor(x, dtype=torch.float32) for x in (source.observations, source.actions))
+    with torch.no_grad():
+        distance = both._nearest(both._inputs(s, a)).numpy()
+    weight = float(both.support_scale)
+    assert weight > 0
+    assert np.allclose(both.score(source), mapped.score(source) - weight * distance, atol=1e-5)
+    unweighted = make_scorer("model-shared-map-support", overrides={**FEW, "support": "0"})
+    unweighted.fit(target, source)
+    assert np.array_equal(unweighted.score(source), mapped.score(source))
+
+
+@pytest.mark.parametrize(
+    ("name", "plain_name"),
+    [
+        ("model-shared-support", "model-shared-gap"),
+        ("model-shared-map-support", "model-shared-map"),
+    ],
+)
+def test_the_distance_is_off_where_no_source_row_is_inside_the_support(
+    hopper, name: str, plain_name: str
+) -> None:
     """A source that lies wholly away from the target's rows (its states moved far off) gives
-    the distance nothing to separate: its weight is 0 and the scores are the default's, while
-    the half-stock source, whose stock half is spread like the target's rows, keeps it."""
+    the distance nothing to separate: its weight is 0 and the scores are those without it,
+    while the half-stock source, whose stock half is spread like the target's rows, keeps it."""
     target, source, _ = hopper
     far = D.Transitions(
         source.observations + 50.0, source.actions, source.rewards,
         source.next_observations + 50.0, source.terminals, source.timeouts,
     )  # fmt: skip
-    scorer = make_scorer("model-shared-support", overrides=FEW)
+    scorer = make_scorer(name, overrides=FEW)
     report = scorer.fit(target, far)
     assert report.metrics["support_beyond"] == 1.0 and report.metrics["support_inside"] == 0.0
     assert float(scorer.support_scale) == 0.0
-    plain = make_scorer("model-shared-gap", overrides=FEW)
+    plain = make_scorer(plain_name, overrides=FEW)
     plain.fit(target, far)
     assert np.array_equal(scorer.score(far), plain.score(far))
-    kept = make_scorer("model-shared-support", overrides=FEW).fit(target, source).metrics
+    kept = make_scorer(name, overrides=FEW).fit(target, source).metrics
     # the stock half lies over the target's rows as the target's own held-out rows do
     assert kept["support_inside"] == 1.0 and kept["support_alike"] == 1.0
     assert kept["support_likeness"] > 0.6

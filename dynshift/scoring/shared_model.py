@@ -22,7 +22,8 @@ transition scores, in the units of the ground-truth labels (`dynshift.scoring.re
 * ``"mapped-gap"``: minus the RMS of the part of the residual that a linear map of the row's
   own change explains (below);
 * ``"supported-gap"``: the predicted gap plus the row's distance from the target's rows
-  (below).
+  (below);
+* ``"supported-map"``: the mapped gap plus that distance, weighed the same way.
 
 The mapped gap reads a mass shift's structure. Masses enter the dynamics through the inertia
 matrix, so for one (s, a) the target's velocity change is about (M_T^-1 M_S) times the source's:
@@ -100,7 +101,11 @@ from dynshift.core.transitions import Transitions
 from dynshift.scoring.base import LR_SCHEDULES, SCORER_RANGES, check_lr_schedule
 from dynshift.scoring.residual import LabelUnitScorer, register_score_by, rms
 
-SCORE_BY = ("residual", "whitened", "predicted-gap", "mapped-gap", "supported-gap")
+SCORE_BY = (
+    "residual", "whitened", "predicted-gap", "mapped-gap", "supported-gap", "supported-map"
+)  # fmt: skip
+MAPPED = ("mapped-gap", "supported-map")  # the ways of scoring that fit the linear map
+SUPPORTED = ("supported-gap", "supported-map")  # those that add the distance from the support
 GAP_SCALES = ("label", "held-out")  # the units the predicted gap is read in
 HEADS = Range(1, 64)
 SUPPORT_K = Range(1, 1000)
@@ -118,17 +123,18 @@ class SharedModelConfig:
     """Settings of the shared model and its target head.
 
     Attributes:
-        score_by: What a source row scores: "residual", "whitened", "predicted-gap" or
-            "mapped-gap" or "supported-gap" (module doc).
+        score_by: What a source row scores: "residual", "whitened", "predicted-gap",
+            "mapped-gap", "supported-gap" or "supported-map" (module doc).
         hidden: Hidden layers of f_S, the source's model.
         head: Hidden layers of h, the target's difference.
         heads: Heads h trained on the one f_S (each its own initialisation); the target's
             difference is their mean.
         gap_scale: The units of the predicted gap: "label" (the labels'), or "held-out" (each
             dimension in units of the model's held-out error there).
-        support: The supported gap's weight on the distance from the target's rows, in units
-            of the source's spread of the distance and of the predicted gap, where the three
-            gates (outside, inside, alike: module doc) are fully open.
+        support: The weight on the distance from the target's rows, in units of the
+            source's spread of the distance and of the score it is added to (the predicted or
+            the mapped gap), where the three gates (outside, inside, alike: module doc) are
+            fully open.
         support_k: The target rows nearest a row whose mean distance the supported gap adds.
         support_rows: At most this many of the target's training rows (a seeded draw) are
             the support: it bounds the scoring's cost and the saved model's size.
@@ -188,6 +194,7 @@ NAMES = {
     "predicted-gap": "model-shared-gap",
     "mapped-gap": "model-shared-map",
     "supported-gap": "model-shared-support",
+    "supported-map": "model-shared-map-support",
 }
 
 
@@ -266,7 +273,7 @@ class SharedModelScorer(LabelUnitScorer):
         """The held-out residual (label units) and, from it, each dimension's error scale; the
         mapped gap's map; the supported gap's support and weight."""
         self.held_out = data["held_out"]
-        if self.config.score_by == "mapped-gap":
+        if self.config.score_by in MAPPED:
             self.gap_map, self.gap_size = self._fit_gap_map(source)
         metrics: dict[str, float] = {}
         if self.held_out is None:  # too few target rows to hold any out: no whitening
@@ -277,7 +284,7 @@ class SharedModelScorer(LabelUnitScorer):
             mean = rms(per_dim)
             self.error_scale = (per_dim / mean).clamp(min=FLOOR) if mean > 0 else per_dim + 1
             metrics["held_out_residual_mean"] = float(rms(residuals).mean())
-        if self.config.score_by == "supported-gap":
+        if self.config.score_by in SUPPORTED:
             metrics |= self._fit_support(data["target_x"], source, self.held_out)
         return metrics
 
@@ -348,9 +355,11 @@ class SharedModelScorer(LabelUnitScorer):
         pick = torch.randperm(len(target_x), generator=gen)[: self.config.support_rows]
         self.support_x = target_x[pick.sort().values].contiguous()
         rows = torch.randperm(len(source), generator=gen)[:SPREAD_ROWS].sort().values.numpy()
-        s, a = as_tensor(source.observations[rows]), as_tensor(source.actions[rows])
-        on_target, on_source = self._predict(s, a)
-        gap, distance = self._gap_size(on_target, on_source), self._nearest(self._inputs(s, a))
+        s, a, s_next = (
+            as_tensor(x[rows])
+            for x in (source.observations, source.actions, source.next_observations)
+        )
+        gap, distance = self._unsupported(s, a, s_next), self._nearest(self._inputs(s, a))
         # no held-out target rows: nothing measures the source against the target's own spread
         beyond, outside, inside, likeness, alike = 1.0, 1.0, 1.0, 1.0, 1.0
         if held_out is not None:
@@ -388,17 +397,23 @@ class SharedModelScorer(LabelUnitScorer):
         self.gap_map, self.gap_size = tensors.get("gap_map"), tensors.get("gap_size")
         self.support_x, self.support_scale = tensors.get("support_x"), tensors.get("support_scale")
 
-    def score_rows(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
-        assert self.scale is not None and self.error_scale is not None
-        if self.config.score_by == "mapped-gap":
+    def _unsupported(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
+        """The gap a supported score adds the distance to: the mapped one or the predicted."""
+        if self.config.score_by in MAPPED:
             assert self.gap_map is not None and self.gap_size is not None
             dv, h, _ = self._map_parts(s, a, s_next)
-            return -rms(self._map_features(dv, h, self.gap_size).float() @ self.gap_map)
-        on_target, on_source = self._predict(s, a)
-        if self.config.score_by == "supported-gap":
+            return rms(self._map_features(dv, h, self.gap_size).float() @ self.gap_map)
+        return self._gap_size(*self._predict(s, a))
+
+    def score_rows(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
+        assert self.scale is not None and self.error_scale is not None
+        if self.config.score_by in SUPPORTED:
             assert self.support_scale is not None
             distance = self._nearest(self._inputs(s, a))
-            return -(self._gap_size(on_target, on_source) + self.support_scale * distance)
+            return -(self._unsupported(s, a, s_next) + self.support_scale * distance)
+        if self.config.score_by == "mapped-gap":
+            return -self._unsupported(s, a, s_next)
+        on_target, on_source = self._predict(s, a)
         if self.config.score_by == "predicted-gap":
             return -self._gap_size(on_target, on_source)
         residual = s_next / self.scale.sigma - on_target
@@ -423,5 +438,6 @@ SUMMARIES = {
     "predicted-gap": "minus the size of the target head: the gap that model predicts",
     "mapped-gap": "minus the residual's part that a linear map of the row's own change explains",
     "supported-gap": "the predicted gap plus the row's distance from the target's rows",
+    "supported-map": "the mapped gap plus the row's distance from the target's rows",
 }
 register_score_by(SharedModelScorer, NAMES, SUMMARIES)
