@@ -67,6 +67,12 @@ by their gap (it cost 0.07-0.09). `alike` rises from 0 at a likeness of 0.4 to 1
 broken joints, `alike` on that draw of Hopper's whole-source shifts; docs/leaderboard.md
 judges it on the boards.
 
+The supported map adds the same distance, by the same rule (the map's spread in place of the
+predicted gap's), to the mapped gap. The map reads a mass shift better than h does (Walker2d's
+left foot at half mass: 0.432 and 0.396 of the low-gap rows on the board's two draws, against
+0.373 and 0.353), but it gives a mixture's shifted half a small gap where the target never was
+just as h does (0.877 and 0.871 of Walker2d's morphology mixture); the distance puts that back.
+
 Two settings aim the predicted gap at a mass shift's small difference (docs/leaderboard.md
 measures them): ``heads`` trains several heads on the one f_S and averages them, so that
 what one head's initialisation and batches put into h cancels (a head costs a tenth of f_S
