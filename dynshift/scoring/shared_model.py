@@ -141,7 +141,7 @@ class SharedModelConfig:
             source's spread of the distance and of the score it is added to (the predicted or
             the mapped gap), where the three gates (outside, inside, alike: module doc) are
             fully open.
-        support_k: The target rows nearest a row whose mean distance the supported gap adds.
+        support_k: The target rows nearest a row whose mean distance a supported score adds.
         support_rows: At most this many of the target's training rows (a seeded draw) are
             the support: it bounds the scoring's cost and the saved model's size.
         updates: Adam updates (each fits both datasets).
@@ -277,7 +277,7 @@ class SharedModelScorer(LabelUnitScorer):
 
     def after_fit(self, data: dict[str, Any], source: Transitions) -> dict[str, float]:
         """The held-out residual (label units) and, from it, each dimension's error scale; the
-        mapped gap's map; the supported gap's support and weight."""
+        mapped gap's map; a supported score's support and weight."""
         self.held_out = data["held_out"]
         if self.config.score_by in MAPPED:
             self.gap_map, self.gap_size = self._fit_gap_map(source)
