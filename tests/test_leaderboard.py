@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
 from pathlib import Path
 
@@ -15,12 +16,21 @@ from dynshift.leaderboard.board import BoardConfig, run_board
 CASE = "hopper/mass-paper"
 
 
-def _board(out: Path, policies: Path) -> tuple[list[dict], list[str]]:
+def _board(
+    out: Path, policies: Path, scorers: tuple[str, ...] = ("random",)
+) -> tuple[list[dict], list[str]]:
     said: list[str] = []
-    config = BoardConfig(
-        "quick", ("random",), out, size=200, seeds=1, cases=(CASE,), policies=policies
-    )
+    config = BoardConfig("quick", scorers, out, size=200, seeds=1, cases=(CASE,), policies=policies)
     return run_board(config, said.append), said
+
+
+def _policies(tmp_path: Path) -> Path:
+    """A copy of the shipped Hopper pair, to change without touching the shipped files."""
+    shipped, policies = shipped_policies(), tmp_path / "policies"
+    policies.mkdir()
+    for quality in ("medium", "expert"):
+        shutil.copy(shipped[f"hopper-{quality}"], policies / f"hopper-{quality}.safetensors")
+    return policies
 
 
 def test_a_board_resumes_its_rows_but_measures_afresh_on_other_policies(
@@ -29,10 +39,7 @@ def test_a_board_resumes_its_rows_but_measures_afresh_on_other_policies(
     """Dataset ids carry the recording policy's hash, so a board resumed after its policy
     files changed measures the case again on new data instead of keeping the old rows."""
     monkeypatch.chdir(tmp_path)
-    shipped, policies = shipped_policies(), tmp_path / "policies"
-    policies.mkdir()
-    for quality in ("medium", "expert"):
-        shutil.copy(shipped[f"hopper-{quality}"], policies / f"hopper-{quality}.safetensors")
+    policies = _policies(tmp_path)
     medium = policies / "hopper-medium.safetensors"
     out = tmp_path / "board"
 
@@ -52,6 +59,29 @@ def test_a_board_resumes_its_rows_but_measures_afresh_on_other_policies(
     assert new["made_with"]["policy_sha256"] == {"medium": sha256_of(medium)}
     assert set(new["made_with"]["datasets"]).isdisjoint(row["made_with"]["datasets"])
     assert new["made_with"]["target_sha256"] != row["made_with"]["target_sha256"]
+
+
+def test_rows_of_another_recording_under_the_same_ids_are_measured_again(
+    minari_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The ids name the policies and seeds, not the bytes (another CPU's rollouts differ in
+    MuJoCo's last bits): rows whose hashes are not this machine's recording are measured again
+    where asked for, and named where not, so a board does not mix two recordings unseen."""
+    monkeypatch.chdir(tmp_path)
+    policies, out = _policies(tmp_path), tmp_path / "board"
+    rows, _ = _board(out, policies, ("random", "oracle"))
+    here = rows[0]["made_with"]["source_sha256"]
+    elsewhere = [r | {"made_with": r["made_with"] | {"source_sha256": "0" * 64}} for r in rows]
+    (out / "results.json").write_text(json.dumps(elsewhere))
+
+    again, said = _board(out, policies)
+    assert "1 rows to measure, 1 at a time" in said
+    assert any("1 rows were measured on other bytes under these ids" in line for line in said)
+    assert any("the rows of oracle are another recording's" in line for line in said)
+    by_scorer = {r["scorer"]: r["made_with"]["source_sha256"] for r in again}
+    assert by_scorer == {"random": here, "oracle": "0" * 64}
+    _, said = _board(out, policies)
+    assert "0 rows to measure, 1 at a time" in said
 
 
 def _row(scorer: str, case: str, family: str, precision: float) -> dict[str, object]:

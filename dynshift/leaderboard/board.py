@@ -4,7 +4,8 @@ The data is recorded first (cached: a dataset that exists is reused), then every
 (case, scorer, seed) row is measured, `jobs` at a time in worker processes of one torch thread
 each, and appended to ``results.json`` as it finishes; ``leaderboard.md`` and
 ``leaderboard.png`` are rebuilt from all rows at the end. A killed run resumes where it
-stopped.
+stopped. A board is one recording: a row measured on other bytes under the same dataset ids
+(another machine's rollouts) is measured again on this machine's.
 """
 
 from __future__ import annotations
@@ -34,7 +35,9 @@ from dynshift.leaderboard.suite import (
     SUITES,
     Case,
     SuiteConfig,
+    case_bytes,
     case_ids,
+    case_recorded,
     read_case,
     record_case,
 )
@@ -134,15 +137,9 @@ def run_board(config: BoardConfig, say: Callable[[str], None] = print) -> list[d
     for case in config.suite_cases():
         for seed in range(settings.seeds):
             ids = case_ids(case, settings, seed)
-            todo = [
-                s
-                for s in config.scorers
-                if (seed == 0 or seeded(s)) and not results.has(case.name, s, seed, ids)
-            ]
-            if todo:
-                say(f"data: {case.name} seed {seed}")
-                record_case(case, settings, seed)
-                tasks += [(case, s, seed, ids) for s in todo]
+            wanted = [s for s in config.scorers if seed == 0 or seeded(s)]
+            todo = _todo(results, (case, seed, ids), wanted, settings, say)
+            tasks += [(case, s, seed, ids) for s in todo]
     say(f"{len(tasks)} rows to measure, {config.jobs} at a time")
     for row in _measure_all(tasks, settings, config.jobs):
         results.add(row)
@@ -153,6 +150,38 @@ def run_board(config: BoardConfig, say: Callable[[str], None] = print) -> list[d
         )
     write_report(results.rows, config.out)
     return results.rows
+
+
+def _todo(
+    results: Results,
+    draw: tuple[Case, int, list[str]],
+    wanted: list[str],
+    settings: SuiteConfig,
+    say: Callable[[str], None],
+) -> list[str]:
+    """Of the `wanted` scorers on one draw (case, seed, dataset ids), those without a row and
+    those whose row was measured on other bytes than this machine's recording: a board is one
+    recording (one case's precision moved by 0.15 between two CPUs' rollouts of one draw)."""
+    case, seed, ids = draw
+    missing = [s for s in wanted if not results.has(case.name, s, seed, ids)]
+    if not missing and not case_recorded(ids):
+        return []  # every row is there, and no recording here to hold them to
+    if missing:
+        say(f"data: {case.name} seed {seed}")
+        record_case(case, settings, seed)
+    other = results.other_bytes(case.name, seed, ids, case_bytes(ids))
+    again = [s for s in wanted if s in other]
+    if again:
+        say(
+            f"{case.name} seed {seed}: {len(again)} rows were measured on other bytes under "
+            "these ids (another machine's recording); measuring them again"
+        )
+    if set(other) - set(wanted):
+        say(
+            f"{case.name} seed {seed}: the rows of {', '.join(sorted(set(other) - set(wanted)))} "
+            "are another recording's; pass them as --scorer to measure them on this one"
+        )
+    return missing + again
 
 
 def _measure_all(tasks: list[Task], settings: SuiteConfig, jobs: int) -> Iterator[dict[str, Any]]:

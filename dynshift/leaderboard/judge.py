@@ -176,6 +176,19 @@ class Results:
             for r in self.rows
         )
 
+    def other_bytes(
+        self, case: str, seed: int, datasets: list[str], recording: tuple[str, str]
+    ) -> list[str]:
+        """The scorers whose row of this draw was measured on other bytes under the same ids
+        (another machine's recording, `case_bytes`)."""
+        return [
+            r["scorer"]
+            for r in self.rows
+            if (r["case"], r["seed"]) == (case, seed)
+            and r["made_with"]["datasets"] == datasets
+            and (r["made_with"]["target_sha256"], r["made_with"]["source_sha256"]) != recording
+        ]
+
     def add(self, row: dict[str, Any]) -> None:
         """Adds a new measurement; it replaces a row of the same (case, scorer, seed), which
         can only be one on data that other policy files recorded (`has`)."""

@@ -236,3 +236,18 @@ def read_case(ids: list[str]) -> tuple[Transitions, Transitions]:
     """The target and the labelled source (its parts in order) that `record_case` named."""
     target = read_transitions(load(ids[0]))
     return target, concatenate([read_transitions(load(i)) for i in ids[1:]])
+
+
+def case_recorded(ids: list[str]) -> bool:
+    """Whether every dataset of a case's draw is recorded here."""
+    return all(dataset_exists(i) for i in ids)
+
+
+def case_bytes(ids: list[str]) -> tuple[str, str]:
+    """The sha256 of the target's and the source's arrays, as a row's `made_with` names them.
+
+    The ids name the policies and seeds, not the bytes: MuJoCo's last bits differ between
+    CPUs, so another machine's recording under the same ids is other data.
+    """
+    target, source = read_case(ids)
+    return target.content_hash(), source.content_hash()
