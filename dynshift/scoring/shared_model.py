@@ -415,9 +415,11 @@ class SharedModelScorer(LabelUnitScorer):
         assert self.scale is not None and self.error_scale is not None
         if self.config.score_by in SUPPORTED:
             assert self.support_scale is not None
-            distance = self._nearest(self._inputs(s, a))
-            return -(self._unsupported(s, a, s_next) + self.support_scale * distance)
-        if self.config.score_by == "mapped-gap":
+            if bool(self.support_scale.any()):
+                distance = self._nearest(self._inputs(s, a))
+                return -(self._unsupported(s, a, s_next) + self.support_scale * distance)
+            # closed gates: the distances would add exactly 0, and cost most of the scoring
+        if self.config.score_by in MAPPED + SUPPORTED:
             return -self._unsupported(s, a, s_next)
         on_target, on_source = self._predict(s, a)
         if self.config.score_by == "predicted-gap":
