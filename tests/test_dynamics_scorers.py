@@ -53,6 +53,7 @@ def test_otdf_and_the_predicted_gap_beat_random(hopper) -> None:
         ("model-domain-gap", FEW),
         ("model-shared-gap", FEW),
         ("model-shared-gap", {**FEW, "heads": "3", "gap_scale": "held-out"}),
+        ("model-shared-gap", {**FEW, "activation": "silu"}),
         ("model-shared-map", FEW),
         ("model-shared-support", FEW),
         ("model-shared-map-support", FEW),
@@ -204,6 +205,17 @@ def test_the_supported_gap_adds_the_distance_to_the_nearest_target_rows(
     assert np.array_equal(unweighted.score(source), plain.score(source))
 
 
+def test_a_saved_silu_model_scores_with_its_activation(hopper, tmp_path: Path) -> None:
+    """The activation is part of the config a saved scorer rebuilds its networks from (SiLU
+    has no weights, so only the config can tell a loaded model which to use)."""
+    target, source, _ = hopper
+    scorer = make_scorer("model-shared-gap", overrides={**FEW, "activation": "silu"})
+    scorer.fit(target, source)
+    assert any(isinstance(m, torch.nn.SiLU) for m in scorer.nets["shared"])
+    scorer.save(tmp_path / "scorer")
+    assert np.array_equal(load_scorer(tmp_path / "scorer").score(source), scorer.score(source))
+
+
 def test_the_supported_map_adds_the_distance_to_the_mapped_gap(hopper) -> None:
     """The same fit as `model-shared-map`'s (same seed), minus its weight x the distance; with
     weight 0 the map's scores exactly."""
@@ -286,6 +298,11 @@ def test_rows_near_the_target_set_pay_less_transport_cost() -> None:
         ("model-shared", {"score_by": "gap"}, "score_by"),
         ("model-shared-gap", {"heads": "0"}, "setting heads must be in"),
         ("model-shared-gap", {"gap_scale": "raw"}, "unknown gap_scale 'raw'; valid: label"),
+        (
+            "model-shared-map",
+            {"activation": "tanh"},
+            "unknown activation 'tanh'; valid: relu, silu",
+        ),
         ("otdf", {"epsilon": "0"}, "epsilon must be > 0"),
         ("otdf", {"inputs": "pixels"}, "unknown inputs 'pixels'; valid: raw, normalised"),
         ("model-ensemble", {"members": "3"}, "members"),

@@ -11,12 +11,17 @@ import torch
 
 from dynshift.core.threads import GOVERNOR
 
+# the nonlinearities an MLP may use between its layers; ReLU unless a config says otherwise
+ACTIVATIONS: dict[str, type[torch.nn.Module]] = {"relu": torch.nn.ReLU, "silu": torch.nn.SiLU}
 
-def mlp(inputs: int, hidden: tuple[int, ...], outputs: int) -> torch.nn.Sequential:
-    """Linear layers with ReLU between them (none after the last)."""
+
+def mlp(
+    inputs: int, hidden: tuple[int, ...], outputs: int, activation: str = "relu"
+) -> torch.nn.Sequential:
+    """Linear layers with `activation` between them (none after the last)."""
     layers: list[torch.nn.Module] = []
     for width in hidden:
-        layers += [torch.nn.Linear(inputs, width), torch.nn.ReLU()]
+        layers += [torch.nn.Linear(inputs, width), ACTIVATIONS[activation]()]
         inputs = width
     layers.append(torch.nn.Linear(inputs, outputs))
     return torch.nn.Sequential(*layers)

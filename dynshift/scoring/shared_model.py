@@ -101,7 +101,7 @@ from typing import Any
 import torch
 
 from dynshift.core.errors import DynshiftError
-from dynshift.core.nets import as_tensor, mlp
+from dynshift.core.nets import ACTIVATIONS, as_tensor, mlp
 from dynshift.core.ranges import NON_NEGATIVE, OPEN_UNIT, Range, check_ranges
 from dynshift.core.transitions import Transitions
 from dynshift.scoring.base import LR_SCHEDULES, SCORER_RANGES, check_lr_schedule
@@ -133,6 +133,8 @@ class SharedModelConfig:
             "mapped-gap", "supported-gap" or "supported-map" (module doc).
         hidden: Hidden layers of f_S, the source's model.
         head: Hidden layers of h, the target's difference.
+        activation: The nonlinearity of both networks: "relu", or "silu" (smooth, as a
+            simulator's dynamics are between contacts).
         heads: Heads h trained on the one f_S (each its own initialisation); the target's
             difference is their mean.
         gap_scale: The units of the predicted gap: "label" (the labels'), or "held-out" (each
@@ -158,6 +160,7 @@ class SharedModelConfig:
     score_by: str = "residual"
     hidden: tuple[int, ...] = (256, 256)
     head: tuple[int, ...] = (64, 64)
+    activation: str = field(default="relu", metadata={"choices": tuple(ACTIVATIONS)})
     heads: int = 1
     gap_scale: str = field(default="label", metadata={"choices": GAP_SCALES})
     support: float = 1.0
@@ -188,6 +191,10 @@ class SharedModelConfig:
         check_lr_schedule(self.lr_schedule)
         if self.score_by not in SCORE_BY:
             raise DynshiftError(f"unknown score_by {self.score_by!r}; valid: {', '.join(SCORE_BY)}")
+        if self.activation not in ACTIVATIONS:
+            raise DynshiftError(
+                f"unknown activation {self.activation!r}; valid: {', '.join(ACTIVATIONS)}"
+            )
         if self.gap_scale not in GAP_SCALES:
             raise DynshiftError(
                 f"unknown gap_scale {self.gap_scale!r}; valid: {', '.join(GAP_SCALES)}"
@@ -223,9 +230,10 @@ class SharedModelScorer(LabelUnitScorer):
     def make_networks(self, obs_dim: int, act_dim: int) -> dict[str, torch.nn.Module]:
         cfg = self.config
         # f_S first, then the heads: a one-head model draws its initial weights as before
-        nets: dict[str, torch.nn.Module] = {"shared": mlp(obs_dim + act_dim, cfg.hidden, obs_dim)}
+        x, act = obs_dim + act_dim, cfg.activation
+        nets: dict[str, torch.nn.Module] = {"shared": mlp(x, cfg.hidden, obs_dim, act)}
         for k in range(cfg.heads):
-            nets[_head_name(k)] = mlp(obs_dim + act_dim, cfg.head, obs_dim)
+            nets[_head_name(k)] = mlp(x, cfg.head, obs_dim, act)
         return nets
 
     def _difference(self, x: torch.Tensor) -> torch.Tensor:
