@@ -71,9 +71,9 @@ def test_constraints_pin_the_versions_the_published_runs_recorded() -> None:
 
 def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() -> None:
     """docs/leaderboard.md holds each committed board's table as `dynshift leaderboard` writes
-    it from results.json; the old pairs' combined board is exactly the union of their boards'
-    rows, and the default scorer is the first by the rule (worst case over every case) of the
-    full boards recorded with the shipped policies."""
+    it from results.json; each combined board (the old pairs', and the shipped pairs' three
+    on one recording) is exactly the union of its boards' rows, and the default scorer is the
+    first by the rule (worst case over every case) of the shipped pairs' three."""
     import re
 
     from dynshift.leaderboard.board import table
@@ -92,34 +92,31 @@ def test_the_leaderboard_page_quotes_its_results_and_the_default_is_its_first() 
     def union(parts: tuple[str, ...]) -> list[dict[str, object]]:
         return [r for p in parts for r in json.loads((boards / p / "results.json").read_text())]
 
-    combined = union(("all",))
-    assert sorted(map(json.dumps, combined)) == sorted(map(json.dumps, union(OLD_COMBINED)))
+    for combined, parts in (("all", OLD_COMBINED), ("v2/all", DEFAULT_BOARDS)):
+        assert sorted(map(json.dumps, union((combined,)))) == sorted(map(json.dumps, union(parts)))
     first = best_filter(union(DEFAULT_BOARDS))
     assert first is not None and first.scorer == DEFAULT_SCORER
 
 
 # the old pairs' full boards, which `dynshift leaderboard --table-only --merge ...` combined in all/
 OLD_COMBINED = ("full-hopper", "walker2d", "halfcheetah")
-# the full boards recorded with the shipped policies, complete: the default's rule runs over them
-DEFAULT_BOARDS = ("v2/hopper",)
+# the full boards recorded with the shipped policies, one recording of the three envs on one
+# CPU: the default's rule runs over them, which v2/all merges
+DEFAULT_BOARDS = ("v2/hopper-epyc", "v2/walker2d", "v2/halfcheetah")
+# with Hopper's first recording, on another CPU, whose rows stay a board of their own
+RECORDED_BOARDS = ("v2/hopper", *DEFAULT_BOARDS)
 
 
-def test_the_default_on_the_support_scorers_recording_is_on_its_bytes() -> None:
-    """v2/hopper-epyc measures the default on the recording where `model-shared-support`'s
-    Hopper rows were measured (docs/leaderboard.md compares the two): every row of it names the
-    same target and source bytes as the support scorer's row of that case and seed."""
-    boards = ROOT / "docs" / "results" / "leaderboard" / "v2"
-
-    def rows(folder: str, scorer: str) -> dict[tuple[str, int], dict[str, object]]:
-        found = json.loads((boards / folder / "results.json").read_text())
-        return {(r["case"], r["seed"]): r["made_with"] for r in found if r["scorer"] == scorer}
-
-    default = rows("hopper-epyc", "model-shared-gap")
-    support = rows("hopper", "model-shared-support")
-    assert default and default.keys() == support.keys()
-    for key, made in default.items():
-        for part in ("target_sha256", "source_sha256"):
-            assert made[part] == support[key][part], (key, part)
+@pytest.mark.parametrize("board", RECORDED_BOARDS)
+def test_a_committed_board_is_one_recording(board: str) -> None:
+    """Every row of a board names the same target and source bytes as the other rows of its
+    case and draw, as `dynshift leaderboard` measures them: the ids name policies and seeds,
+    and two CPUs' rollouts under one id moved one case's precision by 0.15."""
+    rows = json.loads((ROOT / "docs/results/leaderboard" / board / "results.json").read_text())
+    seen: dict[tuple[str, int], tuple[str, str]] = {}
+    for r in rows:
+        made = (r["made_with"]["target_sha256"], r["made_with"]["source_sha256"])
+        assert seen.setdefault((r["case"], r["seed"]), made) == made, (r["case"], r["scorer"])
 
 
 def _pipeline(name: str) -> ModuleType:

@@ -20,13 +20,15 @@ from dynshift.scoring.base import Scorer, read_config
 
 C = TypeVar("C")
 # Chosen by the ground-truth leaderboard (docs/leaderboard.md): over the full boards recorded
-# with the shipped policies, the first scorer that needs no labels by its worst case, then its
-# mean, among those above random on every case that keep 0.95 of every same-behaviour mixture;
-# a test holds the two together. The shared model learns what both dynamics share from the many
-# source rows and the target's difference in a small head; scoring a row by that head's
-# predicted gap, blind to the row's own s', keeps the mixtures (0.998-1.000) where scoring by
-# the residual does not (0.87-0.92 on Hopper's morphology mixture).
-DEFAULT_SCORER = "model-shared-gap"
+# with the shipped policies (the three envs, one recording), the first scorer that needs no
+# labels by its worst case, then its mean, among those above random on every case that keep
+# 0.95 of every same-behaviour mixture; a test holds the two together. The shared model learns
+# what both dynamics share from the many source rows and the target's difference in a small
+# head, and scores the gap that head predicts. Where the target never was the head knows
+# nothing and predicts about no gap, which loses a mixture's shifted half (0.88-0.91 of
+# Walker2d's morphology mixture); the distance from the target's rows, weighed in only where
+# part of the source lies over them as the target's own rows do, puts it back (0.97).
+DEFAULT_SCORER = "model-shared-support"
 
 
 @dataclass(frozen=True)
