@@ -421,14 +421,14 @@ class SharedModelScorer(LabelUnitScorer):
 
     def score_rows(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
         assert self.scale is not None and self.error_scale is not None
-        if self.config.score_by in SUPPORTED:
-            assert self.support_scale is not None
-            if bool(self.support_scale.any()):
-                distance = self._nearest(self._inputs(s, a))
-                return -(self._unsupported(s, a, s_next) + self.support_scale * distance)
-            # closed gates: the distances would add exactly 0, and cost most of the scoring
         if self.config.score_by in MAPPED + SUPPORTED:
-            return -self._unsupported(s, a, s_next)
+            gap = self._unsupported(s, a, s_next)
+            if self.config.score_by in SUPPORTED:
+                assert self.support_scale is not None
+                # closed gates (weight 0) add exactly 0: skip the distances, most of the scoring
+                if bool(self.support_scale.any()):
+                    gap = gap + self.support_scale * self._nearest(self._inputs(s, a))
+            return -gap
         on_target, on_source = self._predict(s, a)
         if self.config.score_by == "predicted-gap":
             return -self._gap_size(on_target, on_source)
