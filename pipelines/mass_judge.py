@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from dynshift.data.minari_io import load, read_transitions
-from dynshift.leaderboard.judge import judged
+from dynshift.leaderboard.judge import judged, with_spelled_settings
 from dynshift.leaderboard.suite import PAPER, SUITES, env_cases, read_case, record_case
 from dynshift.scoring import make_scorer
 
@@ -52,8 +52,7 @@ def main() -> None:
         source = read_transitions(load(data["source"]["id"]))
     out = args.out or args.study / "judged.jsonl"
     for spec in args.specs:
-        name, _, text = spec.partition(":")
-        settings = dict(item.split("=", 1) for item in text.split(";")) if text else {}
+        name, settings = with_spelled_settings(spec) or (spec, {})
         for seed in (int(s) for s in args.seeds.split(",")):
             measured = judged(make_scorer(name, seed, settings), name, target, source, 0.25)
             row = {

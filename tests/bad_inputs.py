@@ -347,6 +347,16 @@ CASES: tuple[Case, ...] = (
         "scorer no_such_module:Scorer: cannot import it",
     ),
     _c(
+        "a leaderboard scorer spelled with a setting it does not have",
+        "leaderboard --scorer model:width=3 --out {dir}/board",
+        "scorer model:width=3: unknown scorer setting 'width'; valid: ",
+    ),
+    _c(
+        "a leaderboard scorer spelled with a setting that is not key=value",
+        "leaderboard --scorer model-shared-support:activation --out {dir}/board",
+        "expects key=value, got 'activation'",
+    ),
+    _c(
         "a leaderboard case that is not in the suite",
         "leaderboard --case hopper/wings-paper --out {dir}/board",
         "unknown case hopper/wings-paper; valid: ",

@@ -117,3 +117,20 @@ def test_the_default_is_the_best_worst_case_that_keeps_the_mixtures_and_beats_ra
     unqualified = best_filter([r for r in rows if r["scorer"] != "c"])
     assert unqualified is not None and unqualified.scorer == "a"
     assert best_filter([r for r in rows if r["scorer"] == "oracle"]) is None
+
+
+def test_a_setting_of_a_registered_scorer_is_judged_as_a_scorer_of_its_own(
+    minari_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """NAME:key=value;key=value makes the registered scorer with those settings: its rows carry
+    the spelling beside the plain name's (so a board compares a setting with the default) and
+    their config, and a resumed board finds them."""
+    monkeypatch.chdir(tmp_path)
+    policies, out = _policies(tmp_path), tmp_path / "board"
+    spelled = "model:updates=30;hidden=16,16"
+    rows, _ = _board(out, policies, ("random", spelled))
+    by_scorer = {r["scorer"]: r["config"] for r in rows}
+    assert set(by_scorer) == {"random", spelled}
+    assert (by_scorer[spelled]["updates"], by_scorer[spelled]["hidden"]) == (30, (16, 16))
+    _, said = _board(out, policies, ("random", spelled))
+    assert "0 rows to measure, 1 at a time" in said

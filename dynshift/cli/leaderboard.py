@@ -22,7 +22,8 @@ from dynshift.core.ranges import COUNT
     "--scorer",
     "scorers",
     multiple=True,
-    help="A scorer to judge (repeatable): a registered name, an entry point of group "
+    help="A scorer to judge (repeatable): a registered name, one with settings "
+    "(NAME:key=value;key=value, judged as a scorer of its own), an entry point of group "
     "dynshift.scorers, or module:attr (a callable seed -> scorer). Default: every one.",
 )
 @click.option(

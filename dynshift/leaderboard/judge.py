@@ -28,6 +28,7 @@ import numpy as np
 
 from dynshift.core.errors import DynshiftError
 from dynshift.core.files import atomic_write_text
+from dynshift.core.overrides import key_values
 from dynshift.core.provenance import machine
 from dynshift.core.transitions import Transitions
 from dynshift.data.minari_io import versions
@@ -51,6 +52,14 @@ def scorer_factory(name: str) -> Callable[[int], Scorer]:
     """
     if name in SCORERS:
         return lambda seed: make_scorer(name, seed=seed)
+    spelled = with_spelled_settings(name)
+    if spelled is not None:
+        base, settings = spelled
+        try:
+            make_scorer(base, 0, settings)  # a bad setting fails here, before any data
+        except DynshiftError as exc:
+            raise DynshiftError(f"scorer {name}: {exc}") from None
+        return lambda seed: make_scorer(base, seed, settings)
     for ep in entry_points(group=ENTRY_POINTS):
         if ep.name == name:
             return _checked(ep.load(), name)
@@ -67,8 +76,20 @@ def scorer_factory(name: str) -> Callable[[int], Scorer]:
             raise DynshiftError(f"scorer {name}: cannot import it ({exc})") from None
         return _checked(target, name)
     raise DynshiftError(
-        f"unknown scorer {name!r}; valid: {', '.join(every_scorer())}, or module:attr"
+        f"unknown scorer {name!r}; valid: {', '.join(every_scorer())}, NAME:key=value;... "
+        "(a registered scorer with settings) or module:attr"
     )
+
+
+def with_spelled_settings(name: str) -> tuple[str, dict[str, str]] | None:
+    """A registered scorer with settings spelled in its name, ``NAME:key=value;key=value``
+    (";" between settings: a tuple's value has commas), as (NAME, settings); None if `name`
+    does not start with a registered scorer's name and a colon. A board judges a setting as
+    its own scorer under that spelling, and the row's name says how to make it again."""
+    base, colon, text = name.partition(":")
+    if not colon or base not in SCORERS:
+        return None
+    return base, key_values(text.split(";"), f"scorer {name}") if text else {}
 
 
 def _checked(factory: Any, name: str) -> Callable[[int], Scorer]:
