@@ -85,10 +85,16 @@ step) are what fits within twice `igdf`'s time (`benchmarks/bench_filter.py --fi
 update passes two batches through the 2 x 256 network, and 2.5e4 updates, the most precise
 setting measured (docs/leaderboard.md), cost 3.6 times `igdf`'s fit.
 
-`model-shared-gap` is the default scorer (docs/leaderboard.md, "The default's rule"): the
-residual scores (`model-shared`, `model-shared-white`) read a row's own s' and keep fewer of a
-same-behaviour mixture's target-like rows (0.87-0.92 on Hopper's big-head mixture, 0.998 for
-the predicted gap).
+`model-shared-support` is the default scorer (docs/leaderboard.md, "The default's rule"):
+the residual scores (`model-shared`, `model-shared-white`) read a row's own s' and keep fewer
+of a same-behaviour mixture's target-like rows (0.87-0.92 on Hopper's big-head mixture, 0.998
+for the predicted gap), and the predicted gap alone loses a mixture whose shifted half walks
+where the target never was (above).
+
+`activation = "silu"` (smooth, as a simulator's dynamics are between contacts) keeps more of
+Walker2d's and HalfCheetah's mass shifts on the boards, but less of Hopper's and of
+Walker2d's broken joints, and falls below random on Hopper's 0.2x joint range: the networks
+stay ReLU by default (docs/leaderboard.md, "A smooth activation").
 
 A kept row's Q-loss weight is alpha * exp(score), as for the other residual scorers.
 """
