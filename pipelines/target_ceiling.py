@@ -2,7 +2,7 @@
 source's own states.
 
 The labels give every source row its target next state s'_T, from the same simulator state and
-action. A seeded draw of `--target-rows` source rows with s'_T in place of s' is a target
+action. A seeded draw of `--sizes` source rows with s'_T in place of s' is a target
 dataset that covers exactly the states the source visits; the scorer fits on it and on the
 other source rows, and is judged on those against their labels, as the board judges it. With
 the board's 1e4 rows this moves only where the target's rows are; with more it also moves how
@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from map_variants import case_data, target_next
+from map_variants import target_next
+from mass_judge import case_data
 
 from dynshift.leaderboard.judge import judged, with_spelled_settings
 from dynshift.scoring import DEFAULT_SCORER, make_scorer
