@@ -357,6 +357,16 @@ CASES: tuple[Case, ...] = (
         "expects key=value, got 'activation'",
     ),
     _c(
+        "a leaderboard scorer spelled with settings but no scorer of that name",
+        "leaderboard --scorer modle:updates=10 --out {dir}/board",
+        "scorer modle:updates=10: unknown scorer 'modle' to set 'updates=10' on; valid: ",
+    ),
+    _c(
+        "a leaderboard scorer spelled with a colon and no settings",
+        "leaderboard --scorer model: --out {dir}/board",
+        "scorer model: expects key=value, got ''",
+    ),
+    _c(
         "a leaderboard case that is not in the suite",
         "leaderboard --case hopper/wings-paper --out {dir}/board",
         "unknown case hopper/wings-paper; valid: ",

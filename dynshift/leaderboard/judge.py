@@ -84,12 +84,19 @@ def scorer_factory(name: str) -> Callable[[int], Scorer]:
 def with_spelled_settings(name: str) -> tuple[str, dict[str, str]] | None:
     """A registered scorer with settings spelled in its name, ``NAME:key=value;key=value``
     (";" between settings: a tuple's value has commas), as (NAME, settings); None if `name`
-    does not start with a registered scorer's name and a colon. A board judges a setting as
-    its own scorer under that spelling, and the row's name says how to make it again."""
+    does not start with a registered scorer's name and a colon (module:attr, or a plain name),
+    an error if it sets settings on a name that is not registered. A board judges a setting
+    as its own scorer under that spelling, and the row's name says how to make it again."""
     base, colon, text = name.partition(":")
     if not colon or base not in SCORERS:
+        if colon and "=" in text:  # settings of a name that is not registered: not module:attr
+            raise DynshiftError(
+                f"scorer {name}: unknown scorer {base!r} to set {text!r} on; valid: "
+                f"{', '.join(SCORERS)}"
+            )
         return None
-    return base, key_values(text.split(";"), f"scorer {name}") if text else {}
+    # no settings after the colon would judge the plain scorer again under another name
+    return base, key_values(text.split(";"), f"scorer {name}")
 
 
 def _checked(factory: Any, name: str) -> Callable[[int], Scorer]:
