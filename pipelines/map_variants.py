@@ -11,12 +11,19 @@ With `--kind ceilings` nothing is fitted: each ceiling maps a feature set to the
 (s' - s'_T, from the labels' s'_T, in the labels' units) by least squares on a random half of
 the source rows and is judged on the other half. It bounds what a map of that form could keep
 if its response carried no model error: how much of the gap is a function of those features.
-With `--kind splits` the fit's residual r = h + e_S (the predicted gap h and f_S's own error
-e_S) is judged with the head's error h - d taken out by the labels' true gap d.
+With `--kind network-ceilings` each ceiling is instead a network of f_S's size (2 x 256, f_S's
+step size and schedule) fitted to the true gap vector on the first 1e4 or 5e4 rows of that
+half: what a learned model of the gap could keep if it were given the gap itself as its label,
+which no scorer is (a scorer sees the target's s', and reads the gap as the difference of two
+fits, each with its own error). With `--kind splits` the fit's residual r = h + e_S (the
+predicted gap h and f_S's own error e_S) is judged with the head's error h - d taken out by
+the labels' true gap d.
 
     python pipelines/map_variants.py --case hopper/mixture-morph \\
         --out docs/results/mass-error-v2/map-variants.jsonl
     python pipelines/map_variants.py --kind ceilings --case hopper/mass-paper \\
+        --out docs/results/mass-error-v2/map-ceilings.jsonl
+    python pipelines/map_variants.py --kind network-ceilings --case hopper/mass-paper \\
         --out docs/results/mass-error-v2/map-ceilings.jsonl
     python pipelines/map_variants.py --kind splits --case hopper/mass-paper \\
         --out docs/results/mass-error-v2/map-splits.jsonl
@@ -33,11 +40,12 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 sys.path.insert(0, str(Path(__file__).parent))
 from mass_judge import case_data
 
-from dynshift.core.nets import as_tensor
+from dynshift.core.nets import as_tensor, mlp
 from dynshift.data.labels import TARGET_NEXT_KEY, label_scale
 from dynshift.data.minari_io import load, read_step_info
 from dynshift.filtering.select import label_agreement, select_top
@@ -86,15 +94,55 @@ CEILINGS: dict[str, Callable[[Parts], np.ndarray]] = {
     "dv -> gap (one matrix)": lambda p: p["dv"],
     "[1, s, dv, s * dv] -> gap (a matrix linear in s)": state_linear,
 }
+# a network's inputs (each standardised over the source) and the labelled rows it fits
+NETWORK_CEILINGS: dict[str, tuple[Callable[[Parts], np.ndarray], int]] = {
+    f"network, ({inputs}) -> gap, {rows} labelled rows": (features, rows)
+    for inputs, features in (
+        ("s, a", lambda p: np.c_[p["s"], p["a"]]),
+        ("s, a, dv", lambda p: np.c_[p["s"], p["a"], p["dv"]]),
+    )
+    for rows in (10_000, 50_000)
+}
 HALF_SEED = 0  # the random half of the source rows a ceiling is fitted on
+NETWORK = {"hidden": (256, 256), "updates": 15_000, "lr": 3e-3, "batch": 256}  # f_S's recipe
+
+
+def fitted_half(rows: int) -> np.ndarray:
+    """The random half of the rows a ceiling is fitted on (a mask)."""
+    return np.random.default_rng(HALF_SEED).random(rows) < 0.5
 
 
 def ceiling_scores(features: np.ndarray, gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Minus the RMS of a least-squares map to the true gap, fitted on a random half of the
     rows; the scores of the other half and which rows those are."""
-    fit = np.random.default_rng(HALF_SEED).random(len(gap)) < 0.5
+    fit = fitted_half(len(gap))
     coef, *_ = np.linalg.lstsq(features[fit], gap[fit], rcond=None)
     return -rms(features[~fit] @ coef), ~fit
+
+
+def network_ceiling_scores(
+    features: np.ndarray, gap: np.ndarray, rows: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Minus the RMS of a network's prediction of the true gap, fitted on the first `rows` of
+    the random half (seeded); the scores of the other half and which rows those are."""
+    fit = fitted_half(len(gap))
+    x = torch.as_tensor((features - features.mean(axis=0)) / (features.std(axis=0) + 1e-8))
+    x, y = x.float(), torch.as_tensor(gap).float()
+    train = torch.as_tensor(np.flatnonzero(fit)[:rows])
+    gen = torch.Generator().manual_seed(HALF_SEED)
+    torch.manual_seed(HALF_SEED)
+    net: nn.Module = mlp(x.shape[1], NETWORK["hidden"], y.shape[1], "relu")
+    opt = torch.optim.Adam(net.parameters(), lr=NETWORK["lr"])
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, NETWORK["updates"])
+    for _ in range(NETWORK["updates"]):
+        batch = train[torch.randint(len(train), (NETWORK["batch"],), generator=gen)]
+        loss = (net(x[batch]) - y[batch]).pow(2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        schedule.step()
+    with torch.inference_mode():
+        return -rms(net(x[~fit]).double().numpy()), ~fit
 
 
 # r = h + e_S: the predicted gap h = d + (h - d) and f_S's own error e_S = s' / sigma - f_S.
@@ -155,7 +203,8 @@ def label_parts(case: str) -> tuple[Parts, np.ndarray, dict[str, Any]]:
     s_target = target_next(ids)
     sigma = label_scale(s_target.std(axis=0))
     s, s_next = source.observations.astype(np.float64), source.next_observations
-    fitted = {"s": s, "dv": (s_next - s) / sigma, "gap": (s_next - s_target) / sigma}
+    fitted = {"s": s, "a": source.actions.astype(np.float64), "dv": (s_next - s) / sigma,
+              "gap": (s_next - s_target) / sigma}  # fmt: skip
     return fitted, source.gaps, ids
 
 
@@ -171,14 +220,23 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="the scorer's seed")
     parser.add_argument("--out", type=Path, required=True, help="rows file (appended)")
     parser.add_argument(
-        "--kind", choices=("variants", "ceilings", "splits"), default="variants",
+        "--kind", choices=("variants", "ceilings", "network-ceilings", "splits"),
+        default="variants",
         help="the maps of r (VARIANTS), the maps fitted to the labels (CEILINGS, no model "
-        "fitted), or the residual with each part of its error taken out (SPLITS)",
+        "fitted), networks fitted to the labels (NETWORK_CEILINGS), or the residual with each "
+        "part of its error taken out (SPLITS)",
     )  # fmt: skip
     args = parser.parse_args()
-    if args.kind == "ceilings":
+    if args.kind in ("ceilings", "network-ceilings"):
         fitted, gaps, ids = label_parts(args.case)
-        rows = {n: ceiling_scores(f(fitted), fitted["gap"]) for n, f in CEILINGS.items()}
+        torch.set_num_threads(1)
+        if args.kind == "ceilings":
+            rows = {n: ceiling_scores(f(fitted), fitted["gap"]) for n, f in CEILINGS.items()}
+        else:
+            rows = {
+                n: network_ceiling_scores(f(fitted), fitted["gap"], size)
+                for n, (f, size) in NETWORK_CEILINGS.items()
+            }
         precisions = {n: judged(scores, gaps[half]) for n, (scores, half) in rows.items()}
     else:
         fitted, gaps, ids = parts(args.case, args.seed, labels=args.kind == "splits")

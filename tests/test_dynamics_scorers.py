@@ -3,6 +3,7 @@ MuJoCo data: random actions in stock Hopper against a source half stock, half bi
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from tests.helpers import random_data
 DYNAMICS = ("model-delta", "model-ensemble", "model-domain", "model-domain-contrast",
             "model-shared", "model-shared-white")  # fmt: skip
 GAPS = ("model-domain-gap", "model-shared-gap", "model-shared-map", "model-shared-support",
-        "model-shared-map-support")  # fmt: skip
+        "model-shared-map-support", "model-shared-change")  # fmt: skip
 FEW = {"updates": "300"}
 
 
@@ -54,6 +55,7 @@ def test_otdf_and_the_predicted_gap_beat_random(hopper) -> None:
         ("model-shared-gap", FEW),
         ("model-shared-gap", {**FEW, "heads": "3", "gap_scale": "held-out"}),
         ("model-shared-gap", {**FEW, "activation": "silu"}),
+        ("model-shared-change", {"updates": "2000"}),
         ("model-shared-map", FEW),
         ("model-shared-support", FEW),
         ("model-shared-map-support", FEW),
@@ -216,6 +218,43 @@ def test_a_saved_silu_model_scores_with_its_activation(hopper, tmp_path: Path) -
     assert np.array_equal(load_scorer(tmp_path / "scorer").score(source), scorer.score(source))
 
 
+def test_a_head_with_the_change_reads_a_source_rows_own_next_state(hopper, tmp_path: Path) -> None:
+    """With head_input=with-change the predicted gap of a source row follows its own s' (the
+    plain head's reads only s and a), a target row's comes from f_S's predicted change, and a
+    saved scorer rebuilds the wider head from its config."""
+    target, source, _ = hopper
+    plain = make_scorer("model-shared-gap", overrides=FEW)
+    plain.fit(target, source)
+    scorer = make_scorer("model-shared-gap", overrides={**FEW, "head_input": "with-change"})
+    scorer.fit(target, source)
+    obs_dim, act_dim = source.observations.shape[1], source.actions.shape[1]
+    assert scorer.nets["head"][0].in_features == 2 * obs_dim + act_dim
+    moved = replace(source, next_observations=source.next_observations + 0.1)
+    assert not np.array_equal(scorer.score(moved), scorer.score(source))
+    assert np.array_equal(plain.score(moved), plain.score(source))
+    s, a = (torch.as_tensor(x, dtype=torch.float32) for x in (target.observations, target.actions))
+    with torch.no_grad():
+        shared = scorer.nets["shared"](scorer._inputs(s, a))
+        expected = scorer._difference(torch.cat([scorer._inputs(s, a), shared], dim=1))
+        on_target, on_source = scorer._predict(s, a)
+    assert torch.allclose((on_target - on_source) * scorer.scale.sigma,
+                          expected * scorer.scale.delta_std, atol=1e-5)  # fmt: skip
+    scorer.save(tmp_path / "scorer")
+    assert np.array_equal(load_scorer(tmp_path / "scorer").score(source), scorer.score(source))
+
+
+def test_model_shared_change_is_the_supported_gap_with_the_change_and_named_by_its_config() -> None:
+    """The preset is the supported gap's config with head_input=with-change, so the spelled
+    setting makes a scorer of the preset's name, and the preset less its setting is named as
+    the score it then is."""
+    preset = make_scorer("model-shared-change", seed=3)
+    spelled = make_scorer("model-shared-support", seed=3, overrides={"head_input": "with-change"})
+    assert preset.config == spelled.config and preset.config.head_input == "with-change"
+    assert preset.name == spelled.name == "model-shared-change"
+    back = make_scorer("model-shared-change", overrides={"head_input": "state-action"})
+    assert back.name == "model-shared-support" and back.config.score_by == "supported-gap"
+
+
 def test_the_supported_map_adds_the_distance_to_the_mapped_gap(hopper) -> None:
     """The same fit as `model-shared-map`'s (same seed), minus its weight x the distance; with
     weight 0 the map's scores exactly."""
@@ -298,6 +337,7 @@ def test_rows_near_the_target_set_pay_less_transport_cost() -> None:
         ("model-shared", {"score_by": "gap"}, "score_by"),
         ("model-shared-gap", {"heads": "0"}, "setting heads must be in"),
         ("model-shared-gap", {"gap_scale": "raw"}, "unknown gap_scale 'raw'; valid: label"),
+        ("model-shared-gap", {"head_input": "s"}, "unknown head_input 's'; valid: state-action"),
         (
             "model-shared-map",
             {"activation": "tanh"},

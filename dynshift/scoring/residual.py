@@ -199,21 +199,28 @@ class LabelUnitScorer(TorchScorer):
 
 
 def register_score_by(
-    scorer: type[LabelUnitScorer], names: Mapping[str, str], summaries: Mapping[str, str]
+    scorer: type[LabelUnitScorer],
+    names: Mapping[str, str],
+    summaries: Mapping[str, str],
+    presets: Mapping[str, tuple[str, Mapping[str, str]]] | None = None,
 ) -> None:
     """Registers one model's scores (its config's ``score_by`` -> name), each weighing a kept
-    row alpha * exp(score)."""
-    for by, name in names.items():
+    row alpha * exp(score); a preset (name -> (score_by, settings), its summary under its
+    name in `summaries`) is a score with settings of its own defaults, which the user's
+    settings override."""
+    entries = {name: (by, {}) for by, name in names.items()} | dict(presets or {})
+    for name, (by, defaults) in entries.items():
 
-        def make(seed: int, settings: Mapping[str, str], by: str = by) -> LabelUnitScorer:
+        def make(
+            seed: int, settings: Mapping[str, str], by: str = by, defaults: Any = defaults
+        ) -> LabelUnitScorer:
             config = scorer.config_class(seed=seed, score_by=by)
-            return scorer(configured(config, settings, fixed=("seed", "score_by")))
+            return scorer(configured(config, {**defaults, **settings}, fixed=("seed", "score_by")))
 
+        summary = summaries[name if name in (presets or {}) else by]
         SCORERS.add(
             name,
-            ScorerEntry(
-                name, make, scorer.load, "similarity", summaries[by], td_weight=residual_weight
-            ),
+            ScorerEntry(name, make, scorer.load, "similarity", summary, td_weight=residual_weight),
         )
 
 

@@ -80,6 +80,16 @@ per row); ``gap_scale = "held-out"`` reads h in units of each dimension's held-o
 the whitened residual does, so a difference in a dimension the model predicts badly counts
 for less.
 
+``head_input = "with-change"`` lets the heads read the source's change at (s, a) beside s and
+a: f_S's predicted change on a target row (which has none of its own, and the head trains on
+those), and on a source row being scored its own change (s' - s, standardised as f_S's
+output). A mass shift's gap follows the source's change (the map above), and a broken joint's
+sits where the change shows the joint at its stop, so the change is the feature the
+difference needs most. A network given (s, a, dv) learns the gap from 1e4 labelled rows much
+better than one given (s, a) alone (docs/leaderboard.md, "A head that reads the source's
+change"). f_S's prediction stands in for the change in training only: the own change of a
+source row carries none of f_S's error.
+
 Its defaults (1.5e4 updates, the step size 3e-3 decaying to 0 on a cosine, Adam's fused
 step) are what fits within twice `igdf`'s time (`benchmarks/bench_filter.py --fits`): each
 update passes two batches through the 2 x 256 network, and 2.5e4 updates, the most precise
@@ -119,6 +129,7 @@ SCORE_BY = (
 MAPPED = ("mapped-gap", "supported-map")  # the ways of scoring that fit the linear map
 SUPPORTED = ("supported-gap", "supported-map")  # those that add the distance from the support
 GAP_SCALES = ("label", "held-out")  # the units the predicted gap is read in
+HEAD_INPUTS = ("state-action", "with-change")  # what the head h reads
 HEADS = Range(1, 64)
 SUPPORT_K = Range(1, 1000)
 SUPPORT_ROWS = Range(1, 10_000_000)
@@ -143,6 +154,9 @@ class SharedModelConfig:
             simulator's dynamics are between contacts).
         heads: Heads h trained on the one f_S (each its own initialisation); the target's
             difference is their mean.
+        head_input: What h reads: "state-action" (the normalised s and a), or "with-change"
+            (those and the source's change at them: the row's own where it is a source row,
+            f_S's prediction elsewhere; module doc).
         gap_scale: The units of the predicted gap: "label" (the labels'), or "held-out" (each
             dimension in units of the model's held-out error there).
         support: The weight on the distance from the target's rows, in units of the
@@ -168,6 +182,7 @@ class SharedModelConfig:
     head: tuple[int, ...] = (64, 64)
     activation: str = field(default="relu", metadata={"choices": tuple(ACTIVATIONS)})
     heads: int = 1
+    head_input: str = field(default="state-action", metadata={"choices": HEAD_INPUTS})
     gap_scale: str = field(default="label", metadata={"choices": GAP_SCALES})
     support: float = 1.0
     support_k: int = 10
@@ -201,6 +216,10 @@ class SharedModelConfig:
             raise DynshiftError(
                 f"unknown activation {self.activation!r}; valid: {', '.join(ACTIVATIONS)}"
             )
+        if self.head_input not in HEAD_INPUTS:
+            raise DynshiftError(
+                f"unknown head_input {self.head_input!r}; valid: {', '.join(HEAD_INPUTS)}"
+            )
         if self.gap_scale not in GAP_SCALES:
             raise DynshiftError(
                 f"unknown gap_scale {self.gap_scale!r}; valid: {', '.join(GAP_SCALES)}"
@@ -215,6 +234,18 @@ NAMES = {
     "supported-gap": "model-shared-support",
     "supported-map": "model-shared-map-support",
 }
+# registered names of a score with settings of their own (a config with those is named so)
+PRESETS: dict[str, tuple[str, dict[str, str]]] = {
+    "model-shared-change": ("supported-gap", {"head_input": "with-change"}),
+}
+
+
+def scorer_name(config: SharedModelConfig) -> str:
+    """The registered name of a config: a preset's where it has the preset's settings."""
+    for name, (by, settings) in PRESETS.items():
+        if config.score_by == by and all(str(getattr(config, k)) == v for k, v in settings.items()):
+            return name
+    return NAMES[config.score_by]
 
 
 class SharedModelScorer(LabelUnitScorer):
@@ -225,7 +256,7 @@ class SharedModelScorer(LabelUnitScorer):
     def __init__(
         self, config: SharedModelConfig, obs_dim: int | None = None, act_dim: int | None = None
     ) -> None:
-        self.name = NAMES[config.score_by]
+        self.name = scorer_name(config)
         self.error_scale: torch.Tensor | None = None
         self.gap_map: torch.Tensor | None = None  # "mapped-gap": (3 obs_dim, obs_dim)
         self.gap_size: torch.Tensor | None = None  # "mapped-gap": the source's mean |h|
@@ -238,13 +269,21 @@ class SharedModelScorer(LabelUnitScorer):
         # f_S first, then the heads: a one-head model draws its initial weights as before
         x, act = obs_dim + act_dim, cfg.activation
         nets: dict[str, torch.nn.Module] = {"shared": mlp(x, cfg.hidden, obs_dim, act)}
+        head_x = x + obs_dim if cfg.head_input == "with-change" else x
         for k in range(cfg.heads):
-            nets[_head_name(k)] = mlp(x, cfg.head, obs_dim, act)
+            nets[_head_name(k)] = mlp(head_x, cfg.head, obs_dim, act)
         return nets
 
-    def _difference(self, x: torch.Tensor) -> torch.Tensor:
-        """h(x): the mean of the heads' predictions of the target's difference."""
-        heads = [self.nets[_head_name(k)](x) for k in range(self.config.heads)]
+    def _head_x(self, x: torch.Tensor, change: torch.Tensor) -> torch.Tensor:
+        """What the heads read: the inputs, and with "with-change" the source's standardised
+        change there (detached: the heads' loss does not train f_S)."""
+        if self.config.head_input == "with-change":
+            return torch.cat([x, change.detach()], dim=1)
+        return x
+
+    def _difference(self, head_x: torch.Tensor) -> torch.Tensor:
+        """h: the mean of the heads' predictions of the target's difference."""
+        heads = [self.nets[_head_name(k)](head_x) for k in range(self.config.heads)]
         return heads[0] if len(heads) == 1 else torch.stack(heads).mean(dim=0)
 
     def optimiser(self, params: list[torch.nn.Parameter]) -> torch.optim.Optimizer:
@@ -266,20 +305,24 @@ class SharedModelScorer(LabelUnitScorer):
         s = torch.randint(len(data["source_x"]), (n,), generator=gen)
         x_t = data["target_x"][t]
         shared = self.nets["shared"](torch.cat([x_t, data["source_x"][s]]))
+        head_x = self._head_x(x_t, shared[:n])
         # every head fits the target on its own (the mean of their losses), not their mean
         on_target = sum(
-            (shared[:n] + self.nets[_head_name(k)](x_t) - data["target_y"][t]).pow(2).mean()
+            (shared[:n] + self.nets[_head_name(k)](head_x) - data["target_y"][t]).pow(2).mean()
             for k in range(self.config.heads)
         )
         return on_target / self.config.heads + (shared[n:] - data["source_y"][s]).pow(2).mean()
 
-    def _predict(self, s: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _predict(
+        self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """The predicted next state under the target's and the source's dynamics, in label
-        units."""
+        units. `s_next` is a source row's own: a "with-change" head reads its change."""
         assert self.scale is not None
         x = self._inputs(s, a)
         shared = self.nets["shared"](x)
-        on_target = self.scale.next_state(s, shared + self._difference(x))
+        change = shared if s_next is None else self.scale.standard_delta(s, s_next)
+        on_target = self.scale.next_state(s, shared + self._difference(self._head_x(x, change)))
         return on_target / self.scale.sigma, self.scale.next_state(s, shared) / self.scale.sigma
 
     def _target_residuals(self, data: Transitions) -> torch.Tensor:
@@ -319,7 +362,7 @@ class SharedModelScorer(LabelUnitScorer):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """A block's change dv, predicted gap h and residual r under f_S + h, in label units."""
         assert self.scale is not None
-        on_target, on_source = self._predict(s, a)
+        on_target, on_source = self._predict(s, a, s_next)
         sigma = self.scale.sigma
         return (s_next - s) / sigma, on_source - on_target, s_next / sigma - on_target
 
@@ -423,7 +466,7 @@ class SharedModelScorer(LabelUnitScorer):
             assert self.gap_map is not None and self.gap_size is not None
             dv, h, _ = self._map_parts(s, a, s_next)
             return rms(self._map_features(dv, h, self.gap_size).float() @ self.gap_map)
-        return self._gap_size(*self._predict(s, a))
+        return self._gap_size(*self._predict(s, a, s_next))
 
     def score_rows(self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor) -> torch.Tensor:
         assert self.scale is not None and self.error_scale is not None
@@ -435,7 +478,7 @@ class SharedModelScorer(LabelUnitScorer):
                 if bool(self.support_scale.any()):
                     gap = gap + self.support_scale * self._nearest(self._inputs(s, a))
             return -gap
-        on_target, on_source = self._predict(s, a)
+        on_target, on_source = self._predict(s, a, s_next)
         if self.config.score_by == "predicted-gap":
             return -self._gap_size(on_target, on_source)
         residual = s_next / self.scale.sigma - on_target
@@ -461,5 +504,6 @@ SUMMARIES = {
     "mapped-gap": "minus the residual's part that a linear map of the row's own change explains",
     "supported-gap": "the predicted gap plus the row's distance from the target's rows",
     "supported-map": "the mapped gap plus the row's distance from the target's rows",
+    "model-shared-change": "the supported gap of a head that also reads the source's change",
 }
-register_score_by(SharedModelScorer, NAMES, SUMMARIES)
+register_score_by(SharedModelScorer, NAMES, SUMMARIES, PRESETS)
