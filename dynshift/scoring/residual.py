@@ -208,11 +208,14 @@ def register_score_by(
     row alpha * exp(score); a preset (name -> (score_by, settings), its summary under its
     name in `summaries`) is a score with settings of its own defaults, which the user's
     settings override."""
-    entries = {name: (by, {}) for by, name in names.items()} | dict(presets or {})
-    for name, (by, defaults) in entries.items():
+    entries: dict[str, tuple[str, Mapping[str, str]]] = {n: (by, {}) for by, n in names.items()}
+    for name, (by, defaults) in (entries | dict(presets or {})).items():
 
         def make(
-            seed: int, settings: Mapping[str, str], by: str = by, defaults: Any = defaults
+            seed: int,
+            settings: Mapping[str, str],
+            by: str = by,
+            defaults: Mapping[str, str] = defaults,
         ) -> LabelUnitScorer:
             config = scorer.config_class(seed=seed, score_by=by)
             return scorer(configured(config, {**defaults, **settings}, fixed=("seed", "score_by")))

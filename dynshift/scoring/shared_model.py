@@ -81,25 +81,28 @@ the whitened residual does, so a difference in a dimension the model predicts ba
 for less.
 
 ``head_input = "with-change"`` lets the heads read the source's change at (s, a) beside s and
-a: f_S's predicted change on a target row (which has none of its own, and the head trains on
-those), and on a source row being scored its own change (s' - s, standardised as f_S's
-output). A mass shift's gap follows the source's change (the map above), and a broken joint's
-sits where the change shows the joint at its stop, so the change is the feature the
-difference needs most. A network given (s, a, dv) learns the gap from 1e4 labelled rows much
-better than one given (s, a) alone (docs/leaderboard.md, "A head that reads the source's
-change"). f_S's prediction stands in for the change in training only: the own change of a
-source row carries none of f_S's error.
+a: on a source row being scored its own change (s' - s, standardised as f_S's output), and on
+a target row, which has none, f_S's prediction of it (detached, so the heads' loss does not
+train f_S). A mass shift's gap follows the source's change (the map above), and a broken
+joint's shows where the change has the joint at its stop. Given the labelled gap itself, a
+network that reads (s, a, dv) keeps 0.729 of Walker2d's left foot at half mass from 1e4 rows,
+against 0.593 from (s, a); on the boards the head that reads the change takes Hopper's 0.2x
+joint range from 0.307 to 0.680 (docs/leaderboard.md, "A head that reads the source's
+change"). The heads train on f_S's predicted changes, and a scored source row gives its exact
+one, which carries none of f_S's error.
 
 Its defaults (1.5e4 updates, the step size 3e-3 decaying to 0 on a cosine, Adam's fused
 step) are what fits within twice `igdf`'s time (`benchmarks/bench_filter.py --fits`): each
 update passes two batches through the 2 x 256 network, and 2.5e4 updates, the most precise
 setting measured (docs/leaderboard.md), cost 3.6 times `igdf`'s fit.
 
-`model-shared-support` is the default scorer (docs/leaderboard.md, "The default's rule"):
-the residual scores (`model-shared`, `model-shared-white`) read a row's own s' and keep fewer
-of a same-behaviour mixture's target-like rows (0.87-0.92 on Hopper's big-head mixture, 0.998
-for the predicted gap), and the predicted gap alone loses a mixture whose shifted half walks
-where the target never was (above).
+`model-shared-change`, the supported gap with ``head_input = "with-change"``, is the default
+scorer (docs/leaderboard.md, "The default's rule"): the residual scores (`model-shared`,
+`model-shared-white`) read a row's own s' through f_S + h and keep fewer of a same-behaviour
+mixture's target-like rows (0.87-0.92 on Hopper's big-head mixture, 0.998 for the predicted
+gap), the predicted gap alone loses a mixture whose shifted half walks where the target never
+was (above), and the head that reads (s, a) alone keeps 0.307 of Hopper's 0.2x joint range
+where the head that reads the change keeps 0.680.
 
 `activation = "silu"` (smooth, as a simulator's dynamics are between contacts) keeps more of
 Walker2d's and HalfCheetah's mass shifts on the boards, but less of Hopper's and of
