@@ -43,7 +43,7 @@ import torch
 from torch import nn
 
 sys.path.insert(0, str(Path(__file__).parent))
-from mass_judge import case_data
+from mass_judge import append_row, case_data
 
 from dynshift.core.nets import as_tensor, mlp
 from dynshift.data.labels import TARGET_NEXT_KEY, label_scale
@@ -245,8 +245,7 @@ def main() -> None:
     for name, precision in precisions.items():
         row = {"case": args.case, "seed": args.seed, "variant": name, "precision": precision,
                "target": ids["target"], "source": ids["source"]}  # fmt: skip
-        with args.out.open("a") as f:
-            f.write(json.dumps(row) + "\n")
+        append_row(args.out, row)
         print(f"{args.case} seed {args.seed} {name}: precision {precision:.3f}", flush=True)
 
 

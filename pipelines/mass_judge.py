@@ -35,6 +35,12 @@ def case_data(name: str) -> tuple[dict[str, Any], Any, Any]:
     return {"target": {"id": ids[0]}, "source": {"ids": ids[1:]}}, target, source
 
 
+def append_row(path: Path, row: dict[str, Any]) -> None:
+    """One JSON row appended to a rows file (the studies' results, resumable by hand)."""
+    with path.open("a") as f:
+        f.write(json.dumps(row) + "\n")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("specs", nargs="+", help="NAME or NAME:key=value;key=value")
@@ -61,8 +67,7 @@ def main() -> None:
                 "target": data["target"], "target_rows": len(target), "source": data["source"],
                 **({"case": args.case} if args.case else {}),
             }  # fmt: skip
-            with out.open("a") as f:
-                f.write(json.dumps(row) + "\n")
+            append_row(out, row)
             print(f"{spec} seed {seed}: precision {row['precision']:.3f}", flush=True)
 
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
@@ -26,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from map_variants import target_next
-from mass_judge import case_data
+from mass_judge import append_row, case_data
 
 from dynshift.leaderboard.judge import judged, with_spelled_settings
 from dynshift.scoring import DEFAULT_SCORER, make_scorer
@@ -54,8 +53,7 @@ def main() -> None:
                "target_rows": size, "source_rows": len(rest),
                **{k: measured[k] for k in ("precision", "spearman", "seconds")},
                "config": measured["config"], "source": ids["source"]}  # fmt: skip
-        with args.out.open("a") as f:
-            f.write(json.dumps(row) + "\n")
+        append_row(args.out, row)
         print(f"{args.case} {size} target rows: precision {row['precision']:.3f}", flush=True)
 
 

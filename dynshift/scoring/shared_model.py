@@ -277,12 +277,22 @@ class SharedModelScorer(LabelUnitScorer):
             nets[_head_name(k)] = mlp(head_x, cfg.head, obs_dim, act)
         return nets
 
-    def _head_x(self, x: torch.Tensor, change: torch.Tensor) -> torch.Tensor:
+    def _head_x(
+        self,
+        x: torch.Tensor,
+        shared: torch.Tensor,
+        s: torch.Tensor | None = None,
+        s_next: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """What the heads read: the inputs, and with "with-change" the source's standardised
-        change there (detached: the heads' loss does not train f_S)."""
-        if self.config.head_input == "with-change":
-            return torch.cat([x, change.detach()], dim=1)
-        return x
+        change there: a source row's own (`s`, `s_next` given), else f_S's prediction
+        `shared` (detached: the heads' loss does not train f_S)."""
+        if self.config.head_input != "with-change":
+            return x
+        if s_next is None:
+            return torch.cat([x, shared.detach()], dim=1)
+        assert self.scale is not None and s is not None
+        return torch.cat([x, self.scale.standard_delta(s, s_next)], dim=1)
 
     def _difference(self, head_x: torch.Tensor) -> torch.Tensor:
         """h: the mean of the heads' predictions of the target's difference."""
@@ -324,8 +334,9 @@ class SharedModelScorer(LabelUnitScorer):
         assert self.scale is not None
         x = self._inputs(s, a)
         shared = self.nets["shared"](x)
-        change = shared if s_next is None else self.scale.standard_delta(s, s_next)
-        on_target = self.scale.next_state(s, shared + self._difference(self._head_x(x, change)))
+        on_target = self.scale.next_state(
+            s, shared + self._difference(self._head_x(x, shared, s, s_next))
+        )
         return on_target / self.scale.sigma, self.scale.next_state(s, shared) / self.scale.sigma
 
     def _target_residuals(self, data: Transitions) -> torch.Tensor:
