@@ -98,12 +98,14 @@ import json, sys, time
 import torch
 torch.set_num_threads(1)
 from dynshift import data as datasets
+from dynshift.leaderboard.judge import with_spelled_settings
 from dynshift.scoring import make_scorer
 
 name = sys.argv[1]
 source = datasets.read_transitions(datasets.load(sys.argv[2]))
 target = datasets.read_transitions(datasets.load(sys.argv[3]))
-scorer = make_scorer(name)
+base, settings = with_spelled_settings(name) or (name, {})
+scorer = make_scorer(base, overrides=settings)
 start = time.perf_counter()
 scorer.fit(target, source)
 fit = time.perf_counter() - start
@@ -130,6 +132,7 @@ def fit_times(workdir: Path, rounds: int = 2, only: tuple[str, ...] = ()) -> lis
     from dynshift.scoring import SCORERS
 
     names = [n for n in SCORERS if SCORERS.get(n).trains and (not only or n in {*only, "igdf"})]
+    names += [n for n in only if n not in SCORERS]  # NAME:key=value, as on the leaderboard
     env = {**os.environ, "MINARI_DATASETS_PATH": str(workdir / "minari"), "OMP_NUM_THREADS": "1"}
     times: dict[str, list[dict]] = {n: [] for n in names}
     busy0, total0 = busy_jiffies()
@@ -267,12 +270,20 @@ def main() -> None:
     parser.add_argument("--fits", action="store_true", help="Every scorer's fit time instead.")
     parser.add_argument("--rounds", type=int, default=2, help="Rounds of --fits (median).")
     parser.add_argument(
-        "--scorer", action="append", default=[], help="With --fits: only these (and igdf)."
+        "--scorer",
+        action="append",
+        default=[],
+        help="With --fits: only these (and igdf); NAME:key=value sets a setting.",
     )
     args = parser.parse_args()
+    from dynshift import DynshiftError
+    from dynshift.leaderboard.judge import with_spelled_settings
     from dynshift.scoring import SCORERS
 
-    unknown = sorted(set(args.scorer) - set(SCORERS))
+    try:
+        unknown = [n for n in args.scorer if n not in SCORERS and not with_spelled_settings(n)]
+    except DynshiftError as exc:
+        parser.error(str(exc))
     if unknown:
         parser.error(f"unknown scorer(s) {', '.join(unknown)}; valid: {', '.join(SCORERS)}")
     start = time.perf_counter()

@@ -16,6 +16,7 @@ from dynshift.core.nets import mlp
 from dynshift.filtering.select import select_top
 from dynshift.scoring import load_scorer, make_scorer, scorer_entry
 from dynshift.scoring.otdf import OTDFConfig, transported_cost, unit_rows
+from dynshift.scoring.shared_model import SharedModelScorer
 from tests.helpers import random_data
 
 DYNAMICS = ("model-delta", "model-ensemble", "model-domain", "model-domain-contrast",
@@ -243,16 +244,27 @@ def test_a_head_with_the_change_reads_a_source_rows_own_next_state(hopper, tmp_p
     assert np.array_equal(load_scorer(tmp_path / "scorer").score(source), scorer.score(source))
 
 
-def test_model_shared_change_is_the_supported_gap_with_the_change_and_named_by_its_config() -> None:
-    """The preset is the supported gap's config with head_input=with-change, so the spelled
-    setting makes a scorer of the preset's name, and the preset less its setting is named as
-    the score it then is."""
+def test_model_shared_change_is_the_supported_gap_with_a_silu_head_on_the_change(
+    hopper, tmp_path
+) -> None:
+    """The preset is the supported gap's config with head_input=with-change and SiLU; a
+    scorer keeps the name of the entry it was made from, settings and all, also when saved
+    and loaded, while a config built by hand is named by the preset it matches."""
     preset = make_scorer("model-shared-change", seed=3)
-    spelled = make_scorer("model-shared-support", seed=3, overrides={"head_input": "with-change"})
-    assert preset.config == spelled.config and preset.config.head_input == "with-change"
-    assert preset.name == spelled.name == "model-shared-change"
-    back = make_scorer("model-shared-change", overrides={"head_input": "state-action"})
-    assert back.name == "model-shared-support" and back.config.score_by == "supported-gap"
+    both = {"head_input": "with-change", "activation": "silu"}
+    spelled = make_scorer("model-shared-support", seed=3, overrides=both)
+    assert preset.config == spelled.config
+    assert (preset.config.head_input, preset.config.activation) == ("with-change", "silu")
+    assert (preset.name, spelled.name) == ("model-shared-change", "model-shared-support")
+    assert SharedModelScorer(spelled.config).name == "model-shared-change"
+    relu = make_scorer("model-shared-change", overrides={"activation": "relu", "updates": "50"})
+    assert relu.name == "model-shared-change" and relu.config.activation == "relu"
+    assert SharedModelScorer(relu.config).name == "model-shared-support"
+    target, source, _ = hopper
+    relu.fit(target, source)
+    relu.save(tmp_path / "relu")
+    back = load_scorer(tmp_path / "relu")
+    assert back.name == "model-shared-change" and back.config == relu.config
 
 
 def test_the_supported_map_adds_the_distance_to_the_mapped_gap(hopper) -> None:

@@ -303,4 +303,5 @@ class TorchScorer(ABC):
         scorer._set_norm(Normaliser.from_tensors(tensors))
         scorer.load_extra(tensors)
         scorer.metrics = raw.get("metrics", {})
+        scorer.name = str(raw.get("scorer", scorer.name))  # the entry it was made from
         return scorer

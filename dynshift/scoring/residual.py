@@ -207,18 +207,23 @@ def register_score_by(
     """Registers one model's scores (its config's ``score_by`` -> name), each weighing a kept
     row alpha * exp(score); a preset (name -> (score_by, settings), its summary under its
     name in `summaries`) is a score with settings of its own defaults, which the user's
-    settings override."""
+    settings override. A scorer is named for the entry it was made from, so that
+    ``model-shared-change:activation=relu`` records the preset it overrode, not the score
+    whose defaults its settings happen to match."""
     entries: dict[str, tuple[str, Mapping[str, str]]] = {n: (by, {}) for by, n in names.items()}
     for name, (by, defaults) in (entries | dict(presets or {})).items():
 
         def make(
             seed: int,
             settings: Mapping[str, str],
+            name: str = name,
             by: str = by,
             defaults: Mapping[str, str] = defaults,
         ) -> LabelUnitScorer:
             config = scorer.config_class(seed=seed, score_by=by)
-            return scorer(configured(config, {**defaults, **settings}, fixed=("seed", "score_by")))
+            made = scorer(configured(config, {**defaults, **settings}, fixed=("seed", "score_by")))
+            made.name = name  # the entry asked for: its config holds the settings
+            return made
 
         summary = summaries[name if name in (presets or {}) else by]
         SCORERS.add(

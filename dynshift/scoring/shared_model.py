@@ -96,18 +96,20 @@ step) are what fits within twice `igdf`'s time (`benchmarks/bench_filter.py --fi
 update passes two batches through the 2 x 256 network, and 2.5e4 updates, the most precise
 setting measured (docs/leaderboard.md), cost 3.6 times `igdf`'s fit.
 
-`model-shared-change`, the supported gap with ``head_input = "with-change"``, is the default
-scorer (docs/leaderboard.md, "The default's rule"): the residual scores (`model-shared`,
-`model-shared-white`) read a row's own s' through f_S + h and keep fewer of a same-behaviour
-mixture's target-like rows (0.87-0.92 on Hopper's big-head mixture, 0.998 for the predicted
-gap), the predicted gap alone loses a mixture whose shifted half walks where the target never
-was (above), and the head that reads (s, a) alone keeps 0.307 of Hopper's 0.2x joint range
-where the head that reads the change keeps 0.680.
+`model-shared-change`, the supported gap with ``head_input = "with-change"`` and
+``activation = "silu"``, is the default scorer (docs/leaderboard.md, "The default's rule"):
+the residual scores (`model-shared`, `model-shared-white`) read a row's own s' through
+f_S + h and keep fewer of a same-behaviour mixture's target-like rows (0.87-0.92 on Hopper's
+big-head mixture, 0.998 for the predicted gap), the predicted gap alone loses a mixture whose
+shifted half walks where the target never was (above), and the head that reads (s, a) alone
+keeps 0.307 of Hopper's 0.2x joint range where the head that reads the change keeps 0.680
+(ReLU) and 0.771 (SiLU).
 
-`activation = "silu"` (smooth, as a simulator's dynamics are between contacts) keeps more of
-Walker2d's and HalfCheetah's mass shifts on the boards, but less of Hopper's and of
-Walker2d's broken joints, and falls below random on Hopper's 0.2x joint range: the networks
-stay ReLU by default (docs/leaderboard.md, "A smooth activation").
+SiLU (smooth, as a simulator's dynamics are between contacts) keeps more of every mass shift
+than ReLU with the same inputs, and less of Walker2d's broken joints. With a head that reads
+(s, a) alone it falls below random on Hopper's 0.2x joint range, so the dataclass's default
+stays ReLU, which keeps the meaning of every config saved before the field
+(docs/leaderboard.md, "A smooth activation" and "A head that reads the source's change").
 
 A kept row's Q-loss weight is alpha * exp(score), as for the other residual scorers.
 """
@@ -239,12 +241,14 @@ NAMES = {
 }
 # registered names of a score with settings of their own (a config with those is named so)
 PRESETS: dict[str, tuple[str, dict[str, str]]] = {
-    "model-shared-change": ("supported-gap", {"head_input": "with-change"}),
+    "model-shared-change": ("supported-gap", {"head_input": "with-change", "activation": "silu"}),
 }
 
 
 def scorer_name(config: SharedModelConfig) -> str:
-    """The registered name of a config: a preset's where it has the preset's settings."""
+    """The registered name of a config built by hand: a preset's where it has all of the
+    preset's settings, else its score's (a scorer made from the registry keeps the name it
+    was made under, settings and all: `register_score_by`)."""
     for name, (by, settings) in PRESETS.items():
         if config.score_by == by and all(str(getattr(config, k)) == v for k, v in settings.items()):
             return name
@@ -518,6 +522,6 @@ SUMMARIES = {
     "mapped-gap": "minus the residual's part that a linear map of the row's own change explains",
     "supported-gap": "the predicted gap plus the row's distance from the target's rows",
     "supported-map": "the mapped gap plus the row's distance from the target's rows",
-    "model-shared-change": "the supported gap of a head that also reads the source's change",
+    "model-shared-change": "the supported gap of a SiLU head that also reads the source's change",
 }
 register_score_by(SharedModelScorer, NAMES, SUMMARIES, PRESETS)
