@@ -22,7 +22,7 @@ from tests.helpers import random_data
 DYNAMICS = ("model-delta", "model-ensemble", "model-domain", "model-domain-contrast",
             "model-shared", "model-shared-white")  # fmt: skip
 GAPS = ("model-domain-gap", "model-shared-gap", "model-shared-map", "model-shared-support",
-        "model-shared-map-support", "model-shared-change")  # fmt: skip
+        "model-shared-map-support", "model-shared-change", "model-shared-map-change")  # fmt: skip
 FEW = {"updates": "300"}
 
 
@@ -57,6 +57,7 @@ def test_otdf_and_the_predicted_gap_beat_random(hopper) -> None:
         ("model-shared-gap", {**FEW, "heads": "3", "gap_scale": "held-out"}),
         ("model-shared-gap", {**FEW, "activation": "silu"}),
         ("model-shared-change", {"updates": "2000"}),
+        ("model-shared-map-change", {"updates": "2000"}),
         ("model-shared-map", FEW),
         ("model-shared-support", FEW),
         ("model-shared-map-support", FEW),
@@ -247,9 +248,10 @@ def test_a_head_with_the_change_reads_a_source_rows_own_next_state(hopper, tmp_p
 def test_model_shared_change_is_the_supported_gap_with_a_silu_head_on_the_change(
     hopper, tmp_path
 ) -> None:
-    """The preset is the supported gap's config with head_input=with-change and SiLU; a
-    scorer keeps the name of the entry it was made from, settings and all, also when saved
-    and loaded, while a config built by hand is named by the preset it matches."""
+    """The preset is the supported gap's config with head_input=with-change and SiLU, and
+    the map's preset the same settings of the supported map. A scorer keeps the name of the
+    entry it was made from, settings and all, also when saved and loaded, while a config
+    built by hand is named by the preset it matches."""
     preset = make_scorer("model-shared-change", seed=3)
     both = {"head_input": "with-change", "activation": "silu"}
     spelled = make_scorer("model-shared-support", seed=3, overrides=both)
@@ -257,6 +259,8 @@ def test_model_shared_change_is_the_supported_gap_with_a_silu_head_on_the_change
     assert (preset.config.head_input, preset.config.activation) == ("with-change", "silu")
     assert (preset.name, spelled.name) == ("model-shared-change", "model-shared-support")
     assert SharedModelScorer(spelled.config).name == "model-shared-change"
+    mapped = make_scorer("model-shared-map-change", seed=3)
+    assert mapped.config == replace(preset.config, score_by="supported-map")
     relu = make_scorer("model-shared-change", overrides={"activation": "relu", "updates": "50"})
     assert relu.name == "model-shared-change" and relu.config.activation == "relu"
     assert SharedModelScorer(relu.config).name == "model-shared-support"

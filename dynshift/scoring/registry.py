@@ -24,14 +24,15 @@ C = TypeVar("C")
 # labels by its worst case, then its mean, among those above random on every case that keep
 # 0.95 of every same-behaviour mixture; a test holds the two together. The shared model learns
 # what both dynamics share from the many source rows and the target's difference in a small
-# head, and scores the gap that head predicts. The head reads the source's change beside s and
-# a: a mass shift's gap follows that change and a broken joint's shows in it (Hopper's 0.2x
-# joint range 0.307 to 0.680); SiLU networks, smooth as the dynamics are between contacts,
-# keep more of every mass shift (the worst case, +0.168 to +0.218). Where the target never
+# head. The head reads the source's change beside s and a: a mass shift's gap follows that
+# change and a broken joint's shows in it (Hopper's 0.2x joint range 0.307 to 0.680); SiLU
+# networks, smooth as the dynamics are between contacts, keep more of every mass shift (the
+# worst case, +0.168 to +0.218), and so does reading the residual through a linear map of the
+# row's own change (+0.232), the form a mass shift's gap takes. Where the target never
 # was the head knows nothing and predicts about no gap, which loses a mixture's shifted half;
 # the distance from the target's rows, weighed in only where part of the source lies over
 # them as the target's own rows do, puts it back (0.97 of Walker2d's morphology mixture).
-DEFAULT_SCORER = "model-shared-change"
+DEFAULT_SCORER = "model-shared-map-change"
 
 
 @dataclass(frozen=True)

@@ -96,14 +96,16 @@ step) are what fits within twice `igdf`'s time (`benchmarks/bench_filter.py --fi
 update passes two batches through the 2 x 256 network, and 2.5e4 updates, the most precise
 setting measured (docs/leaderboard.md), cost 3.6 times `igdf`'s fit.
 
-`model-shared-change`, the supported gap with ``head_input = "with-change"`` and
+`model-shared-map-change`, the supported map with ``head_input = "with-change"`` and
 ``activation = "silu"``, is the default scorer (docs/leaderboard.md, "The default's rule"):
 the residual scores (`model-shared`, `model-shared-white`) read a row's own s' through
 f_S + h and keep fewer of a same-behaviour mixture's target-like rows (0.87-0.92 on Hopper's
 big-head mixture, 0.998 for the predicted gap), the predicted gap alone loses a mixture whose
 shifted half walks where the target never was (above), and the head that reads (s, a) alone
 keeps 0.307 of Hopper's 0.2x joint range where the head that reads the change keeps 0.680
-(ReLU) and 0.771 (SiLU).
+(ReLU) and 0.771 (SiLU). The map over the supported gap of the same head
+(`model-shared-change`) adds 0.011-0.024 on every mass shift and moves no other case by more
+than 0.01.
 
 SiLU (smooth, as a simulator's dynamics are between contacts) keeps more of every mass shift
 than ReLU with the same inputs, and less of Walker2d's broken joints. With a head that reads
@@ -240,8 +242,10 @@ NAMES = {
     "supported-map": "model-shared-map-support",
 }
 # registered names of a score with settings of their own (a config with those is named so)
+CHANGE_SILU = {"head_input": "with-change", "activation": "silu"}
 PRESETS: dict[str, tuple[str, dict[str, str]]] = {
-    "model-shared-change": ("supported-gap", {"head_input": "with-change", "activation": "silu"}),
+    "model-shared-change": ("supported-gap", CHANGE_SILU),
+    "model-shared-map-change": ("supported-map", CHANGE_SILU),
 }
 
 
@@ -523,5 +527,6 @@ SUMMARIES = {
     "supported-gap": "the predicted gap plus the row's distance from the target's rows",
     "supported-map": "the mapped gap plus the row's distance from the target's rows",
     "model-shared-change": "the supported gap of a SiLU head that also reads the source's change",
+    "model-shared-map-change": "the supported map of the SiLU head that reads the source's change",
 }
 register_score_by(SharedModelScorer, NAMES, SUMMARIES, PRESETS)
