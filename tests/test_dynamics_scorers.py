@@ -177,6 +177,49 @@ def test_the_mapped_gap_is_the_least_squares_fit_of_the_residual(hopper, tmp_pat
     assert np.array_equal(load_scorer(tmp_path / "scorer").score(source), scorer.score(source))
 
 
+def _shared_grads(scorer: SharedModelScorer, data: dict) -> dict[str, torch.Tensor]:
+    """Each network's flattened gradient of one update's loss (the batches drawn from seed 0)."""
+    for net in scorer.nets.values():
+        net.zero_grad(set_to_none=True)
+    scorer.loss(data, torch.Generator().manual_seed(0)).backward()
+    return {k: torch.cat([p.grad.flatten() for p in net.parameters()])
+            for k, net in scorer.nets.items()}  # fmt: skip
+
+
+@pytest.mark.parametrize("shared_fit", ["both", "source"])
+def test_the_targets_rows_train_f_s_unless_shared_fit_is_source(hopper, shared_fit: str) -> None:
+    """Other target next states move f_S's gradient only where the target's loss trains f_S;
+    the head's moves either way."""
+    target, source, _ = hopper
+    scorer = make_scorer("model-shared-gap", overrides={"updates": "1", "shared_fit": shared_fit})
+    scorer.fit(target, source)
+    data = scorer.training_data(target, source, torch.Generator().manual_seed(0))
+    before = _shared_grads(scorer, data)
+    after = _shared_grads(scorer, {**data, "target_y": data["target_y"] + 1.0})
+    assert not torch.equal(before["head"], after["head"])
+    assert torch.equal(before["shared"], after["shared"]) == (shared_fit == "source")
+
+
+def test_the_target_weight_scales_the_targets_loss(hopper) -> None:
+    """The loss is the target's mean square error times the weight plus the source's: linear in
+    the weight, and the default weight 1 is the plain sum."""
+    target, source, _ = hopper
+    scorer = make_scorer("model-shared-gap", overrides={"updates": "1"})
+    scorer.fit(target, source)
+    data = scorer.training_data(target, source, torch.Generator().manual_seed(0))
+    losses = []
+    for weight in (1.0, 2.0, 3.0):
+        scorer.config = replace(scorer.config, target_weight=weight)
+        with torch.no_grad():
+            losses.append(float(scorer.loss(data, torch.Generator().manual_seed(0))))
+    assert losses[2] - losses[1] == pytest.approx(losses[1] - losses[0], rel=1e-5)
+    assert losses[1] > losses[0]
+    with pytest.raises(DynshiftError, match="target_weight"):
+        make_scorer("model-shared-gap", overrides={"target_weight": "0"})
+    with pytest.raises(DynshiftError, match=r"shared_fit.*valid: both, source"):
+        make_scorer("model-shared-gap", overrides={"shared_fit": "target"})
+
+
 def test_the_supported_gap_adds_the_distance_to_the_nearest_target_rows(
     hopper, tmp_path: Path
 ) -> None:

@@ -91,10 +91,17 @@ joint range from 0.307 to 0.680 (docs/leaderboard.md, "A head that reads the sou
 change"). The heads train on f_S's predicted changes, and a scored source row gives its exact
 one, which carries none of f_S's error.
 
+The target's rows train f_S too (through f_S + h): with ``shared_fit = "source"`` they train
+the heads alone, and Hopper's foot at half mass falls from 0.530 to 0.398 of the low-gap rows;
+``target_weight`` weighs their loss against the source's (docs/leaderboard.md, "The target's
+rows in f_S").
+
 Its defaults (1.5e4 updates, the step size 3e-3 decaying to 0 on a cosine, Adam's fused
-step) are what fits within twice `igdf`'s time (`benchmarks/bench_filter.py --fits`): each
-update passes two batches through the 2 x 256 network, and 2.5e4 updates, the most precise
-setting measured (docs/leaderboard.md), cost 3.6 times `igdf`'s fit.
+step) were chosen to fit within twice `igdf`'s time (`benchmarks/bench_filter.py --fits`):
+each update passes two batches through the 2 x 256 network, and 2.5e4 updates, the most
+precise setting measured (docs/leaderboard.md), cost 3.6 times `igdf`'s fit. With SiLU, the
+map and the distance the default has measured 2.0-2.3 times; 1.2e4 updates (1.54 times in one
+run) keep 0.053 less of Hopper's foot at a quarter mass, under the default's worst case.
 
 `model-shared-map-change`, the supported map with ``head_input = "with-change"`` and
 ``activation = "silu"``, is the default scorer (docs/leaderboard.md, "The default's rule"):
@@ -137,9 +144,11 @@ MAPPED = ("mapped-gap", "supported-map")  # the ways of scoring that fit the lin
 SUPPORTED = ("supported-gap", "supported-map")  # those that add the distance from the support
 GAP_SCALES = ("label", "held-out")  # the units the predicted gap is read in
 HEAD_INPUTS = ("state-action", "with-change")  # what the head h reads
+SHARED_FITS = ("both", "source")  # the datasets whose rows train f_S
 HEADS = Range(1, 64)
 SUPPORT_K = Range(1, 1000)
 SUPPORT_ROWS = Range(1, 10_000_000)
+POSITIVE_WEIGHT = Range(0, 1e6, low_open=True)
 FLOOR = 0.01  # a dimension's error scale at least this share of the mean: no division by ~0
 SPREAD_ROWS = 20_000  # source rows that measure the supported gap's two spreads
 OWN_QUANTILE = 0.9  # the held-out target's distance quantile a source row is "outside" beyond
@@ -166,6 +175,12 @@ class SharedModelConfig:
             f_S's prediction elsewhere; module doc).
         gap_scale: The units of the predicted gap: "label" (the labels'), or "held-out" (each
             dimension in units of the model's held-out error there).
+        shared_fit: The rows whose loss trains f_S: "both" (the source's, and the target's
+            through f_S + h), or "source" (the target's train the heads alone; f_S is then
+            the source's model and h all of the difference: docs/leaderboard.md measures
+            what the target's rows are worth to f_S).
+        target_weight: The target's loss's weight against the source's (each the mean over
+            its batch).
         support: The weight on the distance from the target's rows, in units of the
             source's spread of the distance and of the score it is added to (the predicted or
             the mapped gap), where the three gates (outside, inside, alike: module doc) are
@@ -191,6 +206,8 @@ class SharedModelConfig:
     heads: int = 1
     head_input: str = field(default="state-action", metadata={"choices": HEAD_INPUTS})
     gap_scale: str = field(default="label", metadata={"choices": GAP_SCALES})
+    shared_fit: str = field(default="both", metadata={"choices": SHARED_FITS})
+    target_weight: float = 1.0
     support: float = 1.0
     support_k: int = 10
     support_rows: int = 10_000
@@ -214,6 +231,7 @@ class SharedModelConfig:
             "support": NON_NEGATIVE,
             "support_k": SUPPORT_K,
             "support_rows": SUPPORT_ROWS,
+            "target_weight": POSITIVE_WEIGHT,
         }
         check_ranges(self, "scorer", ranges)
         check_lr_schedule(self.lr_schedule)
@@ -226,6 +244,10 @@ class SharedModelConfig:
         if self.head_input not in HEAD_INPUTS:
             raise DynshiftError(
                 f"unknown head_input {self.head_input!r}; valid: {', '.join(HEAD_INPUTS)}"
+            )
+        if self.shared_fit not in SHARED_FITS:
+            raise DynshiftError(
+                f"unknown shared_fit {self.shared_fit!r}; valid: {', '.join(SHARED_FITS)}"
             )
         if self.gap_scale not in GAP_SCALES:
             raise DynshiftError(
@@ -324,15 +346,22 @@ class SharedModelScorer(LabelUnitScorer):
         n = self.config.batch
         t = torch.randint(len(data["target_x"]), (n,), generator=gen)
         s = torch.randint(len(data["source_x"]), (n,), generator=gen)
-        x_t = data["target_x"][t]
-        shared = self.nets["shared"](torch.cat([x_t, data["source_x"][s]]))
-        head_x = self._head_x(x_t, shared[:n])
+        x_t, f_s = data["target_x"][t], self.nets["shared"]
+        if self.config.shared_fit == "source":  # the target's rows train the heads alone
+            with torch.no_grad():
+                shared_t = f_s(x_t)
+            shared_s = f_s(data["source_x"][s])
+        else:
+            shared = f_s(torch.cat([x_t, data["source_x"][s]]))
+            shared_t, shared_s = shared[:n], shared[n:]
+        head_x = self._head_x(x_t, shared_t)
         # every head fits the target on its own (the mean of their losses), not their mean
         on_target = sum(
-            (shared[:n] + self.nets[_head_name(k)](head_x) - data["target_y"][t]).pow(2).mean()
+            (shared_t + self.nets[_head_name(k)](head_x) - data["target_y"][t]).pow(2).mean()
             for k in range(self.config.heads)
         )
-        return on_target / self.config.heads + (shared[n:] - data["source_y"][s]).pow(2).mean()
+        on_target = self.config.target_weight * on_target / self.config.heads
+        return on_target + (shared_s - data["source_y"][s]).pow(2).mean()
 
     def _predict(
         self, s: torch.Tensor, a: torch.Tensor, s_next: torch.Tensor | None = None
