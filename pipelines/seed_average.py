@@ -22,19 +22,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
+from map_variants import judged
 from mass_judge import append_row, case_data
 
-from dynshift.filtering.select import label_agreement, select_top
 from dynshift.leaderboard.judge import with_spelled_settings
 from dynshift.scoring import DEFAULT_SCORER, make_scorer
-
-XI = 0.25
-
-
-def precision(scores: np.ndarray, gaps: np.ndarray) -> float:
-    """The share of the kept rows (the top XI by score) that are among the low-gap ones."""
-    keep, _ = select_top(scores, XI)
-    return float(label_agreement(scores, gaps, keep)["precision"])
 
 
 def main() -> None:
@@ -53,13 +45,13 @@ def main() -> None:
         scorer = make_scorer(name, seed, settings)
         scorer.fit(target, source)
         scores.append(np.asarray(scorer.score(source), dtype=np.float64))
-        print(f"{args.case} seed {seed}: {precision(scores[-1], source.gaps):.3f}", flush=True)
+        print(f"{args.case} seed {seed}: {judged(scores[-1], source.gaps):.3f}", flush=True)
     pairs = [np.mean(scores[k : k + 2], axis=0) for k in range(0, args.fits - 1, 2)]
     row = {
         "case": args.case, "scorer": name, "settings": settings, "seeds": list(range(args.fits)),
-        "precision": [precision(s, source.gaps) for s in scores],
-        "mean_of_2": [precision(s, source.gaps) for s in pairs],
-        "mean_of_all": precision(np.mean(scores, axis=0), source.gaps),
+        "precision": [judged(s, source.gaps) for s in scores],
+        "mean_of_2": [judged(s, source.gaps) for s in pairs],
+        "mean_of_all": judged(np.mean(scores, axis=0), source.gaps),
         "target": data["target"], "source": data["source"],
     }  # fmt: skip
     append_row(args.out, row)
